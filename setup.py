@@ -1,0 +1,29 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = "terrain_deform"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=[package_name, f"{package_name}.core"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+        (f"share/{package_name}/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="terrain_deform maintainers",
+    maintainer_email="maintainers@terrain-deform.dev",
+    description="Physically based real-time deformable terrain for ROS 2",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            f"terrain_node = {package_name}.node:main",
+            f"terrain_demo = {package_name}.demo:main",
+        ],
+    },
+)
