@@ -1,0 +1,3 @@
+"""terrain_deform: physically based real-time deformable terrain for ROS 2."""
+
+__version__ = "0.1.0"

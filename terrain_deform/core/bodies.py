@@ -1,0 +1,67 @@
+"""Rigid spheres that touch the terrain, and what the terrain reports back for each."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+BODY_MODES = ("kinematic", "dynamic")
+
+
+@dataclass
+class SphereBody:
+    name: str
+    radius: float  # m
+    mass: float  # kg
+    mode: str = "dynamic"
+    position: tuple = (0.0, 0.0, 0.0)  # m, terrain frame
+    velocity: tuple = (0.0, 0.0, 0.0)  # m/s
+    inertia: float | None = None  # kg m^2 about any axis; None: solid sphere, 2/5 m r^2
+    restitution: float = 0.3  # sets the contact damping ratio
+    friction: float | None = None  # None: the material's
+    # Share of the blast impulse the body receives (0: shielded, as in the paper's scene).
+    blast_exposure: float = 1.0
+
+    def __post_init__(self):
+        if not self.name or "/" in self.name:
+            raise ValueError(f"body name {self.name!r} must be non-empty and contain no '/'")
+        if self.mode not in BODY_MODES:
+            raise ValueError(f"body {self.name}: mode must be one of {BODY_MODES}")
+        for label, value in (("radius", self.radius), ("mass", self.mass)):
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"body {self.name}: {label} must be positive and finite")
+        if self.inertia is None:
+            self.inertia = 0.4 * self.mass * self.radius ** 2
+        if not (np.isfinite(self.inertia) and self.inertia > 0.0):
+            raise ValueError(f"body {self.name}: inertia must be positive and finite")
+        if not (0.0 < self.restitution <= 1.0):
+            raise ValueError(f"body {self.name}: restitution must be in (0, 1]")
+        if not (0.0 <= self.blast_exposure <= 1.0):
+            raise ValueError(f"body {self.name}: blast_exposure must be in [0, 1]")
+        for label in ("position", "velocity"):
+            value = np.asarray(getattr(self, label), dtype=np.float64)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"body {self.name}: {label} must be three finite numbers")
+
+    @property
+    def contact_damping_ratio(self) -> float:
+        """Damping ratio of a penalty contact whose rebound has this restitution."""
+        ln_e = np.log(self.restitution)
+        return float(-ln_e / np.sqrt(np.pi ** 2 + ln_e ** 2))
+
+
+@dataclass
+class BodyReport:
+    """Per body per step: what the terrain exerts on it (world frame) and where."""
+
+    name: str
+    position: np.ndarray
+    velocity: np.ndarray
+    orientation: np.ndarray  # quaternion (w, x, y, z)
+    angular_velocity: np.ndarray
+    force: np.ndarray  # N, mean over the step
+    torque: np.ndarray  # N m about the body origin, mean over the step
+    contact_point: np.ndarray  # m, force-weighted centroid of the contact patch
+    sinkage: float  # m, lowest point below the undisturbed local surface (>= 0)
+    in_contact: bool
+    blast_impulse: np.ndarray = field(default_factory=lambda: np.zeros(3))  # N s this step

@@ -1,0 +1,578 @@
+"""TerrainSimulator: owns the height grid, the surface particles, the bodies and the blasts.
+
+One call of step() advances the world by dt (default 1/60 s):
+  1. detonate queued charges: free the particles the blast can move, kick exposed bodies;
+  2. broad phase: query the BVH with each body's swept box, free the particles under it and
+     collect the candidate triangles;
+  3. keep a ring of pinned particles around the free ones (the static terrain they bond to) and
+     rebuild the neighbour list if the particle set changed;
+  4. substeps inside compiled code (kernels.run_substeps), rebuilding the neighbour list when
+     the substep loop reports it stale;
+  5. write the free particles' heights into the surface the BVH and the node read;
+  6. retire particles that have come to rest: their heights go back into the grid.
+Nothing here imports ROS; the node converts messages to and from these calls.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels
+from .bodies import BodyReport, SphereBody
+from .bvh import TerrainBVH
+from .explosion import Blast
+from .grid import GridGeometry, bilinear_heights, flat_surface
+from .materials import Material
+from .neighbors import NeighbourList
+
+log = logging.getLogger(__name__)
+
+GRAVITY = 9.81
+CUTOFF_RATIO = 1.75  # bond cutoff / grid spacing: the 8-neighbourhood with room to stretch
+SKIN_RATIO = 0.5  # neighbour-list skin / grid spacing
+CONTACT_STIFFNESS_RATIO = 4.0  # body contact modulus / support modulus
+SAFETY = 0.5  # fraction of the explicit stability limit a substep may use
+RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omega
+COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
+REST_SPEED_RATIO = 0.02  # particle at rest below this many grid spacings per second
+RETIRE_AFTER_STEPS = 15  # steps at rest before a particle returns to the grid
+MAX_SUBSTEPS = 4000
+BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
+MAX_QUEUED_BLASTS = 64
+BLAST_DAMPING_RATIO = 1.0  # overdamped: the soil creeps onto the yield surface, no overshoot
+
+
+@dataclass
+class ActiveBlast:
+    blast: Blast
+    position: np.ndarray
+    ends_at: float
+    predicted_width: float
+    predicted_depth: float
+
+
+@dataclass
+class PhaseTimes:
+    """Seconds spent per phase, accumulated since the last reset()."""
+
+    neighbours: float = 0.0
+    bvh: float = 0.0
+    substeps: float = 0.0
+    write_back: float = 0.0
+    bookkeeping: float = 0.0
+    steps: int = 0
+    substep_count: int = 0
+    neighbour_builds: int = 0
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class StepReport:
+    time: float
+    substeps: int
+    free_particles: int
+    total_particles: int
+    neighbour_builds: int
+    bodies: list[BodyReport] = field(default_factory=list)
+    detonations: list[ActiveBlast] = field(default_factory=list)
+    changed_box: tuple | None = None  # (row0, col0, row1, col1) of heights changed, inclusive
+
+
+class TerrainSimulator:
+    def __init__(self, geometry: GridGeometry, material: Material, heights: np.ndarray | None = None,
+                 dt: float = 1.0 / 60.0, particle_mass: float | None = None, optimise: bool = True):
+        if not (np.isfinite(dt) and 1e-5 <= dt <= 0.1):
+            raise ValueError(f"dt must be in [1e-5, 0.1] s, got {dt}")
+        self.geometry = geometry
+        self.material = material
+        self.dt = float(dt)
+        self.optimise = optimise
+        res = geometry.resolution
+        self.area = res * res
+        self.particle_mass = float(particle_mass) if particle_mass else material.areal_density * self.area
+        if not (np.isfinite(self.particle_mass) and self.particle_mass > 0.0):
+            raise ValueError("particle mass must be positive")
+        self.support_k = material.support_modulus * self.area
+        # The bearing capacity is what the soil carries beyond the layer's own weight.
+        self.yield_force = material.bearing_capacity * self.area + self.particle_mass * GRAVITY
+        self.gamma = 2.0 * material.damping_ratio * math.sqrt(self.support_k * self.particle_mass)
+        k_bond = material.bond_stiffness()
+        self.bond_damping = 2.0 * material.bond_damping_ratio * math.sqrt(k_bond * self.particle_mass)
+        self.e0_scale = material.dissociation_energy / material.e0_reference_spacing ** 2
+        self.contact_modulus = CONTACT_STIFFNESS_RATIO * material.support_modulus
+        self.cutoff = CUTOFF_RATIO * res
+        self.rest_speed = REST_SPEED_RATIO * res
+        self.bodies: list[SphereBody] = []
+        self._body_index: dict[str, int] = {}
+        if heights is None:
+            heights = flat_surface(geometry)
+        heights = np.array(heights, dtype=np.float64)
+        if heights.shape != (geometry.size_y, geometry.size_x) or not np.all(np.isfinite(heights)):
+            raise ValueError("heights must be a finite (size_y, size_x) array")
+        self.initial_heights = heights.copy()
+        self.timers = PhaseTimes()
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Back to the initial surface, no particles, bodies at their initial states."""
+        g = self.geometry
+        self.time = 0.0
+        self.heights = self.initial_heights.copy()  # static terrain (grid + written-back)
+        self.surface = self.heights.copy()  # what is seen: static + free particles
+        xs, ys = g.node_xy()
+        self._node_x = xs
+        self._node_y = ys
+        self.node_particle = np.full(g.node_count, -1, dtype=np.int64)
+        self.pos = np.zeros((0, 3))
+        self.vel = np.zeros((0, 3))
+        self.free = np.zeros(0, dtype=np.bool_)
+        self.home = np.zeros(0, dtype=np.int64)  # flat node index
+        self.home_xy = np.zeros((0, 2))
+        self.z_rest = np.zeros(0)
+        self.mass = np.zeros(0)
+        self.rest_steps = np.zeros(0, dtype=np.int64)
+        self.normal_nbr = np.zeros((0, 4), dtype=np.int64)
+        self.neighbours = NeighbourList(self.cutoff, SKIN_RATIO * g.resolution)
+        self._neighbours_stale = True
+        self.bvh = TerrainBVH(g, self.surface, lazy=self.optimise)
+        self.blasts: list[ActiveBlast] = []
+        self._queued: list[tuple[np.ndarray, float]] = []
+        n = len(self.bodies)
+        self.body_pos = np.zeros((n, 3))
+        self.body_vel = np.zeros((n, 3))
+        self.body_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        self.body_omega = np.zeros((n, 3))
+        self._kin_target = np.zeros((n, 3))
+        for i, body in enumerate(self.bodies):
+            self.body_pos[i] = body.position
+            self.body_vel[i] = body.velocity
+            self._kin_target[i] = body.position
+        self._refresh_body_constants()
+        self.timers = PhaseTimes()
+
+    def add_body(self, body: SphereBody) -> int:
+        if body.name in self._body_index:
+            raise ValueError(f"body {body.name!r} already exists")
+        self.bodies.append(body)
+        self._body_index[body.name] = len(self.bodies) - 1
+        self.body_pos = np.vstack([self.body_pos, np.asarray(body.position, dtype=np.float64)])
+        self.body_vel = np.vstack([self.body_vel, np.asarray(body.velocity, dtype=np.float64)])
+        self.body_quat = np.vstack([self.body_quat, [1.0, 0.0, 0.0, 0.0]])
+        self.body_omega = np.vstack([self.body_omega, np.zeros(3)])
+        self._kin_target = np.vstack([self._kin_target, np.asarray(body.position, dtype=np.float64)])
+        self._refresh_body_constants()
+        return len(self.bodies) - 1
+
+    def body_index(self, name: str) -> int:
+        if name not in self._body_index:
+            raise KeyError(f"unknown body {name!r}")
+        return self._body_index[name]
+
+    def _refresh_body_constants(self) -> None:
+        b = self.bodies
+        self.body_radius = np.array([x.radius for x in b], dtype=np.float64)
+        self.body_mass = np.array([x.mass for x in b], dtype=np.float64)
+        self.body_inertia = np.array([x.inertia for x in b], dtype=np.float64)
+        self.body_dynamic = np.array([x.mode == "dynamic" for x in b], dtype=np.bool_)
+
+    def set_body_pose(self, name: str, position, orientation=None) -> None:
+        """Target pose of a kinematic body at the end of the next step."""
+        i = self.body_index(name)
+        if self.bodies[i].mode != "kinematic":
+            raise ValueError(f"body {name!r} is dynamic; its pose is integrated, not set")
+        p = np.asarray(position, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError("position must be three finite numbers")
+        self._kin_target[i] = p
+        if orientation is not None:
+            q = np.asarray(orientation, dtype=np.float64)
+            norm = np.linalg.norm(q)
+            if q.shape != (4,) or not np.all(np.isfinite(q)) or norm < 1e-9:
+                raise ValueError("orientation must be a finite non-zero quaternion (w, x, y, z)")
+            self.body_quat[i] = q / norm
+
+    def place_body(self, name: str, position, velocity=(0.0, 0.0, 0.0)) -> None:
+        """Teleport a body (either mode) and set its velocity."""
+        i = self.body_index(name)
+        p = np.asarray(position, dtype=np.float64)
+        v = np.asarray(velocity, dtype=np.float64)
+        if p.shape != (3,) or v.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            raise ValueError("position and velocity must be three finite numbers each")
+        self.body_pos[i] = p
+        self.body_vel[i] = v
+        self._kin_target[i] = p
+
+    # ------------------------------------------------------------- explosions
+    def blast_for(self, tnt_mass_kg: float) -> Blast:
+        return Blast(float(tnt_mass_kg), self.material)
+
+    def predict_crater(self, position, tnt_mass_kg: float) -> tuple[float, float]:
+        """Quasi-static (width, depth) the model predicts for a charge at this position."""
+        p = np.asarray(position, dtype=np.float64)
+        ground = float(bilinear_heights(self.geometry, self.surface, p[:1], p[1:2])[0][0])
+        if not np.isfinite(ground):
+            return 0.0, 0.0
+        return self.blast_for(tnt_mass_kg).predicted_crater(p[2] - ground)
+
+    def explode(self, position, tnt_mass_kg: float) -> tuple[float, float]:
+        """Queue a charge to detonate at the start of the next step; returns predicted (W, D)."""
+        p = np.asarray(position, dtype=np.float64)
+        m = float(tnt_mass_kg)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError("charge position must be three finite numbers")
+        if not (np.isfinite(m) and m > 0.0):
+            raise ValueError("tnt_mass_kg must be positive and finite")
+        if len(self._queued) >= MAX_QUEUED_BLASTS:
+            raise ValueError("too many charges queued for one step")
+        self._queued.append((p, m))
+        return self.predict_crater(p, m)
+
+    def _detonate(self, position: np.ndarray, tnt_mass_kg: float, impulses: np.ndarray) -> ActiveBlast:
+        blast = self.blast_for(tnt_mass_kg)
+        width, depth = self.predict_crater(position, tnt_mass_kg)
+        active = ActiveBlast(blast, position, self.time + blast.duration_s, width, depth)
+        g = self.geometry
+        reach = BLAST_REACH * blast.yield_radius_m
+        if reach > 0.0:
+            res = g.resolution
+            c_lo = max(int((position[0] - reach - g.origin_x) / res), 0)
+            c_hi = min(int((position[0] + reach - g.origin_x) / res) + 1, g.size_x - 1)
+            r_lo = max(int((position[1] - reach - g.origin_y) / res), 0)
+            r_hi = min(int((position[1] + reach - g.origin_y) / res) + 1, g.size_y - 1)
+            if c_lo <= c_hi and r_lo <= r_hi:
+                rr, cc = np.meshgrid(np.arange(r_lo, r_hi + 1), np.arange(c_lo, c_hi + 1), indexing="ij")
+                dx = self._node_x[cc] - position[0]
+                dy = self._node_y[rr] - position[1]
+                dz = self.surface[rr, cc] - position[2]
+                kappa = self.material.blast_depth_attenuation
+                inside = dx * dx + dy * dy + (kappa * dz) ** 2 < reach * reach
+                self._activate((rr[inside] * g.size_x + cc[inside]).astype(np.int64))
+        for i, body in enumerate(self.bodies):
+            offset = self.body_pos[i] - position
+            distance = float(np.linalg.norm(offset))
+            if body.blast_exposure <= 0.0 or distance < 1e-6:
+                continue
+            j = blast.body_impulse(max(distance, body.radius), body.radius) * body.blast_exposure
+            impulse = j * offset / distance
+            impulses[i] += impulse
+            if body.mode == "dynamic":
+                self.body_vel[i] += impulse / body.mass
+        self.blasts.append(active)
+        return active
+
+    # -------------------------------------------------------------- particles
+    def _activate(self, nodes: np.ndarray) -> None:
+        """Make the particles of these grid nodes free, creating them where needed."""
+        if len(nodes) == 0:
+            return
+        nodes = np.unique(nodes)
+        existing = self.node_particle[nodes]
+        has = existing >= 0
+        newly_freed = existing[has][~self.free[existing[has]]]
+        if len(newly_freed):
+            self.free[newly_freed] = True
+            self.rest_steps[newly_freed] = 0
+        self._add_particles(nodes[~has], free=True)
+        if len(newly_freed):
+            self._neighbours_stale = True
+
+    def _add_particles(self, nodes: np.ndarray, free: bool) -> None:
+        if len(nodes) == 0:
+            return
+        g = self.geometry
+        rows = nodes // g.size_x
+        cols = nodes % g.size_x
+        start = len(self.pos)
+        z = self.heights[rows, cols]
+        xy = np.stack([self._node_x[cols], self._node_y[rows]], axis=1)
+        self.pos = np.vstack([self.pos, np.column_stack([xy, z])])
+        self.vel = np.vstack([self.vel, np.zeros((len(nodes), 3))])
+        self.free = np.concatenate([self.free, np.full(len(nodes), free)])
+        self.home = np.concatenate([self.home, nodes])
+        self.home_xy = np.vstack([self.home_xy, xy])
+        self.z_rest = np.concatenate([self.z_rest, z])
+        self.mass = np.concatenate([self.mass, np.full(len(nodes), self.particle_mass)])
+        self.rest_steps = np.concatenate([self.rest_steps, np.zeros(len(nodes), dtype=np.int64)])
+        self.node_particle[nodes] = np.arange(start, start + len(nodes))
+        self._neighbours_stale = True
+
+    def _ring_nodes(self, nodes: np.ndarray) -> np.ndarray:
+        """The 8-neighbourhood (and the nodes themselves) of these nodes, inside the grid."""
+        g = self.geometry
+        rows = nodes // g.size_x
+        cols = nodes % g.size_x
+        out = []
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                r = rows + dr
+                c = cols + dc
+                ok = (r >= 0) & (r < g.size_y) & (c >= 0) & (c < g.size_x)
+                out.append(r[ok] * g.size_x + c[ok])
+        return np.unique(np.concatenate(out)) if out else np.zeros(0, dtype=np.int64)
+
+    def _ensure_halo(self) -> None:
+        ring = self._ring_nodes(self.home[self.free])
+        missing = ring[self.node_particle[ring] < 0]
+        self._add_particles(missing, free=False)
+
+    def _compact(self) -> None:
+        """Drop pinned particles that no free particle bonds to."""
+        ring = self._ring_nodes(self.home[self.free])
+        keep = self.free.copy()
+        keep[self.node_particle[ring]] = True
+        if keep.all():
+            return
+        self.node_particle[self.home[~keep]] = -1
+        for name in ("pos", "vel", "free", "home", "home_xy", "z_rest", "mass", "rest_steps"):
+            setattr(self, name, getattr(self, name)[keep])
+        self.node_particle[self.home] = np.arange(len(self.home))
+        self._neighbours_stale = True
+
+    def _rebuild_neighbours(self) -> None:
+        t0 = time.perf_counter()
+        self.neighbours.build(self.pos)
+        g = self.geometry
+        rows = self.home // g.size_x
+        cols = self.home % g.size_x
+        self_idx = np.arange(len(self.home))
+        nbr = np.empty((len(self.home), 4), dtype=np.int64)
+        for k, (dr, dc) in enumerate(((0, -1), (0, 1), (-1, 0), (1, 0))):
+            r = np.clip(rows + dr, 0, g.size_y - 1)
+            c = np.clip(cols + dc, 0, g.size_x - 1)
+            idx = self.node_particle[r * g.size_x + c]
+            nbr[:, k] = np.where(idx >= 0, idx, self_idx)
+        self.normal_nbr = nbr
+        self._neighbours_stale = False
+        self.timers.neighbours += time.perf_counter() - t0
+        self.timers.neighbour_builds += 1
+
+    # -------------------------------------------------------------- stepping
+    def _substep_length(self, blast_on: bool, n_contacts: float) -> float:
+        m = self.particle_mass
+        stiffen = COMPRESSION_STIFFENING if blast_on else 1.0
+        k_bond = 8.0 * self.material.bond_stiffness() * stiffen
+        k_contact = self.contact_modulus * self.area if n_contacts else 0.0
+        omega = math.sqrt((self.support_k + k_bond + k_contact) / m)
+        limit = (RK4_LIMIT if blast_on else 2.0) * SAFETY / omega
+        damping = self.gamma + 8.0 * self.bond_damping
+        if blast_on:
+            damping = max(damping, max(self._blast_damping(b) for b in self.blasts) + 8.0 * self.bond_damping)
+        limit = min(limit, m / damping)
+        for i in range(len(self.bodies)):
+            r = self.body_radius[i]
+            k_body = self.contact_modulus * math.pi * r * r * 0.25
+            limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / self.body_mass[i]))
+        return limit
+
+    def _blast_damping(self, active: ActiveBlast) -> float:
+        """Global damping (eq. 3) added while a blast acts: critical for the soil's approach to the
+        yield surface (Blast.response_rate), so the crater settles without overshoot."""
+        return 2.0 * BLAST_DAMPING_RATIO * self.particle_mass * active.blast.response_rate
+
+    def _broad_phase(self) -> tuple[np.ndarray, np.ndarray]:
+        """Free the particles under each body's swept box; candidate triangles per body."""
+        t0 = time.perf_counter()
+        g = self.geometry
+        cells_x = g.size_x - 1
+        tris, owners, held = [], [], []
+        for i in range(len(self.bodies)):
+            travel = np.abs(self.body_vel[i]) * self.dt
+            if not self.body_dynamic[i]:
+                travel = np.abs(self._kin_target[i] - self.body_pos[i])
+            margin = self.body_radius[i] + 2.0 * travel + 0.5 * g.resolution
+            lo = self.body_pos[i] - margin
+            hi = self.body_pos[i] + margin
+            cells = self.bvh.query_cells(lo, hi)
+            if len(cells) == 0:
+                continue
+            r = cells // cells_x
+            c = cells % cells_x
+            n00 = r * g.size_x + c
+            corners = np.concatenate([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1])
+            self._activate(corners)
+            held.append(corners)
+            tri = np.empty((2 * len(cells), 3), dtype=np.int64)
+            tri[0::2] = np.stack([n00, n00 + 1, n00 + g.size_x + 1], axis=1)
+            tri[1::2] = np.stack([n00, n00 + g.size_x + 1, n00 + g.size_x], axis=1)
+            tris.append(tri)
+            owners.append(np.full(len(tri), i, dtype=np.int64))
+        self.timers.bvh += time.perf_counter() - t0
+        # Nodes under a body stay free while it is there: retiring them would only re-free them.
+        self._held_nodes = np.unique(np.concatenate(held)) if held else np.zeros(0, dtype=np.int64)
+        if not tris:
+            return np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return np.concatenate(tris), np.concatenate(owners)
+
+    def step(self) -> StepReport:
+        t_start = time.perf_counter()
+        n_bodies = len(self.bodies)
+        impulses = np.zeros((n_bodies, 3))
+        detonations = [self._detonate(p, m, impulses) for p, m in self._queued]
+        self._queued.clear()
+        self.blasts = [b for b in self.blasts if b.ends_at > self.time]
+        blast_on = bool(self.blasts)
+        kin_start = self.body_pos.copy()
+        kin_velocity = np.where(self.body_dynamic[:, None], 0.0, (self._kin_target - self.body_pos) / self.dt)
+        self.timers.bookkeeping += time.perf_counter() - t_start
+
+        tri_nodes, tri_body = self._broad_phase()
+        t0 = time.perf_counter()
+        if np.any(self.free):
+            self._ensure_halo()
+        self.timers.bookkeeping += time.perf_counter() - t0
+        if self._neighbours_stale or not self.optimise:
+            self._rebuild_neighbours()
+        cand_tri = self.node_particle[tri_nodes] if len(tri_nodes) else np.zeros((0, 3), dtype=np.int64)
+
+        if blast_on:
+            blast = self.blasts[-1]
+            charge = blast.position
+            p_total = blast.blast.total_pressure_pa
+            r_epi = blast.blast.epicentre_radius_m
+            gamma_blast = self._blast_damping(blast)
+            blast_reach = BLAST_REACH * blast.blast.yield_radius_m
+        else:
+            charge = np.zeros(3)
+            p_total = r_epi = gamma_blast = blast_reach = 0.0
+        h_max = self._substep_length(blast_on, len(cand_tri))
+        n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
+        h = self.dt / n_sub
+        acc_force = np.zeros((n_bodies, 3))
+        acc_torque = np.zeros((n_bodies, 3))
+        acc_patch = np.zeros((n_bodies, 4))
+        touched = np.zeros(len(self.pos), dtype=np.bool_)
+        touched[self.node_particle[self._held_nodes]] = True
+        friction = self.material.friction
+        damping_ratio = float(np.mean([b.contact_damping_ratio for b in self.bodies])) if self.bodies else 0.0
+        done = 0
+        bond_model = kernels.BOND_MASS_SPRING if self.material.bond_model == "mass_spring" else kernels.BOND_LENNARD_JONES
+        while done < n_sub:
+            t0 = time.perf_counter()
+            did = kernels.run_substeps(
+                n_sub - done, h, blast_on, self.pos, self.vel, self.mass, self.free, self.home_xy,
+                self.z_rest, self.normal_nbr, self.neighbours.start, self.neighbours.index,
+                self.neighbours.pos_at_build, self.neighbours.skin_half, GRAVITY, self.support_k,
+                self.yield_force, self.gamma, self.bond_damping, self.e0_scale,
+                self.material.lj_m, self.material.lj_n, bond_model, self.cutoff, self.area,
+                blast_on, charge, p_total, r_epi, self.material.blast_depth_attenuation,
+                gamma_blast, blast_reach, cand_tri, tri_body, self.body_pos, self.body_vel, self.body_quat,
+                self.body_omega, self.body_radius, self.body_mass, self.body_inertia,
+                self.body_dynamic, kin_start, kin_velocity, done * h,
+                self.contact_modulus * 0.5 * self.area, damping_ratio, friction,
+                0.05, acc_force, acc_torque, acc_patch, touched, 1 if self.optimise else 0)
+            self.timers.substeps += time.perf_counter() - t0
+            done += did
+            if done < n_sub:
+                self._rebuild_neighbours()
+        self.time += self.dt
+        self.timers.steps += 1
+        self.timers.substep_count += n_sub
+
+        t0 = time.perf_counter()
+        self._guard_finite()
+        changed = self._write_surface()
+        retired_box = self._retire(touched, blast_on)
+        self.timers.write_back += time.perf_counter() - t0
+        changed = _union_box(changed, retired_box)
+
+        reports = self._body_reports(acc_force, acc_torque, acc_patch, impulses)
+        return StepReport(self.time, n_sub, int(self.free.sum()), len(self.pos),
+                          self.timers.neighbour_builds, reports, detonations, changed)
+
+    def _guard_finite(self) -> None:
+        """Particles or bodies that went non-finite (never expected) go back to rest."""
+        bad = ~(np.all(np.isfinite(self.pos), axis=1) & np.all(np.isfinite(self.vel), axis=1)
+                & np.isfinite(self.z_rest))
+        if np.any(bad):
+            log.warning("reset %d non-finite particles to the grid", int(bad.sum()))
+            rows, cols = np.divmod(self.home[bad], self.geometry.size_x)
+            self.pos[bad, :2] = self.home_xy[bad]
+            self.pos[bad, 2] = self.heights[rows, cols]
+            self.z_rest[bad] = self.heights[rows, cols]
+            self.vel[bad] = 0.0
+        for i in range(len(self.bodies)):
+            if not (np.all(np.isfinite(self.body_pos[i])) and np.all(np.isfinite(self.body_vel[i]))):
+                log.warning("body %s went non-finite; placed back at its start", self.bodies[i].name)
+                self.body_pos[i] = self.bodies[i].position
+                self.body_vel[i] = 0.0
+                self.body_omega[i] = 0.0
+
+    def _write_surface(self):
+        """Free particles' heights into the visible surface; mark the BVH leaves dirty."""
+        if not np.any(self.free):
+            return None
+        nodes = self.home[self.free]
+        rows, cols = np.divmod(nodes, self.geometry.size_x)
+        z = self.pos[self.free, 2]
+        old = self.surface[rows, cols]
+        moved = old != z
+        if not np.any(moved):
+            return None
+        self.surface[rows[moved], cols[moved]] = z[moved]
+        self.bvh.mark_dirty_nodes(rows[moved], cols[moved])
+        return (int(rows[moved].min()), int(cols[moved].min()), int(rows[moved].max()), int(cols[moved].max()))
+
+    def _retire(self, touched: np.ndarray, blast_on: bool):
+        """Particles at rest for RETIRE_AFTER_STEPS steps return their height to the grid."""
+        if not np.any(self.free):
+            return None
+        speed = np.linalg.norm(self.vel, axis=1)
+        resting = self.free & (speed < self.rest_speed) & ~touched
+        if blast_on:
+            resting[:] = False
+        self.rest_steps = np.where(resting, self.rest_steps + 1, 0)
+        retire = self.free & (self.rest_steps >= RETIRE_AFTER_STEPS)
+        if not np.any(retire):
+            return None
+        rows, cols = np.divmod(self.home[retire], self.geometry.size_x)
+        self.heights[rows, cols] = self.pos[retire, 2]
+        self.surface[rows, cols] = self.pos[retire, 2]
+        # A retired particle stays where it settled (also sideways): moving it home would kick
+        # the free neighbours still bonded to it.
+        self.z_rest[retire] = self.pos[retire, 2]
+        self.vel[retire] = 0.0
+        self.free[retire] = False
+        self.rest_steps[retire] = 0
+        self.bvh.mark_dirty_nodes(rows, cols)
+        self._compact()
+        return (int(rows.min()), int(cols.min()), int(rows.max()), int(cols.max()))
+
+    def _body_reports(self, acc_force, acc_torque, acc_patch, impulses) -> list[BodyReport]:
+        reports = []
+        for i, body in enumerate(self.bodies):
+            force = acc_force[i] / self.dt
+            torque = acc_torque[i] / self.dt
+            weight = acc_patch[i, 3]
+            in_contact = weight > 0.0
+            point = acc_patch[i, :3] / weight if in_contact else self.body_pos[i] - [0.0, 0.0, body.radius]
+            lowest = self.body_pos[i, 2] - body.radius
+            ground = bilinear_heights(self.geometry, self.heights, self.body_pos[i, :1], self.body_pos[i, 1:2])[0][0]
+            sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
+            reports.append(BodyReport(body.name, self.body_pos[i].copy(), self.body_vel[i].copy(),
+                                      self.body_quat[i].copy(), self.body_omega[i].copy(), force,
+                                      torque, np.asarray(point, dtype=np.float64), sinkage,
+                                      bool(in_contact), impulses[i].copy()))
+        return reports
+
+    # --------------------------------------------------------------- queries
+    def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        return bilinear_heights(self.geometry, self.surface, x, y)
+
+    def body_report(self, name: str) -> dict:
+        i = self.body_index(name)
+        return {"position": self.body_pos[i].copy(), "velocity": self.body_vel[i].copy()}
+
+
+def _union_box(a, b):
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
