@@ -64,7 +64,7 @@ def _bond_force_scalar(r, r0, e0_scale, m, n, model):
 def particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
                     gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
                     bond_model, cutoff, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
-                    blast_reach, out_force):
+                    blast_reach, p_cap, out_force):
     """All particle forces except body contact, into out_force (N). Pinned particles get zero."""
     n_particles = pos.shape[0]
     for i in prange(n_particles):
@@ -116,6 +116,8 @@ def particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start
                 if x_eff > r_epi:
                     ratio = r_epi / x_eff
                     p = p_total * ratio * ratio * ratio
+                if p > p_cap:
+                    p = p_cap
                 # Pressure acts along the inward surface normal (eq. 7, eq. 14).
                 il = normal_nbr[i, 0]
                 ir = normal_nbr[i, 1]
@@ -380,7 +382,7 @@ def _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_
 def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, normal_nbr,
                  nbr_start, nbr_idx, pos_at_build, skin_half, gravity, support_k, yield_force,
                  gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, cutoff, area,
-                 blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach,
+                 blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
                  cand_tri, cand_body, body_pos, body_vel, body_quat, body_omega, body_radius,
                  body_mass, body_inertia, body_dynamic, kin_start, kin_velocity, frame_time0,
                  contact_k, contact_damping_ratio, friction, friction_slip_speed,
@@ -419,7 +421,7 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
             particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
                             gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m,
                             lj_n, bond_model, cutoff, area, blast_on, charge, p_total, r_epi,
-                            kappa, gamma_blast, blast_reach, force)
+                            kappa, gamma_blast, blast_reach, p_cap, force)
             for i in range(n):
                 if free[i]:
                     inv_m = 1.0 / mass[i]
@@ -455,7 +457,7 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
                 particle_forces(pos_s, vel_s, mass, free, home_xy, z_rest, normal_nbr, nbr_start,
                                 nbr_idx, gravity, support_k, yield_force, gamma, bond_damping,
                                 e0_scale, lj_m, lj_n, bond_model, cutoff, area, blast_on, charge,
-                                p_total, r_epi, kappa, gamma_blast, blast_reach, force)
+                                p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force)
                 for i in range(n):
                     if free[i]:
                         inv_m = 1.0 / mass[i]

@@ -43,7 +43,12 @@ RETIRE_AFTER_STEPS = 15  # steps at rest before a particle returns to the grid
 MAX_SUBSTEPS = 4000
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
-BLAST_DAMPING_RATIO = 1.0  # overdamped: the soil creeps onto the yield surface, no overshoot
+BLAST_DAMPING_RATIO = 1.0
+# The ground load of a blast is capped at this multiple of the bearing capacity: stress beyond
+# the soil's strength goes into ejecta, which a surface model does not carry. The cap leaves the
+# yield surface (where the load equals the bearing capacity) and so the crater unchanged.
+BLAST_LOAD_CAP = 10.0
+BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings  # overdamped: the soil creeps onto the yield surface, no overshoot
 
 
 @dataclass
@@ -363,7 +368,11 @@ class TerrainSimulator:
         limit = (RK4_LIMIT if blast_on else 2.0) * SAFETY / omega
         damping = self.gamma + 8.0 * self.bond_damping
         if blast_on:
+            gamma_blast = min(self._blast_damping(b) for b in self.blasts)
             damping = max(damping, max(self._blast_damping(b) for b in self.blasts) + 8.0 * self.bond_damping)
+            # Fastest soil flow under the capped load: (cap - 1) sigma A / gamma_blast.
+            flow = (BLAST_LOAD_CAP - 1.0) * self.material.bearing_capacity * self.area / gamma_blast
+            limit = min(limit, BLAST_CFL * self.geometry.resolution / flow)
         limit = min(limit, m / damping)
         for i in range(len(self.bodies)):
             r = self.body_radius[i]
@@ -441,6 +450,7 @@ class TerrainSimulator:
         else:
             charge = np.zeros(3)
             p_total = r_epi = gamma_blast = blast_reach = 0.0
+        p_cap = BLAST_LOAD_CAP * self.material.bearing_capacity
         h_max = self._substep_length(blast_on, len(cand_tri))
         n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
         h = self.dt / n_sub
@@ -462,7 +472,7 @@ class TerrainSimulator:
                 self.yield_force, self.gamma, self.bond_damping, self.e0_scale,
                 self.material.lj_m, self.material.lj_n, bond_model, self.cutoff, self.area,
                 blast_on, charge, p_total, r_epi, self.material.blast_depth_attenuation,
-                gamma_blast, blast_reach, cand_tri, tri_body, self.body_pos, self.body_vel, self.body_quat,
+                gamma_blast, blast_reach, p_cap, cand_tri, tri_body, self.body_pos, self.body_vel, self.body_quat,
                 self.body_omega, self.body_radius, self.body_mass, self.body_inertia,
                 self.body_dynamic, kin_start, kin_velocity, done * h,
                 self.contact_modulus * 0.5 * self.area, damping_ratio, friction,
