@@ -157,7 +157,16 @@ class Blast:
         """How long the pressure field acts: twenty response times, so the crater converges."""
         return 20.0 / self.response_rate
 
+    @property
+    def air_epicentre_radius_m(self) -> float:
+        """Like R_N, for the air blast, which carries the whole charge energy."""
+        return (3.0 * self.energy_j / (4.0 * math.pi * self.total_pressure_pa)) ** (1.0 / 3.0)
+
+    def air_pressure_at(self, distance_m):
+        return pressure_at_distance(self.total_pressure_pa, distance_m, self.air_epicentre_radius_m)
+
     def body_impulse(self, distance_m: float, body_radius_m: float) -> float:
-        """Impulse on a sphere (N s): P(x) on its cross-section while the shock crosses it."""
+        """Impulse on a sphere (N s): the air-blast pressure on its cross-section while the
+        shock crosses it (diffraction loading)."""
         transit = 2.0 * body_radius_m / SPEED_OF_SOUND_M_S
-        return float(self.pressure_at(distance_m)) * math.pi * body_radius_m ** 2 * transit
+        return float(self.air_pressure_at(distance_m)) * math.pi * body_radius_m ** 2 * transit

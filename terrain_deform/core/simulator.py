@@ -40,6 +40,11 @@ RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omeg
 COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
 REST_SPEED_RATIO = 0.02  # particle at rest below this many grid spacings per second
 RETIRE_AFTER_STEPS = 15  # steps at rest before a particle returns to the grid
+COMPACT_EVERY_STEPS = 30
+# Particles are freed around a body with this much slack (grid spacings), and freed again only
+# when the body has used half of it: the particle set, and so the neighbour list, changes
+# every few steps rather than every step.
+ACTIVATION_SLACK = 4.0
 MAX_SUBSTEPS = 4000
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
@@ -147,6 +152,8 @@ class TerrainSimulator:
         self.neighbours = NeighbourList(self.cutoff, SKIN_RATIO * g.resolution)
         self._neighbours_stale = True
         self.bvh = TerrainBVH(g, self.surface, lazy=self.optimise)
+        self._activation_centre: dict[int, np.ndarray] = {}
+        self._activation_nodes: dict[int, np.ndarray] = {}
         self.blasts: list[ActiveBlast] = []
         self._queued: list[tuple[np.ndarray, float]] = []
         n = len(self.bodies)
@@ -280,13 +287,12 @@ class TerrainSimulator:
         nodes = np.unique(nodes)
         existing = self.node_particle[nodes]
         has = existing >= 0
+        # Freeing a pinned particle keeps the neighbour list valid: pinned ones are in it.
         newly_freed = existing[has][~self.free[existing[has]]]
         if len(newly_freed):
             self.free[newly_freed] = True
             self.rest_steps[newly_freed] = 0
         self._add_particles(nodes[~has], free=True)
-        if len(newly_freed):
-            self._neighbours_stale = True
 
     def _add_particles(self, nodes: np.ndarray, free: bool) -> None:
         if len(nodes) == 0:
@@ -396,17 +402,25 @@ class TerrainSimulator:
             if not self.body_dynamic[i]:
                 travel = np.abs(self._kin_target[i] - self.body_pos[i])
             margin = self.body_radius[i] + 2.0 * travel + 0.5 * g.resolution
-            lo = self.body_pos[i] - margin
-            hi = self.body_pos[i] + margin
-            cells = self.bvh.query_cells(lo, hi)
+            slack = max(ACTIVATION_SLACK * g.resolution, 4.0 * float(np.max(travel)))
+            centre = self._activation_centre.get(i)
+            if (centre is None
+                    or np.max(np.abs(self.body_pos[i] - centre)) > 0.5 * slack - float(np.max(travel))):
+                wide = self.bvh.query_cells(self.body_pos[i] - margin - slack, self.body_pos[i] + margin + slack)
+                self._activation_centre[i] = self.body_pos[i].copy()
+                self._activation_nodes[i] = _cell_corners(wide, g)
+                self._activate(self._activation_nodes[i])
+            held.append(self._activation_nodes[i])
+            cells = self.bvh.query_cells(self.body_pos[i] - margin, self.body_pos[i] + margin)
             if len(cells) == 0:
                 continue
             r = cells // cells_x
             c = cells % cells_x
             n00 = r * g.size_x + c
-            corners = np.concatenate([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1])
-            self._activate(corners)
-            held.append(corners)
+            # The wide box can miss nodes whose height was outside it; free them too.
+            corners = _cell_corners(cells, g)
+            if np.any(self.node_particle[corners] < 0) or not np.all(self.free[self.node_particle[corners]]):
+                self._activate(corners)
             tri = np.empty((2 * len(cells), 3), dtype=np.int64)
             tri[0::2] = np.stack([n00, n00 + 1, n00 + g.size_x + 1], axis=1)
             tri[1::2] = np.stack([n00, n00 + g.size_x + 1, n00 + g.size_x], axis=1)
@@ -489,6 +503,9 @@ class TerrainSimulator:
         self._guard_finite()
         changed = self._write_surface()
         retired_box = self._retire(touched, blast_on)
+        # Dropping unused pinned particles forces a neighbour rebuild: do it now and then.
+        if self.timers.steps % COMPACT_EVERY_STEPS == 0:
+            self._compact()
         self.timers.write_back += time.perf_counter() - t0
         changed = _union_box(changed, retired_box)
 
@@ -551,7 +568,6 @@ class TerrainSimulator:
         self.free[retire] = False
         self.rest_steps[retire] = 0
         self.bvh.mark_dirty_nodes(rows, cols)
-        self._compact()
         return (int(rows.min()), int(cols.min()), int(rows.max()), int(cols.max()))
 
     def _body_reports(self, acc_force, acc_torque, acc_patch, impulses) -> list[BodyReport]:
@@ -578,6 +594,13 @@ class TerrainSimulator:
     def body_report(self, name: str) -> dict:
         i = self.body_index(name)
         return {"position": self.body_pos[i].copy(), "velocity": self.body_vel[i].copy()}
+
+
+def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
+    r = cells // (g.size_x - 1)
+    c = cells % (g.size_x - 1)
+    n00 = r * g.size_x + c
+    return np.unique(np.concatenate([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1]))
 
 
 def _union_box(a, b):

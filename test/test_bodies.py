@@ -1,0 +1,90 @@
+"""Rigid spheres on the terrain: bearing equilibrium, settling, rolling and ruts by material."""
+import math
+
+import numpy as np
+import pytest
+
+from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+
+RADIUS, MASS, G = 0.3, 45.0, 9.81
+WEIGHT = MASS * G
+
+
+def kinematic_press(material, speed, depth, cells=64):
+    """Lower a kinematic sphere into flat ground at constant speed; (sinkage, Fz) per step."""
+    sim = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset(material))
+    centre = cells * 0.02 / 2
+    sim.add_body(SphereBody("probe", RADIUS, MASS, mode="kinematic", position=(centre, centre, RADIUS)))
+    samples = []
+    z = RADIUS
+    while RADIUS - z < depth:
+        z -= speed * sim.dt
+        sim.set_body_pose("probe", (centre, centre, z))
+        report = sim.step().bodies[0]
+        samples.append((RADIUS - z, report.force[2], report))
+    return sim, samples
+
+
+@pytest.mark.parametrize("material", ["sand", "mud"])
+def test_pressed_sphere_balances_its_weight_at_the_bearing_sinkage(material):
+    sigma = material_preset(material).bearing_capacity
+    closed_form = WEIGHT / (2 * math.pi * RADIUS * sigma)  # W = sigma * pi * (2 R s)
+    _, samples = kinematic_press(material, speed=0.3 * closed_form, depth=2.0 * closed_form)
+    sinkage = np.array([s[0] for s in samples])
+    force = np.array([s[1] for s in samples])
+    assert np.all(force >= -1e-9)
+    crossing = sinkage[np.argmax(force >= WEIGHT)]
+    assert force.max() > WEIGHT
+    assert crossing == pytest.approx(closed_form, rel=0.3)
+    # Upward, through the bottom of the sphere, with no net torque about its centre.
+    last = samples[-1][2]
+    assert last.force[2] > 0.9 * np.linalg.norm(last.force)
+    assert np.linalg.norm(last.torque) < 0.02 * RADIUS * last.force[2]
+    bottom = last.position[2] - RADIUS
+    assert bottom - 1e-3 <= last.contact_point[2] <= bottom + samples[-1][0]
+    assert last.in_contact
+
+
+def test_dropped_sphere_settles_with_contact_force_equal_to_weight():
+    sim = TerrainSimulator(GridGeometry(64, 64, 0.02), material_preset("sand"))
+    sim.add_body(SphereBody("ball", RADIUS, MASS, position=(0.64, 0.64, RADIUS + 0.005)))
+    forces = []
+    for _ in range(240):
+        report = sim.step().bodies[0]
+        forces.append(report.force[2])
+    assert np.mean(forces[-60:]) == pytest.approx(WEIGHT, rel=0.03)
+    assert abs(report.velocity[2]) < 0.01
+    assert 0.0 < report.sinkage < 0.05
+
+
+def roll(material, seconds=1.0, speed=2.0):
+    cells_x, cells_y, res = 180, 48, 0.02
+    sim = TerrainSimulator(GridGeometry(cells_x, cells_y, res), material_preset(material))
+    y = cells_y * res / 2
+    sim.add_body(SphereBody("wheel", RADIUS, MASS, position=(0.4, y, RADIUS), velocity=(speed, 0.0, 0.0)))
+    sim.body_omega[0] = (0.0, speed / RADIUS, 0.0)  # rolling without slip
+    positions = []
+    for _ in range(int(seconds / sim.dt)):
+        positions.append(sim.step().bodies[0].position.copy())
+    # Let the trail settle and return to the grid.
+    sim.place_body("wheel", (10.0, 10.0, 5.0))
+    for _ in range(120):
+        sim.step()
+    row = int(y / res)
+    track = (sim.initial_heights - sim.surface)[row - 2:row + 3, 40:110]
+    return sim, np.array(positions), float(track.max(axis=0).mean())
+
+
+def test_rut_depth_is_ordered_mud_sand_asphalt_and_asphalt_is_imperceptible():
+    ruts = {m: roll(m)[2] for m in ("mud", "sand", "asphalt")}
+    assert ruts["mud"] > ruts["sand"] > ruts["asphalt"]
+    assert ruts["asphalt"] < 0.01 * RADIUS
+    assert ruts["sand"] > 0.002
+
+
+def test_rolling_sphere_moves_and_leaves_a_lasting_rut():
+    sim, positions, rut = roll("sand")
+    assert positions[-1][0] - positions[0][0] > 0.8  # still rolling after a second
+    assert abs(positions[-1][1] - positions[0][1]) < 0.05
+    assert rut > 0.002
+    assert not sim.free.any() or sim.free.sum() < 50  # the trail has gone back to the grid

@@ -1,0 +1,127 @@
+"""The bond laws of eq. 6 and eq. 1: derivatives, stiffness and the dynamics they predict."""
+import math
+
+import numpy as np
+import pytest
+
+from terrain_deform.core import kernels
+
+
+@pytest.mark.parametrize("m, n", [(2, 4), (6, 12), (3, 5)])
+def test_force_is_minus_gradient_of_potential(m, n):
+    r0, e0 = 1.3, 300.0
+    for r in np.linspace(0.7 * r0, 2.5 * r0, 23):
+        h = 1e-6 * r
+        numeric = (kernels.lj_potential(r + h, r0, e0, m, n) - kernels.lj_potential(r - h, r0, e0, m, n)) / (2 * h)
+        assert kernels.lj_dphi_dr(r, r0, e0, m, n) == pytest.approx(numeric, rel=1e-6, abs=1e-6)
+
+
+def test_minimum_is_minus_e0_at_rest_length_and_closed_form_for_2_4():
+    r0, e0 = 0.5, 300.0
+    assert kernels.lj_potential(r0, r0, e0, 2, 4) == pytest.approx(-e0)
+    assert kernels.lj_dphi_dr(r0, r0, e0, 2, 4) == pytest.approx(0.0, abs=1e-9)
+    r = 0.8 * r0
+    x = r0 / r
+    assert kernels.lj_potential(r, r0, e0, 2, 4) == pytest.approx(e0 * (x ** 4 - 2 * x ** 2))
+    assert kernels.lj_dphi_dr(r, r0, e0, 2, 4) == pytest.approx(4 * e0 / r * (x ** 2 - x ** 4))
+
+
+def test_stiffness_at_rest_is_e0_m_n_over_r0_squared():
+    r0, e0, m, n = 2.0, 300.0, 2, 4
+    h = 1e-5
+    k = (kernels.lj_dphi_dr(r0 + h, r0, e0, m, n) - kernels.lj_dphi_dr(r0 - h, r0, e0, m, n)) / (2 * h)
+    assert k == pytest.approx(e0 * m * n / r0 ** 2, rel=1e-6)
+    # Compression stiffening used for blast substeps.
+    r = 0.8 * r0
+    k_c = (kernels.lj_dphi_dr(r + h, r0, e0, m, n) - kernels.lj_dphi_dr(r - h, r0, e0, m, n)) / (2 * h)
+    assert k_c / k == pytest.approx(5.9, rel=0.02)
+
+
+def test_largest_attraction_where_the_notes_say():
+    r0, e0 = 1.0, 300.0
+    rs = np.linspace(1.0, 2.0, 20001)
+    f = np.array([kernels.lj_dphi_dr(r, r0, e0, 2, 4) for r in rs])
+    r_star = rs[np.argmax(f)]
+    assert r_star == pytest.approx(math.sqrt(5.0 / 3.0), rel=1e-3)
+    assert f.max() == pytest.approx(0.743 * e0 / r0, rel=2e-3)
+
+
+def _pair_state(stretch):
+    """Two free particles 1 m apart along x with no support, gravity or damping."""
+    pos = np.array([[0.0, 0.0, 0.0], [1.0 + stretch, 0.0, 0.0]])
+    home_xy = np.array([[0.0, 0.0], [1.0, 0.0]])
+    return pos, home_xy
+
+
+@pytest.mark.parametrize("model", [kernels.BOND_LENNARD_JONES, kernels.BOND_MASS_SPRING])
+def test_undamped_pair_oscillates_at_predicted_frequency(model):
+    e0_scale, m_part = 300.0, 1.0  # k = 2400 N/m at r0 = 1 m
+    pos, home_xy = _pair_state(0.002)
+    vel = np.zeros((2, 3))
+    mass = np.full(2, m_part)
+    free = np.ones(2, dtype=np.bool_)
+    z_rest = np.zeros(2)
+    normal = np.array([[0, 0, 0, 0], [1, 1, 1, 1]], dtype=np.int64)
+    start = np.array([0, 1, 2], dtype=np.int64)
+    idx = np.array([1, 0], dtype=np.int64)
+    force = np.zeros((2, 3))
+    k = e0_scale * 2 * 4
+    omega = math.sqrt(2 * k / m_part)  # reduced mass m/2
+    h = 1e-4
+    xs = []
+    for _ in range(20000):
+        kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, normal, start, idx,
+                                0.0, 0.0, 1e9, 0.0, 0.0, e0_scale, 2, 4, model, 10.0, 1.0,
+                                False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force)
+        vel += h * force / m_part
+        pos += h * vel
+        xs.append(pos[1, 0] - pos[0, 0] - 1.0)
+    xs = np.array(xs)
+    crossings = np.nonzero((xs[:-1] > 0) & (xs[1:] <= 0))[0]
+    period = np.mean(np.diff(crossings)) * h
+    assert 2 * math.pi / period == pytest.approx(omega, rel=0.01)
+    # Symplectic Euler without damping keeps the amplitude.
+    assert np.abs(xs[-3000:]).max() == pytest.approx(0.002, rel=0.05)
+
+
+def test_kernel_matches_naive_numpy_twin():
+    """particle_forces against a direct NumPy evaluation of the same force law."""
+    rng = np.random.default_rng(3)
+    n = 12
+    home_xy = np.stack(np.meshgrid(np.arange(4.0), np.arange(3.0)), axis=-1).reshape(-1, 2)
+    z_rest = rng.normal(0, 0.05, n)
+    pos = np.column_stack([home_xy, z_rest]) + rng.normal(0, 0.08, (n, 3))
+    vel = rng.normal(0, 0.5, (n, 3))
+    mass = np.full(n, 2.0)
+    free = rng.random(n) < 0.8
+    start = np.zeros(n + 1, dtype=np.int64)
+    idx = np.array([j for i in range(n) for j in range(n) if i != j], dtype=np.int64)
+    start[1:] = np.cumsum([n - 1] * n)
+    normal = np.tile(np.arange(n)[:, None], (1, 4)).astype(np.int64)
+    g, ks, fy, gamma, kd, e0s, cutoff = 9.81, 500.0, 40.0, 3.0, 0.7, 300.0, 1.75
+    out = np.zeros((n, 3))
+    kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, normal, start, idx, g, ks, fy,
+                            gamma, kd, e0s, 2, 4, kernels.BOND_LENNARD_JONES, cutoff, 1.0, False,
+                            np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, out)
+    anchors = np.column_stack([home_xy, z_rest])
+    expected = np.zeros((n, 3))
+    for i in range(n):
+        if not free[i]:
+            continue
+        f = np.array([0.0, 0.0, -mass[i] * g])
+        f[2] += np.clip(mass[i] * g + ks * (z_rest[i] - pos[i, 2]), 0.0, fy)
+        for j in range(n):
+            if j == i:
+                continue
+            d = pos[i] - pos[j]
+            r = np.linalg.norm(d)
+            if r >= cutoff:
+                continue
+            r0 = np.linalg.norm(anchors[i] - anchors[j])
+            x = r0 / r
+            e0 = e0s * r0 ** 2
+            dphi = e0 * 8 / (-2 * r) * (x ** 4 - x ** 2)
+            f += -dphi * d / r + kd * (vel[j] - vel[i])
+        f -= gamma * vel[i]
+        expected[i] = f
+    np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-9)
