@@ -1,0 +1,189 @@
+"""Conversions between the core's arrays and ROS messages; the node's only message code.
+
+Sequences of primitives are filled from bytes (array.array), never element by element: a
+1024 x 1024 heightmap then costs milliseconds instead of a tenth of a second.
+"""
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Quaternion, WrenchStamped
+from nav_msgs.msg import MapMetaData, Odometry
+from std_msgs.msg import ColorRGBA, Header
+from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .core.bodies import BodyReport
+from .core.grid import GridGeometry
+
+
+def header(frame_id: str, stamp: Time) -> Header:
+    return Header(frame_id=frame_id, stamp=stamp)
+
+
+def float32_sequence(values: np.ndarray) -> array.array:
+    return array.array("f", np.ascontiguousarray(values, dtype=np.float32).tobytes())
+
+
+def float64_sequence(values: np.ndarray) -> array.array:
+    return array.array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
+
+def map_metadata(geometry: GridGeometry, stamp: Time) -> MapMetaData:
+    info = MapMetaData()
+    info.map_load_time = stamp
+    info.resolution = float(geometry.resolution)
+    info.width = geometry.size_x
+    info.height = geometry.size_y
+    info.origin.position.x = float(geometry.origin_x)
+    info.origin.position.y = float(geometry.origin_y)
+    info.origin.orientation.w = 1.0
+    return info
+
+
+def heightmap_msg(geometry: GridGeometry, surface: np.ndarray, frame_id: str, stamp: Time) -> HeightMap:
+    msg = HeightMap()
+    msg.header = header(frame_id, stamp)
+    msg.info = map_metadata(geometry, stamp)
+    msg.elevation = float32_sequence(surface.ravel())
+    return msg
+
+
+def heightmap_array(msg: HeightMap) -> np.ndarray:
+    """The elevation grid of a HeightMap as a (height, width) float32 array."""
+    return np.frombuffer(memoryview(msg.elevation), dtype=np.float32).reshape(msg.info.height, msg.info.width)
+
+
+def heightmap_update_msg(surface: np.ndarray, box: tuple, frame_id: str, stamp: Time) -> HeightMapUpdate:
+    r0, c0, r1, c1 = box
+    msg = HeightMapUpdate()
+    msg.header = header(frame_id, stamp)
+    msg.x, msg.y = int(c0), int(r0)
+    msg.width, msg.height = int(c1 - c0 + 1), int(r1 - r0 + 1)
+    msg.elevation = float32_sequence(surface[r0:r1 + 1, c0:c1 + 1].ravel())
+    return msg
+
+
+def apply_update(grid: np.ndarray, update: HeightMapUpdate) -> None:
+    patch = np.frombuffer(memoryview(update.elevation), dtype=np.float32).reshape(update.height, update.width)
+    grid[update.y:update.y + update.height, update.x:update.x + update.width] = patch
+
+
+def _quaternion(q_wxyz) -> Quaternion:
+    return Quaternion(w=float(q_wxyz[0]), x=float(q_wxyz[1]), y=float(q_wxyz[2]), z=float(q_wxyz[3]))
+
+
+def _rotate_inverse(q_wxyz, v):
+    """v expressed in the frame rotated by q (i.e. R(q)^T v)."""
+    w, x, y, z = q_wxyz
+    r = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return r.T @ np.asarray(v)
+
+
+def wrench_msg(report: BodyReport, frame_id: str, stamp: Time) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header = header(frame_id, stamp)
+    f, t = report.force, report.torque
+    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = float(f[0]), float(f[1]), float(f[2])
+    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = float(t[0]), float(t[1]), float(t[2])
+    return msg
+
+
+def odometry_msg(report: BodyReport, frame_id: str, stamp: Time) -> Odometry:
+    """Pose in the terrain frame; twist in the body frame (child_frame_id), as REP 105 has it."""
+    msg = Odometry()
+    msg.header = header(frame_id, stamp)
+    msg.child_frame_id = report.name
+    p = report.position
+    msg.pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    msg.pose.pose.orientation = _quaternion(report.orientation)
+    v = _rotate_inverse(report.orientation, report.velocity)
+    w = _rotate_inverse(report.orientation, report.angular_velocity)
+    msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = (float(c) for c in v)
+    msg.twist.twist.angular.x, msg.twist.twist.angular.y, msg.twist.twist.angular.z = (float(c) for c in w)
+    return msg
+
+
+def contact_msg(report: BodyReport, frame_id: str, stamp: Time) -> BodyContact:
+    msg = BodyContact()
+    msg.header = header(frame_id, stamp)
+    msg.body = report.name
+    msg.in_contact = bool(report.in_contact)
+    c = report.contact_point
+    msg.contact_point = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
+    msg.sinkage_m = float(report.sinkage)
+    msg.wrench = wrench_msg(report, frame_id, stamp).wrench
+    return msg
+
+
+def _height_colours(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:
+    """Earth tones from low (dark brown) to high (light sand), RGBA in [0, 1]."""
+    t = np.clip((z - z_lo) / max(z_hi - z_lo, 1e-9), 0.0, 1.0)[:, None]
+    low = np.array([0.30, 0.20, 0.12])
+    high = np.array([0.90, 0.82, 0.60])
+    return np.hstack([low + t * (high - low), np.ones((len(z), 1))])
+
+
+class MeshTiler:
+    """The terrain as TRIANGLE_LIST markers, one per tile, decimated to at most max_cells per side."""
+
+    def __init__(self, geometry: GridGeometry, tile_cells: int = 32, max_cells: int = 256):
+        self.geometry = geometry
+        self.stride = max(1, -(-max(geometry.size_x - 1, geometry.size_y - 1) // max_cells))
+        self.tile_nodes = tile_cells * self.stride  # grid nodes per tile side
+        self.tiles_x = -(-(geometry.size_x - 1) // self.tile_nodes)
+        self.tiles_y = -(-(geometry.size_y - 1) // self.tile_nodes)
+        xs, ys = geometry.node_xy()
+        self._xs, self._ys = xs, ys
+
+    @property
+    def tile_count(self) -> int:
+        return self.tiles_x * self.tiles_y
+
+    def tiles_in_box(self, box) -> list[int]:
+        """Tiles holding any node of the (r0, c0, r1, c1) box (a node on a border: both sides)."""
+        if box is None:
+            return []
+        r0, c0, r1, c1 = box
+        n = self.tile_nodes
+        tr = range(max((r0 - 1) // n, 0), min(r1 // n, self.tiles_y - 1) + 1)
+        tc = range(max((c0 - 1) // n, 0), min(c1 // n, self.tiles_x - 1) + 1)
+        return [r * self.tiles_x + c for r in tr for c in tc]
+
+    def marker(self, tile: int, surface: np.ndarray, frame_id: str, stamp: Time,
+               z_range: tuple[float, float]) -> Marker:
+        g, s = self.geometry, self.stride
+        tr, tc = divmod(tile, self.tiles_x)
+        rows = np.arange(tr * self.tile_nodes, min((tr + 1) * self.tile_nodes, g.size_y - 1) + 1, s)
+        cols = np.arange(tc * self.tile_nodes, min((tc + 1) * self.tile_nodes, g.size_x - 1) + 1, s)
+        m = Marker()
+        m.header = header(frame_id, stamp)
+        m.ns = "terrain"
+        m.id = int(tile)
+        m.type = Marker.TRIANGLE_LIST
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = 1.0
+        m.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+        if len(rows) < 2 or len(cols) < 2:
+            return m
+        z = surface[np.ix_(rows, cols)]
+        gx, gy = np.meshgrid(self._xs[cols], self._ys[rows])
+        # Two counter-clockwise triangles per (decimated) cell, the core's diagonal.
+        idx = np.arange(len(rows) * len(cols)).reshape(len(rows), len(cols))
+        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+        c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+        order = np.stack([a, b, c, a, c, d], axis=1).ravel()
+        px, py, pz = gx.ravel()[order], gy.ravel()[order], z.ravel()[order]
+        m.points = [Point(x=x, y=y, z=zz) for x, y, zz in zip(px.tolist(), py.tolist(), pz.tolist())]
+        rgba = _height_colours(pz, *z_range)
+        m.colors = [ColorRGBA(r=r, g=gg, b=bb, a=aa) for r, gg, bb, aa in rgba.tolist()]
+        return m
+
+    def markers(self, tiles, surface, frame_id, stamp, z_range) -> MarkerArray:
+        return MarkerArray(markers=[self.marker(t, surface, frame_id, stamp, z_range) for t in tiles])

@@ -1,0 +1,16 @@
+"""Compile (or load from numba's cache) every kernel before the first real step."""
+from __future__ import annotations
+
+from .bodies import SphereBody
+from .grid import GridGeometry
+from .materials import material_preset
+from .simulator import TerrainSimulator
+
+
+def warm_up() -> None:
+    """A few steps of a tiny scene that takes every code path: contact, Euler and RK4."""
+    sim = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
+    sim.add_body(SphereBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
+    sim.step()
+    sim.explode((0.5, 0.5, 0.0), 0.01)
+    sim.step()

@@ -1,0 +1,311 @@
+"""terrain_node: the ROS 2 shell around TerrainSimulator.
+
+Subscribes to body poses and explosions, steps the core on a timer (the node clock, so
+use_sim_time works), publishes heightmaps, mesh tiles, wrenches, odometry and diagnostics.
+Everything that arrives is validated by InputGuard before it can touch the simulation.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time
+from collections import deque
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
+from terrain_deform_msgs.srv import Explode, GetHeights
+from visualization_msgs.msg import MarkerArray
+
+from . import convert
+from .core import TerrainSimulator, load_surface
+from .core.warmup import warm_up
+from .input_guard import InputGuard
+from .params import declare_all, read_limits
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+STEP_HISTORY = 600  # steps kept for the step-time statistics
+
+
+class _LogBridge(logging.Handler):
+    """Routes the core's standard-library logging into the node's ROS logger."""
+
+    def __init__(self, ros_logger):
+        super().__init__()
+        self._ros = ros_logger
+
+    def emit(self, record):
+        text = self.format(record)
+        if record.levelno >= logging.ERROR:
+            self._ros.error(text)
+        elif record.levelno >= logging.WARNING:
+            self._ros.warning(text)
+        else:
+            self._ros.info(text)
+
+
+class TerrainNode(Node):
+    def __init__(self, **kwargs):
+        kwargs.setdefault("node_name", "terrain_deform")
+        super().__init__(kwargs.pop("node_name"), **kwargs)
+        self.config = declare_all(self)
+        cfg = self.config
+        self._bridge = _LogBridge(self.get_logger())
+        logging.getLogger("terrain_deform").addHandler(self._bridge)
+        logging.getLogger("terrain_deform").setLevel(logging.INFO)
+
+        heights = load_surface(cfg.geometry, cfg.initial_surface, cfg.height_scale, cfg.hills_amplitude)
+        t0 = time.perf_counter()
+        warm_up()
+        self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s")
+        self.sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / self._param("step_rate_hz"),
+                                    particle_mass=cfg.particle_mass, optimise=cfg.optimise)
+        for body in cfg.bodies:
+            self.sim.add_body(body)
+        self.guard = InputGuard(cfg.geometry, cfg.frame_id, read_limits(self),
+                                warn=self.get_logger().warning)
+        span = float(heights.max() - heights.min())
+        self._z_range = (float(heights.min()) - max(1.0, 0.5 * span), float(heights.max()) + 0.1 * max(span, 1.0))
+        self.tiler = convert.MeshTiler(cfg.geometry, cfg.tile_cells, cfg.max_cells)
+
+        # Publishers, subscriptions and services, all with relative names.
+        self.heightmap_pub = self.create_publisher(HeightMap, "terrain/heightmap", LATCHED)
+        self.update_pub = self.create_publisher(HeightMapUpdate, "terrain/heightmap_updates", STREAM)
+        self.mesh_pub = self.create_publisher(MarkerArray, "terrain/mesh", STREAM)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM)
+        self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)
+        self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
+        self._pending_pose: dict[str, tuple] = {}
+        for body in cfg.bodies:
+            n = body.name
+            self.wrench_pubs[n] = self.create_publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
+            self.contact_pubs[n] = self.create_publisher(BodyContact, f"bodies/{n}/contact", STREAM)
+            if body.mode == "dynamic":
+                self.odom_pubs[n] = self.create_publisher(Odometry, f"bodies/{n}/odom", STREAM)
+            self.create_subscription(PoseStamped, f"bodies/{n}/pose",
+                                     lambda msg, name=n: self._on_pose(name, msg), STREAM)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Explode, "~/explode", self._on_explode)
+        self.create_service(GetHeights, "~/get_heights", self._on_get_heights)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+        # State of the publication schedule.
+        self._dirty_box = None
+        self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
+        self._heightmap_due = True
+        self._last_heightmap = -math.inf
+        self._last_mesh = -math.inf
+        self._mesh_subscribers = 0
+        self._step_ms = deque(maxlen=STEP_HISTORY)
+        self._ros_ms = deque(maxlen=STEP_HISTORY)
+        self._overruns = 0
+        self._wall_start = time.monotonic()
+        self._sim_start = 0.0
+        self._last_report = None
+
+        self._step_timer = self.create_timer(1.0 / self._param("step_rate_hz"), self._on_step)
+        self._diag_timer = self.create_timer(1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
+        self._publish_heightmap(force=True)
+        self.get_logger().info(
+            f"terrain {cfg.geometry.size_x} x {cfg.geometry.size_y} at {cfg.geometry.resolution} m, "
+            f"material {cfg.material.name}, {len(cfg.bodies)} bodies, frame {cfg.frame_id!r}")
+
+    # ------------------------------------------------------------------ helpers
+    def _param(self, name):
+        return self.get_parameter(name).value
+
+    def _stamp(self):
+        return self.get_clock().now().to_msg()
+
+    def _ground_at(self, x: float, y: float) -> float:
+        z, valid = self.sim.heights_at(np.array([x]), np.array([y]))
+        return float(z[0]) if valid[0] else math.nan
+
+    def destroy_node(self):
+        logging.getLogger("terrain_deform").removeHandler(self._bridge)
+        return super().destroy_node()
+
+    # ---------------------------------------------------------------- callbacks
+    def _on_parameters_set(self, params) -> None:
+        """Runs after a successful change (ranges are checked by the descriptors first)."""
+        if any(p.name.startswith("limits.") for p in params):
+            self.guard.set_limits(read_limits(self))
+            self.get_logger().info(f"limits now {self.guard.limits}")
+
+    def _on_pose(self, name: str, msg: PoseStamped) -> None:
+        body = self.sim.bodies[self.sim.body_index(name)]
+        if body.mode != "kinematic":
+            self.guard.reject("dynamic_body", f"pose for {name!r}, which is dynamic (its pose is integrated)")
+            return
+        p, q = msg.pose.position, msg.pose.orientation
+        position = (p.x, p.y, p.z)
+        orientation = (q.w, q.x, q.y, q.z)
+        current = self.sim.body_pos[self.sim.body_index(name)]
+        if self.guard.check_pose(msg.header.frame_id, position, orientation, current):
+            return
+        # Latest wins: a flood of poses costs nothing but the conversion.
+        self._pending_pose[name] = (position, orientation)
+
+    def _accept_explosion(self, header, position, tnt_mass_kg: float) -> tuple[bool, str, float]:
+        pos = (position.x, position.y, position.z)
+        ground = self._ground_at(pos[0], pos[1]) if all(map(math.isfinite, pos)) else math.nan
+        reason = self.guard.check_explosion(header.frame_id, pos, tnt_mass_kg, ground)
+        if reason:
+            return False, reason, 0.0
+        width, _ = self.sim.explode(pos, tnt_mass_kg)
+        self.get_logger().info(f"explosion of {tnt_mass_kg:g} kg TNT at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}); "
+                               f"predicted crater width {width:.2f} m")
+        return True, "", float(width)
+
+    def _on_explosion(self, msg: Explosion) -> None:
+        self._accept_explosion(msg.header, msg.position, msg.tnt_mass_kg)
+
+    def _on_explode(self, request: Explode.Request, response: Explode.Response):
+        accepted, reason, width = self._accept_explosion(request.header, request.position, request.tnt_mass_kg)
+        response.accepted, response.reason, response.predicted_crater_width_m = accepted, reason, width
+        return response
+
+    def _on_get_heights(self, request: GetHeights.Request, response: GetHeights.Response):
+        reason = self.guard.check_height_query(request.x, request.y)
+        if reason:
+            response.reason = reason
+            return response
+        x = np.asarray(request.x, dtype=np.float64)
+        y = np.asarray(request.y, dtype=np.float64)
+        z, valid = self.sim.heights_at(x, y)
+        response.z = convert.float64_sequence(z)
+        response.valid = valid.tolist()
+        return response
+
+    def _on_reset(self, request, response):
+        self.sim.reset()
+        self._pending_pose.clear()
+        self._dirty_tiles = set(range(self.tiler.tile_count))
+        self._publish_heightmap(force=True)
+        response.success, response.message = True, "terrain and bodies back to their initial state"
+        return response
+
+    # ----------------------------------------------------------------- stepping
+    def _on_step(self) -> None:
+        t0 = time.perf_counter()
+        for name, (position, orientation) in self._pending_pose.items():
+            self.sim.set_body_pose(name, position, orientation)
+        self._pending_pose.clear()
+        t_core = time.perf_counter()
+        report = self.sim.step()
+        core_ms = (time.perf_counter() - t_core) * 1e3
+        self._last_report = report
+        if report.changed_box is not None:
+            self._dirty_box = convert_union(self._dirty_box, report.changed_box)
+            self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
+            self._heightmap_due = True
+        stamp = self._stamp()
+        frame = self.config.frame_id
+        for body in report.bodies:
+            self.wrench_pubs[body.name].publish(convert.wrench_msg(body, frame, stamp))
+            self.contact_pubs[body.name].publish(convert.contact_msg(body, frame, stamp))
+            if body.name in self.odom_pubs:
+                self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, stamp))
+        self._publish_heightmap()
+        self._publish_mesh()
+        total_ms = (time.perf_counter() - t0) * 1e3
+        self._step_ms.append(core_ms)
+        self._ros_ms.append(total_ms - core_ms)
+        if total_ms > 1e3 / self._param("step_rate_hz"):
+            self._overruns += 1
+
+    def _publish_heightmap(self, force: bool = False) -> None:
+        now = time.monotonic()
+        rate = self._param("heightmap_rate_hz")
+        if not force and (not self._heightmap_due or rate <= 0.0 or now - self._last_heightmap < 1.0 / rate):
+            return
+        stamp = self._stamp()
+        frame = self.config.frame_id
+        self.heightmap_pub.publish(convert.heightmap_msg(self.config.geometry, self.sim.surface, frame, stamp))
+        if self._dirty_box is not None:
+            self.update_pub.publish(convert.heightmap_update_msg(self.sim.surface, self._dirty_box, frame, stamp))
+        self._dirty_box = None
+        self._heightmap_due = False
+        self._last_heightmap = now
+
+    def _publish_mesh(self) -> None:
+        now = time.monotonic()
+        rate = self._param("mesh_rate_hz")
+        subscribers = self.mesh_pub.get_subscription_count()
+        if subscribers > self._mesh_subscribers:  # someone new: they need every tile
+            self._dirty_tiles = set(range(self.tiler.tile_count))
+        self._mesh_subscribers = subscribers
+        if rate <= 0.0 or not self._dirty_tiles or now - self._last_mesh < 1.0 / rate or subscribers == 0:
+            return
+        tiles = sorted(self._dirty_tiles)
+        self.mesh_pub.publish(self.tiler.markers(tiles, self.sim.surface, self.config.frame_id,
+                                                 self._stamp(), self._z_range))
+        self._dirty_tiles.clear()
+        self._last_mesh = now
+
+    def _publish_diagnostics(self) -> None:
+        steps = np.asarray(self._step_ms) if self._step_ms else np.zeros(1)
+        ros = np.asarray(self._ros_ms) if self._ros_ms else np.zeros(1)
+        wall = time.monotonic() - self._wall_start
+        rtf = (self.sim.time - self._sim_start) / wall if wall > 0 else 0.0
+        report = self._last_report
+        values = {
+            "sim_time_s": f"{self.sim.time:.3f}",
+            "step_time_median_ms": f"{np.median(steps):.3f}",
+            "step_time_p90_ms": f"{np.percentile(steps, 90):.3f}",
+            "ros_overhead_median_ms": f"{np.median(ros):.3f}",
+            "real_time_factor": f"{rtf:.3f}",
+            "free_particles": str(report.free_particles if report else 0),
+            "total_particles": str(report.total_particles if report else 0),
+            "substeps_per_step": str(report.substeps if report else 0),
+            "overruns": str(self._overruns),
+            "rejected_total": str(sum(self.guard.rejected.values())),
+        }
+        for reason, count in sorted(self.guard.rejected.items()):
+            values[f"rejected.{reason}"] = str(count)
+        status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id=self.get_fully_qualified_name())
+        status.level = DiagnosticStatus.OK if self._overruns == 0 or rtf >= 0.95 else DiagnosticStatus.WARN
+        status.message = "running" if status.level == DiagnosticStatus.OK else "behind real time"
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        self.diag_pub.publish(DiagnosticArray(header=convert.header("", self._stamp()), status=[status]))
+
+
+def convert_union(a, b):
+    if a is None:
+        return b
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = TerrainNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, rclpy.exceptions.ParameterException) as error:
+        print(f"terrain_node: refusing to start: {error}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
