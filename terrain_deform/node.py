@@ -86,6 +86,7 @@ class TerrainNode(Node):
         self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)
         self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
         self._pending_pose: dict[str, tuple] = {}
+        self.explosions_accepted = 0
         for body in cfg.bodies:
             n = body.name
             self.wrench_pubs[n] = self.create_publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
@@ -163,6 +164,7 @@ class TerrainNode(Node):
         if reason:
             return False, reason, 0.0
         width, _ = self.sim.explode(pos, tnt_mass_kg)
+        self.explosions_accepted += 1
         self.get_logger().info(f"explosion of {tnt_mass_kg:g} kg TNT at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}); "
                                f"predicted crater width {width:.2f} m")
         return True, "", float(width)
@@ -269,6 +271,7 @@ class TerrainNode(Node):
             "total_particles": str(report.total_particles if report else 0),
             "substeps_per_step": str(report.substeps if report else 0),
             "overruns": str(self._overruns),
+            "explosions_accepted": str(self.explosions_accepted),
             "rejected_total": str(sum(self.guard.rejected.values())),
         }
         for reason, count in sorted(self.guard.rejected.items()):

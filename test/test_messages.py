@@ -1,0 +1,55 @@
+"""The interface package: every message and service imports and round-trips through CDR."""
+import array
+
+from rclpy.serialization import deserialize_message, serialize_message
+from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
+from terrain_deform_msgs.srv import Explode, GetHeights
+
+
+def round_trip(msg):
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
+def test_explosion_round_trip():
+    msg = Explosion()
+    msg.header.frame_id = "map"
+    msg.position.x, msg.position.y, msg.position.z = 1.5, -2.0, 0.25
+    msg.tnt_mass_kg = 1000.0
+    back = round_trip(msg)
+    assert back.header.frame_id == "map" and back.tnt_mass_kg == 1000.0 and back.position.y == -2.0
+
+
+def test_heightmap_and_update_round_trip():
+    msg = HeightMap()
+    msg.info.width, msg.info.height, msg.info.resolution = 3, 2, 0.5
+    msg.elevation = array.array("f", [0.0, 1.0, 2.0, 3.0, 4.0, -5.5])
+    back = round_trip(msg)
+    assert list(back.elevation) == [0.0, 1.0, 2.0, 3.0, 4.0, -5.5]
+    assert back.info.width == 3 and back.info.resolution == 0.5
+    upd = HeightMapUpdate(x=4, y=5, width=1, height=2, elevation=array.array("f", [1.0, 2.0]))
+    assert list(round_trip(upd).elevation) == [1.0, 2.0]
+
+
+def test_body_contact_round_trip():
+    msg = BodyContact(body="wheel", in_contact=True, sinkage_m=0.01)
+    msg.wrench.force.z = 441.5
+    back = round_trip(msg)
+    assert back.body == "wheel" and back.in_contact and back.wrench.force.z == 441.5
+
+
+def test_services_round_trip():
+    req = Explode.Request(tnt_mass_kg=2.0)
+    assert round_trip(req).tnt_mass_kg == 2.0
+    res = Explode.Response(accepted=False, reason="too_deep", predicted_crater_width_m=0.0)
+    assert round_trip(res).reason == "too_deep"
+    q = GetHeights.Request(x=[0.0, 1.0], y=[2.0, 3.0])
+    assert list(round_trip(q).y) == [2.0, 3.0]
+    a = GetHeights.Response(z=[0.5, float("nan")], valid=[True, False])
+    back = round_trip(a)
+    assert back.valid == [True, False] and back.z[0] == 0.5
+
+
+def test_field_types_are_as_documented():
+    assert Explosion.get_fields_and_field_types()["tnt_mass_kg"] == "double"
+    assert HeightMap.get_fields_and_field_types()["info"] == "nav_msgs/MapMetaData"
+    assert HeightMap.get_fields_and_field_types()["elevation"] == "sequence<float>"

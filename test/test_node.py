@@ -1,0 +1,276 @@
+"""terrain_node in-process, through real rclpy: topics, services, parameters and bad input."""
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+from terrain_deform_msgs.msg import Explosion, HeightMap
+from terrain_deform_msgs.srv import Explode, GetHeights
+from visualization_msgs.msg import Marker, MarkerArray
+
+from terrain_deform.convert import heightmap_array
+from terrain_deform.core.explosion import crater_width
+from terrain_deform.testing import LATCHED, TerrainHarness
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = [Parameter("grid.size_x", value=64), Parameter("grid.size_y", value=64),
+         Parameter("grid.resolution", value=0.25), Parameter("heightmap_rate_hz", value=20.0),
+         Parameter("mesh_rate_hz", value=20.0)]
+BODIES = [
+    Parameter("bodies.names", value=["press", "ball"]),
+    Parameter("bodies.press.mode", value="kinematic"),
+    Parameter("bodies.press.radius", value=0.5),
+    Parameter("bodies.press.mass", value=100.0),
+    Parameter("bodies.press.initial_position", value=[4.0, 4.0, 0.5]),
+    Parameter("bodies.ball.mode", value="dynamic"),
+    Parameter("bodies.ball.initial_position", value=[4.0, 12.0, 0.3]),
+    Parameter("bodies.ball.initial_velocity", value=[1.5, 0.0, 0.0]),
+]
+
+
+@pytest.fixture
+def harness():
+    with TerrainHarness(parameter_overrides=SMALL + BODIES) as h:
+        yield h
+
+
+def explosion(x, y, z, kg, frame="map"):
+    msg = Explosion()
+    msg.header.frame_id = frame
+    msg.position.x, msg.position.y, msg.position.z = float(x), float(y), float(z)
+    msg.tnt_mass_kg = float(kg)
+    return msg
+
+
+def crater_of(msg: HeightMap, tolerance: float):
+    grid = heightmap_array(msg)
+    r, c = np.unravel_index(np.argmin(grid), grid.shape)
+    res = msg.info.resolution
+    widths = []
+    for line in (grid[r, :], grid[:, c]):
+        below = np.nonzero(line < -tolerance)[0]
+        widths.append((below.max() - below.min() + 1) * res if len(below) else 0.0)
+    x = msg.info.origin.position.x + (c + 0.5) * res
+    y = msg.info.origin.position.y + (r + 0.5) * res
+    return float(np.mean(widths)), x, y
+
+
+def test_node_declares_parameters_and_latches_a_flat_heightmap(harness):
+    node = harness.node
+    assert node.get_name() == "terrain_deform"
+    for name in ("frame_id", "grid.size_x", "grid.resolution", "material", "step_rate_hz",
+                 "limits.max_tnt_mass_kg", "limits.max_explosions_per_s", "bodies.press.radius"):
+        assert node.has_parameter(name), name
+    harness.spin_for(0.3)  # the heightmap was published before anyone listened
+    msg = harness.wait_for_message(HeightMap, "terrain/heightmap", LATCHED)
+    assert (msg.info.width, msg.info.height) == (64, 64)
+    assert msg.info.resolution == pytest.approx(0.25)
+    assert msg.header.frame_id == "map" and msg.info.origin.orientation.w == 1.0
+    assert len(msg.elevation) == 64 * 64 and max(abs(v) for v in msg.elevation) < 1e-3
+
+
+def test_explosion_topic_carves_the_predicted_crater_under_the_charge(harness):
+    predicted, _ = harness.node.sim.predict_crater((8.0, 8.0, 0.0), 1000.0)
+    pub = harness.publisher(Explosion, "explosions")
+    pub.publish(explosion(8.0, 8.0, 0.0, 1000.0))
+    w_eq10 = crater_width(1.0)
+    msg = harness.wait_for_message(HeightMap, "terrain/heightmap", LATCHED, timeout_s=30.0,
+                                   predicate=lambda m: crater_of(m, 0.01 * w_eq10)[0] > 0.85 * w_eq10)
+    width, x, y = crater_of(msg, 0.01 * w_eq10)
+    assert width == pytest.approx(predicted, rel=0.15)
+    assert math.hypot(x - 8.0, y - 8.0) < 0.75
+
+
+def test_explode_service_accepts_and_predicts(harness):
+    req = Explode.Request(tnt_mass_kg=1000.0)
+    req.header.frame_id = "map"
+    req.position.x, req.position.y = 8.0, 8.0
+    res = harness.call(Explode, "terrain_deform/explode", req)
+    assert res.accepted and res.reason == ""
+    assert res.predicted_crater_width_m == pytest.approx(crater_width(1.0), rel=0.01)
+    msg = harness.wait_for_message(HeightMap, "terrain/heightmap", LATCHED, timeout_s=30.0,
+                                   predicate=lambda m: min(m.elevation) < -1.0)
+    width, x, y = crater_of(msg, 0.07)
+    assert math.hypot(x - 8.0, y - 8.0) < 0.75 and width > 4.0
+
+
+def test_kinematic_sphere_pressed_in_feels_an_upward_force(harness):
+    wrenches = harness.collect(WrenchStamped, "bodies/press/wrench")
+    pub = harness.publisher(PoseStamped, "bodies/press/pose")
+    pose = PoseStamped()
+    pose.header.frame_id = "map"
+    pose.pose.orientation.w = 1.0
+    pose.pose.position.x, pose.pose.position.y = 4.0, 4.0
+    for z in np.linspace(0.5, 0.46, 20):
+        pose.pose.position.z = float(z)
+        pub.publish(pose)
+        harness.spin_for(0.02)
+    assert harness.spin_until(lambda: wrenches and wrenches[-1].wrench.force.z > 500.0, 10.0)
+    last = wrenches[-1]
+    assert last.header.frame_id == "map"
+    assert abs(last.wrench.force.x) < 0.1 * last.wrench.force.z
+
+
+def test_dynamic_sphere_odometry_rolls_and_settles(harness):
+    odom = harness.collect(Odometry, "bodies/ball/odom")
+    assert harness.spin_until(lambda: len(odom) > 90, 20.0)
+    first, last = odom[0], odom[-1]
+    assert last.child_frame_id == "ball" and last.header.frame_id == "map"
+    assert last.pose.pose.position.x > first.pose.pose.position.x + 0.5
+    assert abs(last.pose.pose.position.z - 0.3) < 0.05  # resting on the surface, not falling
+    q = last.pose.pose.orientation
+    assert math.isclose(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2, 1.0, rel_tol=1e-6)
+
+
+def _check_marker_is_valid_for_rviz(m: Marker):
+    assert m.type == Marker.TRIANGLE_LIST and m.action == Marker.ADD
+    assert len(m.points) % 3 == 0 and len(m.points) > 0
+    assert len(m.colors) == len(m.points)
+    q = m.pose.orientation
+    assert math.isclose(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2, 1.0, rel_tol=1e-9)
+    assert (m.scale.x, m.scale.y, m.scale.z) == (1.0, 1.0, 1.0)
+    assert m.header.frame_id == "map" and m.color.a > 0
+    assert all(0.0 <= c.r <= 1.0 and 0.0 <= c.a <= 1.0 for c in m.colors[:50])
+    assert all(math.isfinite(p.z) for p in m.points)
+
+
+def test_late_subscribers_get_the_latest_heightmap_and_a_valid_mesh(harness):
+    harness.node.sim.explode((8.0, 8.0, 0.0), 300.0)
+    harness.spin_for(1.0)
+    latest = harness.wait_for_message(HeightMap, "terrain/heightmap", LATCHED,
+                                      predicate=lambda m: min(m.elevation) < -0.3)
+    assert min(latest.elevation) == pytest.approx(float(harness.node.sim.surface.min()), abs=0.3)
+    mesh = harness.wait_for_message(MarkerArray, "terrain/mesh", timeout_s=10.0)
+    tiles = {m.id for m in mesh.markers}
+    assert len(tiles) == harness.node.tiler.tile_count  # a new subscriber gets every tile
+    for m in mesh.markers:
+        _check_marker_is_valid_for_rviz(m)
+
+
+def _diagnostic(harness, key):
+    values = {}
+
+    def grab(msg):
+        for status in msg.status:
+            for kv in status.values:
+                values[kv.key] = kv.value
+
+    harness.probe.create_subscription(DiagnosticArray, "/diagnostics", grab, 10)
+    harness.spin_until(lambda: key in values, 5.0)
+    return values.get(key)
+
+
+def test_bad_input_is_rejected_counted_and_the_node_keeps_answering(harness):
+    node = harness.node
+    before = node.sim.surface.copy()
+    pub = harness.publisher(Explosion, "explosions")
+    bad = {
+        "not_finite": explosion(math.nan, 8.0, 0.0, 1.0),
+        "wrong_frame": explosion(8.0, 8.0, 0.0, 1.0, frame="odom"),
+        "nonpositive_mass": explosion(8.0, 8.0, 0.0, -3.0),
+        "mass_above_limit": explosion(8.0, 8.0, 0.0, 1e12),
+        "outside_terrain": explosion(5000.0, 8.0, 0.0, 1.0),
+        "too_deep": explosion(8.0, 8.0, -100.0, 1.0),
+    }
+    for msg in bad.values():
+        pub.publish(msg)
+    poses = harness.publisher(PoseStamped, "bodies/press/pose")
+    jump = PoseStamped()
+    jump.header.frame_id = "map"
+    jump.pose.orientation.w = 1.0
+    jump.pose.position.x = 3000.0
+    poses.publish(jump)
+    nan_pose = PoseStamped()
+    nan_pose.header.frame_id = "map"
+    nan_pose.pose.position.x = math.inf
+    poses.publish(nan_pose)
+    ball_pose = harness.publisher(PoseStamped, "bodies/ball/pose")
+    ball_pose.publish(jump)
+    harness.spin_until(lambda: sum(node.guard.rejected.values()) >= len(bad) + 3, 5.0)
+    for reason in list(bad) + ["pose_jump", "dynamic_body"]:
+        assert node.guard.rejected[reason] >= 1, reason
+    # A flood: 1000 charges in about a second. The token bucket lets its burst and its rate
+    # through; the rest are rejected (or dropped by the bounded subscription queue).
+    accepted_before = node.explosions_accepted
+    t0 = time.monotonic()
+    for _ in range(1000):
+        pub.publish(explosion(2.0, 2.0, 0.0, 0.01))
+        harness.executor.spin_once(timeout_sec=0.0)
+    harness.spin_for(0.2)
+    elapsed = time.monotonic() - t0
+    rate = node.guard.limits.max_explosions_per_s
+    assert node.explosions_accepted - accepted_before <= rate + rate * elapsed + 1
+    assert node.guard.rejected["explosion_rate"] > 100
+    # Oversized and malformed height queries are refused, normal ones still answered.
+    huge = GetHeights.Request(x=[0.0] * 10, y=[0.0] * 9)
+    assert harness.call(GetHeights, "terrain_deform/get_heights", huge).reason == "length_mismatch"
+    node.guard.limits.max_height_queries = 1000
+    many = GetHeights.Request(x=[1.0] * 1001, y=[1.0] * 1001)
+    assert harness.call(GetHeights, "terrain_deform/get_heights", many).reason == "too_many_points"
+    ok = harness.call(GetHeights, "terrain_deform/get_heights",
+                      GetHeights.Request(x=[8.0, 500.0, math.nan], y=[8.0, 8.0, 1.0]))
+    assert ok.reason == "" and list(ok.valid) == [True, False, False]
+    assert math.isfinite(ok.z[0])
+    # Nothing simulated was lost, the heights are finite, and the counts are published.
+    assert np.all(np.isfinite(node.sim.surface))
+    assert np.abs(node.sim.surface - before).max() < 0.5
+    assert int(_diagnostic(harness, "rejected.wrong_frame")) >= 1
+    assert int(_diagnostic(harness, "rejected_total")) >= 100
+
+
+def test_reset_service_restores_the_flat_terrain(harness):
+    harness.node.sim.explode((8.0, 8.0, 0.0), 300.0)
+    harness.spin_for(0.5)
+    res = harness.call(Trigger, "terrain_deform/reset", Trigger.Request())
+    assert res.success
+    assert np.abs(harness.node.sim.surface).max() == 0.0
+
+
+def test_out_of_range_parameters_are_refused(harness):
+    result = harness.node.set_parameters([Parameter("limits.max_explosions_per_s", value=-5.0)])
+    assert not result[0].successful
+    result = harness.node.set_parameters([Parameter("grid.size_x", value=128)])
+    assert not result[0].successful  # read-only
+    result = harness.node.set_parameters([Parameter("limits.max_tnt_mass_kg", value=5.0)])
+    assert result[0].successful and harness.node.guard.limits.max_tnt_mass_kg == 5.0
+    with pytest.raises(Exception):
+        TerrainHarness(parameter_overrides=[Parameter("grid.resolution", value=-1.0)])
+    with pytest.raises(ValueError):
+        TerrainHarness(parameter_overrides=SMALL + [Parameter("material", value="cheese")])
+
+
+def test_console_script_runs_with_params_file_and_stops_on_sigint(tmp_path):
+    exe = os.path.join(os.path.dirname(sys.executable), "terrain_node")
+    if not os.path.exists(exe):
+        pytest.skip("terrain_node is not installed in this environment (run make setup)")
+    proc = subprocess.Popen([exe, "--ros-args", "--params-file", os.path.join(REPO, "config", "terrain.yaml")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 60
+        lines = []
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "terrain 256 x 256" in line or proc.poll() is not None:
+                break
+        assert any("terrain 256 x 256" in line for line in lines), "".join(lines)
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=10)
+        elapsed = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert elapsed < 2.0
+    assert proc.returncode == 0
+    assert "Traceback" not in out
