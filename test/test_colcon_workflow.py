@@ -1,0 +1,59 @@
+"""The README's colcon workflow: both packages build into an install space and run from it."""
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+VENV_BIN = os.path.dirname(sys.executable)
+PREFIX = os.path.dirname(VENV_BIN)
+
+
+@pytest.mark.timeout(300)
+def test_colcon_builds_both_packages_and_the_installed_node_starts(tmp_path):
+    colcon = os.path.join(VENV_BIN, "colcon")
+    if not os.path.exists(colcon) or shutil.which("cmake") is None:
+        pytest.skip("colcon or cmake missing (run make setup)")
+    env = dict(os.environ, AMENT_PREFIX_PATH=PREFIX, CMAKE_PREFIX_PATH=PREFIX,
+               PATH=VENV_BIN + os.pathsep + os.environ.get("PATH", ""))
+    # colcon does not descend into a directory that is itself a package: name both.
+    build = subprocess.run(
+        [colcon, "build", "--base-paths", REPO, os.path.join(REPO, "msg_defs"),
+         "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install"),
+         "--cmake-args", "-DBUILD_TESTING=OFF", f"-DPython3_EXECUTABLE={sys.executable}"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=280)
+    assert build.returncode == 0, build.stdout + build.stderr
+    assert "2 packages finished" in build.stdout
+
+    script = f"""
+set -e
+source {tmp_path}/install/setup.bash
+python -c 'import terrain_deform_msgs, terrain_deform; print(terrain_deform_msgs.__file__); print(terrain_deform.__file__)'
+exec {tmp_path}/install/terrain_deform/lib/terrain_deform/terrain_node --ros-args -p grid.size_x:=32 -p grid.size_y:=32
+"""
+    proc = subprocess.Popen(["bash", "-c", script], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line and proc.poll() is not None:
+                break
+            lines.append(line)
+            if "terrain 32 x 32" in line:
+                break
+        output = "".join(lines)
+        assert "terrain 32 x 32" in output, output
+        assert f"{tmp_path}/install/terrain_deform_msgs" in lines[0], output
+        assert f"{tmp_path}/install/terrain_deform" in lines[1], output
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0
