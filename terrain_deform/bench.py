@@ -1,0 +1,257 @@
+"""`make bench`: speed and memory of the core and the node shell, as a table and JSON.
+
+Each case runs in its own process (peak RSS per case), with the paper's optimisations on
+(adaptive kd-tree rebuilds, lazy BVH refits) and off (both rebuilt every step), as the paper's
+Figure 1 compares. Per step the simulator times its phases; the substep loop (forces,
+integration, contact, all in compiled code) is split by timing its kernels alone on the final
+state. Results: out/bench/results.json, one record per case and phase.
+
+    python -m terrain_deform.bench [--quick] [--cases NAME ...]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import pathlib
+import platform
+import resource
+import time
+
+import numpy as np
+
+OUT = pathlib.Path("out/bench")
+TARGETS_MS = {"paper_scene": 1.0, "paper_scene_fine": 1.0, "rolling_1024": 2.0}
+RK4_TARGET_MS = 20.0
+MEMORY_TARGET_MB = 200.0
+
+
+def _percentiles(samples_s):
+    a = np.asarray(samples_s) * 1e3
+    return float(np.median(a)), float(np.percentile(a, 90))
+
+
+def _kernel_split(sim, reps=20):
+    """Median seconds of one force evaluation and one contact pass on the current state."""
+    from .core import kernels
+    from .core.simulator import GRAVITY
+    n = len(sim.pos)
+    force = np.zeros((n, 3))
+    m = sim.material
+    model = kernels.BOND_MASS_SPRING if m.bond_model == "mass_spring" else kernels.BOND_LENNARD_JONES
+    t_f = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        kernels.particle_forces(sim.pos, sim.vel, sim.mass, sim.free, sim.home_xy, sim.z_rest, sim.normal_nbr,
+                                sim.neighbours.start, sim.neighbours.index, GRAVITY, sim.support_k,
+                                sim.yield_force, sim.gamma, sim.bond_damping, sim.e0_scale, m.lj_m, m.lj_n,
+                                model, sim.cutoff, sim.area, False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0,
+                                0.0, force)
+        t_f.append(time.perf_counter() - t0)
+    return float(np.median(t_f))
+
+
+def _run_case(name, optimise, steps, queue):
+    from .core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+    from .core.scenes import FallingBomb, paper_simulator, PAPER_TNT_KG, BOMB_START, BOMB_RADIUS
+    from .core.warmup import warm_up
+    warm_up()
+    rk4_substeps = 0
+    rk4_time = 0.0
+    if name.startswith("paper_scene"):
+        sim = paper_simulator(optimise)
+        if name == "paper_scene_fine":
+            # The same scene at twice the resolution: about a thousand particles in the blast.
+            from .core.scenes import PAPER_MATERIAL, PAPER_GRID
+            g = GridGeometry(2 * PAPER_GRID.size_x - 1, 2 * PAPER_GRID.size_y - 1, PAPER_GRID.resolution / 2)
+            sim = TerrainSimulator(g, PAPER_MATERIAL.with_overrides(e0_reference_spacing=g.resolution),
+                                   dt=sim.dt, particle_mass=1.0, optimise=optimise)
+            sim.add_body(SphereBody("sphere", 7.5, 45.0, position=(30.0, 110.0, 7.5), velocity=(14.0, 0, 0),
+                                    blast_exposure=0.0))
+        bomb = FallingBomb(np.array(BOMB_START), np.zeros(3), BOMB_RADIUS, PAPER_TNT_KG)
+
+        def before_step(k):
+            if not bomb.exploded:
+                bomb.advance(sim.dt)
+                if bomb.touches(sim):
+                    sim.explode(bomb.position, bomb.tnt_mass_kg)
+                    bomb.exploded = True
+    elif name == "rolling_1024":
+        sim = TerrainSimulator(GridGeometry(1024, 1024, 0.02), material_preset("sand"), optimise=optimise)
+        sim.add_body(SphereBody("ball", 0.3, 45.0, position=(2.0, 10.24, 0.3), velocity=(2.0, 0.0, 0.0)))
+        sim.body_omega[0] = (0.0, 2.0 / 0.3, 0.0)
+
+        def before_step(k):
+            pass
+    elif name == "explosion_1t_1024":
+        sim = TerrainSimulator(GridGeometry(1024, 1024, 0.02), material_preset("sand"), optimise=optimise)
+        sim.explode((10.24, 10.24, 0.0), 1000.0)
+
+        def before_step(k):
+            pass
+    else:
+        raise ValueError(name)
+    step_times, free_counts = [], []
+    phase_totals = None
+    for k in range(steps):
+        before_step(k)
+        t0 = time.perf_counter()
+        blast_on = bool(sim.blasts) or bool(sim._queued)
+        sub_before = sim.timers.substeps
+        report = sim.step()
+        dt = time.perf_counter() - t0
+        step_times.append(dt)
+        free_counts.append(report.free_particles)
+        if blast_on:
+            rk4_substeps += report.substeps
+            rk4_time += sim.timers.substeps - sub_before
+    phase_totals = sim.timers.as_dict()
+    forces_one = _kernel_split(sim) if len(sim.pos) else 0.0
+    n_steps = phase_totals["steps"]
+    sub_per_step = phase_totals["substep_count"] / n_steps
+    forces_ms = forces_one * sub_per_step * 1e3
+    substeps_ms = phase_totals["substeps"] / n_steps * 1e3
+    median, p90 = _percentiles(step_times)
+    record = {
+        "case": name, "optimised": optimise, "steps": steps, "median_ms": median, "p90_ms": p90,
+        "particles_median": int(np.median(free_counts)), "particles_max": int(np.max(free_counts)),
+        "substeps_per_step": sub_per_step, "neighbour_builds": phase_totals["neighbour_builds"],
+        "phases_ms_per_step": {
+            "forces": min(forces_ms, substeps_ms),
+            "integration_and_contact": max(substeps_ms - forces_ms, 0.0),
+            "neighbour_structure": phase_totals["neighbours"] / n_steps * 1e3,
+            "bvh": phase_totals["bvh"] / n_steps * 1e3,
+            "write_back": phase_totals["write_back"] / n_steps * 1e3,
+            "bookkeeping": phase_totals["bookkeeping"] / n_steps * 1e3,
+        },
+        "rk4_ms_per_substep": (rk4_time / rk4_substeps * 1e3) if rk4_substeps else None,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+    queue.put(record)
+
+
+def _run_node_shell(queue, steps):
+    """The ROS shell on a 1024 x 1024 grid: heightmap build + publish, and a 60 Hz loop with four
+    kinematic bodies, ROS overhead per step beside the core's."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from geometry_msgs.msg import PoseStamped
+    from . import convert
+    from .testing import TerrainHarness
+    names = [f"wheel{i}" for i in range(4)]
+    params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
+              Parameter("grid.resolution", value=0.02), Parameter("bodies.names", value=names),
+              Parameter("heightmap_rate_hz", value=5.0), Parameter("mesh_rate_hz", value=1.0)]
+    for i, n in enumerate(names):
+        params += [Parameter(f"bodies.{n}.mode", value="kinematic"),
+                   Parameter(f"bodies.{n}.initial_position", value=[2.0, 3.0 + 4.0 * i, 0.29])]
+    with TerrainHarness(parameter_overrides=params) as h:
+        node = h.node
+        stamp = node.get_clock().now().to_msg()
+        build, publish = [], []
+        for _ in range(30):
+            t0 = time.perf_counter()
+            msg = convert.heightmap_msg(node.config.geometry, node.sim.surface, "map", stamp)
+            t1 = time.perf_counter()
+            node.heightmap_pub.publish(msg)
+            t2 = time.perf_counter()
+            build.append(t1 - t0)
+            publish.append(t2 - t1)
+        pubs = [h.probe.create_publisher(PoseStamped, f"bodies/{n}/pose", 10) for n in names]
+        h.spin_for(0.5)
+        node._step_ms.clear()
+        node._ros_ms.clear()
+        sim_t0, wall_t0 = node.sim.time, time.monotonic()
+        pose = PoseStamped()
+        pose.header.frame_id = "map"
+        pose.pose.orientation.w = 1.0
+        k = 0
+        while node.sim.timers.steps < steps + 30 and time.monotonic() - wall_t0 < 60:
+            for i, pub in enumerate(pubs):
+                pose.pose.position.x = 2.0 + 1.0 * node.sim.time
+                pose.pose.position.y = 3.0 + 4.0 * i
+                pose.pose.position.z = 0.29
+                pub.publish(pose)
+            h.executor.spin_once(timeout_sec=0.005)
+            k += 1
+        wall = time.monotonic() - wall_t0
+        rtf = (node.sim.time - sim_t0) / wall
+        core = np.asarray(node._step_ms)
+        ros = np.asarray(node._ros_ms)
+        queue.put({
+            "case": "node_shell_1024", "optimised": True, "steps": int(len(core)),
+            "heightmap_build_ms_median": float(np.median(build) * 1e3),
+            "heightmap_publish_ms_median": float(np.median(publish) * 1e3),
+            "core_ms_median": float(np.median(core)), "core_ms_p90": float(np.percentile(core, 90)),
+            "ros_overhead_ms_median": float(np.median(ros)), "ros_overhead_ms_p90": float(np.percentile(ros, 90)),
+            "real_time_factor": float(rtf), "overruns": node._overruns,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        })
+
+
+def _in_process(target, *args):
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=target, args=(*args, queue))
+    proc.start()
+    result = queue.get(timeout=900)
+    proc.join(timeout=60)
+    return result
+
+
+def _table(records):
+    lines = [f"{'case':<20} {'opt':<4} {'steps':>5} {'median ms':>10} {'p90 ms':>8} {'particles':>9} "
+             f"{'subst':>6} {'builds':>6} {'forces':>7} {'int+con':>7} {'nbrs':>6} {'bvh':>6} {'wback':>6} "
+             f"{'rk4/sub':>8} {'RSS MB':>7}"]
+    for r in records:
+        if r["case"] == "node_shell_1024":
+            continue
+        p = r["phases_ms_per_step"]
+        rk4 = f"{r['rk4_ms_per_substep']:.2f}" if r["rk4_ms_per_substep"] else "-"
+        lines.append(f"{r['case']:<20} {'on' if r['optimised'] else 'off':<4} {r['steps']:>5} {r['median_ms']:>10.3f} "
+                     f"{r['p90_ms']:>8.3f} {r['particles_median']:>9} {r['substeps_per_step']:>6.1f} "
+                     f"{r['neighbour_builds']:>6} {p['forces']:>7.3f} {p['integration_and_contact']:>7.3f} "
+                     f"{p['neighbour_structure']:>6.3f} {p['bvh']:>6.3f} {p['write_back']:>6.3f} {rk4:>8} "
+                     f"{r['peak_rss_mb']:>7.0f}")
+    for r in records:
+        if r["case"] == "node_shell_1024":
+            lines.append("")
+            lines.append(f"node shell on 1024 x 1024, four kinematic bodies at 60 Hz: heightmap build "
+                         f"{r['heightmap_build_ms_median']:.2f} ms + publish {r['heightmap_publish_ms_median']:.2f} ms; "
+                         f"core {r['core_ms_median']:.2f} ms (p90 {r['core_ms_p90']:.2f}), ROS overhead "
+                         f"{r['ros_overhead_ms_median']:.2f} ms (p90 {r['ros_overhead_ms_p90']:.2f}); "
+                         f"real-time factor {r['real_time_factor']:.2f}; overruns {r['overruns']}")
+    return "\n".join(lines)
+
+
+CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150, "explosion_1t_1024": 100}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
+    parser.add_argument("--cases", nargs="*", default=list(CASES) + ["node_shell_1024"])
+    args = parser.parse_args(argv)
+    OUT.mkdir(parents=True, exist_ok=True)
+    records = []
+    for name in args.cases:
+        if name == "node_shell_1024":
+            records.append(_in_process(_run_node_shell, 60 if args.quick else 300))
+        else:
+            steps = max(CASES[name] // (4 if args.quick else 1), 100 if not args.quick else 20)
+            for optimise in ((True,) if args.quick else (True, False)):
+                records.append(_in_process(_run_case, name, optimise, steps))
+        print(_table(records[-2:] if name != "node_shell_1024" else records[-1:]), flush=True)
+    table = _table(records)
+    print("\n" + table)
+    meta = {"machine": platform.machine(), "cpus": os.cpu_count(), "python": platform.python_version(),
+            "targets_ms": TARGETS_MS, "rk4_target_ms": RK4_TARGET_MS, "memory_target_mb": MEMORY_TARGET_MB}
+    (OUT / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=2))
+    (OUT / "table.txt").write_text(table + "\n")
+    print(f"\nwrote {OUT / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
