@@ -59,6 +59,9 @@ class TerrainBVH:
         self._dirty = np.ones(self.zmin[0].shape, dtype=bool)
         self.refits = 0  # leaves refitted, for the benchmark
         self.nodes_visited = 0
+        self._flat_arrays = None
+        self._flat_version = -1
+        self._flat_cache = None
 
     @property
     def levels(self) -> int:
@@ -108,55 +111,119 @@ class TerrainBVH:
             self.zmin[level][prows, pcols] = lo
             self.zmax[level][prows, pcols] = hi
 
-    def query_cells(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Flat indices (row * (size_x-1) + col) of grid cells whose box overlaps [lo, hi]."""
+    def _flat(self):
+        if getattr(self, "_flat_cache", None) is None or self._flat_cache[0] is not self.zmin[0]:
+            offsets = np.zeros(self.levels + 1, dtype=np.int64)
+            shapes = np.zeros((self.levels, 2), dtype=np.int64)
+            for k, level in enumerate(self.zmin):
+                shapes[k] = level.shape
+                offsets[k + 1] = offsets[k] + level.size
+            self._flat_cache = (self.zmin[0], offsets, shapes)
+        _, offsets, shapes = self._flat_cache
+        zmin = np.concatenate([a.ravel() for a in self.zmin])
+        zmax = np.concatenate([a.ravel() for a in self.zmax])
+        return zmin, zmax, offsets, shapes
+
+    def query_cells(self, lo: np.ndarray, hi: np.ndarray, sphere_centre=None, sphere_radius: float = -1.0) -> np.ndarray:
+        """Flat indices (row * (size_x-1) + col) of grid cells whose box overlaps [lo, hi] and,
+        when a sphere is given, lies within sphere_radius of its centre."""
         self.refit()
+        if self._flat_version != self.refits or self._flat_arrays is None:
+            self._flat_arrays = self._flat()
+            self._flat_version = self.refits
+        zmin, zmax, offsets, shapes = self._flat_arrays
         g = self.geometry
-        res = g.resolution
-        # Cell (r, c) spans node centres x in [x_c, x_c + res], y likewise.
-        x0 = g.origin_x + 0.5 * res
-        y0 = g.origin_y + 0.5 * res
-        cells_x = g.size_x - 1
-        cells_y = g.size_y - 1
-        found = []
-        top = self.levels - 1
-        stack = [(top, 0, 0)]
-        while stack:
-            level, br, bc = stack.pop()
-            self.nodes_visited += 1
-            if br >= self.zmin[level].shape[0] or bc >= self.zmin[level].shape[1]:
+        centre = np.zeros(3) if sphere_centre is None else np.asarray(sphere_centre, dtype=np.float64)
+        cells, visited = _query(zmin, zmax, offsets, shapes, self.surface, np.asarray(lo, dtype=np.float64),
+                                np.asarray(hi, dtype=np.float64), centre, float(sphere_radius),
+                                g.origin_x + 0.5 * g.resolution, g.origin_y + 0.5 * g.resolution,
+                                g.resolution, LEAF)
+        self.nodes_visited += visited
+        return cells
+
+
+@njit(cache=True)
+def _query(zmin, zmax, offsets, shapes, surface, lo, hi, centre, radius, x0, y0, res, leaf):
+    """Stack traversal of the implicit quadtree; leaf cells tested one by one."""
+    ny, nx = surface.shape
+    cells_x = nx - 1
+    levels = shapes.shape[0]
+    stack = np.empty((64 * levels + 8, 3), dtype=np.int64)
+    top = 0
+    stack[0, 0] = levels - 1
+    stack[0, 1] = 0
+    stack[0, 2] = 0
+    top = 1
+    out = np.empty(64, dtype=np.int64)
+    count = 0
+    visited = 0
+    r2 = radius * radius
+    while top > 0:
+        top -= 1
+        level = stack[top, 0]
+        br = stack[top, 1]
+        bc = stack[top, 2]
+        visited += 1
+        if br >= shapes[level, 0] or bc >= shapes[level, 1]:
+            continue
+        k = offsets[level] + br * shapes[level, 1] + bc
+        if zmin[k] > hi[2] or zmax[k] < lo[2]:
+            continue
+        span = leaf << level
+        bx0 = x0 + bc * span * res
+        by0 = y0 + br * span * res
+        if bx0 > hi[0] or bx0 + span * res < lo[0] or by0 > hi[1] or by0 + span * res < lo[1]:
+            continue
+        if level > 0:
+            for dr in range(2):
+                for dc in range(2):
+                    stack[top, 0] = level - 1
+                    stack[top, 1] = 2 * br + dr
+                    stack[top, 2] = 2 * bc + dc
+                    top += 1
+            continue
+        r_lo = br * leaf
+        c_lo = bc * leaf
+        for r in range(r_lo, min(r_lo + leaf, ny - 1)):
+            cy0 = y0 + r * res
+            if cy0 > hi[1] or cy0 + res < lo[1]:
                 continue
-            if self.zmin[level][br, bc] > hi[2] or self.zmax[level][br, bc] < lo[2]:
-                continue
-            span = LEAF << level  # cells per box side at this level
-            cx0 = x0 + bc * span * res
-            cy0 = y0 + br * span * res
-            if cx0 > hi[0] or cx0 + span * res < lo[0] or cy0 > hi[1] or cy0 + span * res < lo[1]:
-                continue
-            if level == 0:
-                found.append((br, bc))
-            else:
-                for dr in (0, 1):
-                    for dc in (0, 1):
-                        stack.append((level - 1, 2 * br + dr, 2 * bc + dc))
-        if not found:
-            return np.zeros(0, dtype=np.int64)
-        # Cells inside the hit leaves, clipped to the box and tested on their own z range.
-        c_lo = max(int(np.floor((lo[0] - x0) / res)), 0)
-        c_hi = min(int(np.floor((hi[0] - x0) / res)), cells_x - 1)
-        r_lo = max(int(np.floor((lo[1] - y0) / res)), 0)
-        r_hi = min(int(np.floor((hi[1] - y0) / res)), cells_y - 1)
-        if c_lo > c_hi or r_lo > r_hi:
-            return np.zeros(0, dtype=np.int64)
-        leaf_hit = np.zeros(self.zmin[0].shape, dtype=bool)
-        for br, bc in found:
-            leaf_hit[br, bc] = True
-        rr, cc = np.meshgrid(np.arange(r_lo, r_hi + 1), np.arange(c_lo, c_hi + 1), indexing="ij")
-        rr = rr.ravel()
-        cc = cc.ravel()
-        keep = leaf_hit[rr // LEAF, cc // LEAF]
-        rr, cc = rr[keep], cc[keep]
-        s = self.surface
-        quad = np.stack([s[rr, cc], s[rr, cc + 1], s[rr + 1, cc], s[rr + 1, cc + 1]])
-        keep = (quad.min(axis=0) <= hi[2]) & (quad.max(axis=0) >= lo[2])
-        return (rr[keep] * cells_x + cc[keep]).astype(np.int64)
+            for c in range(c_lo, min(c_lo + leaf, cells_x)):
+                cx0 = x0 + c * res
+                if cx0 > hi[0] or cx0 + res < lo[0]:
+                    continue
+                z00 = surface[r, c]
+                z01 = surface[r, c + 1]
+                z10 = surface[r + 1, c]
+                z11 = surface[r + 1, c + 1]
+                cz0 = min(min(z00, z01), min(z10, z11))
+                cz1 = max(max(z00, z01), max(z10, z11))
+                if cz0 > hi[2] or cz1 < lo[2]:
+                    continue
+                if radius >= 0.0:
+                    # Sphere against the cell's box: squared distance from the centre.
+                    d2 = 0.0
+                    v = centre[0]
+                    if v < cx0:
+                        d2 += (cx0 - v) ** 2
+                    elif v > cx0 + res:
+                        d2 += (v - cx0 - res) ** 2
+                    v = centre[1]
+                    if v < cy0:
+                        d2 += (cy0 - v) ** 2
+                    elif v > cy0 + res:
+                        d2 += (v - cy0 - res) ** 2
+                    v = centre[2]
+                    if v < cz0:
+                        d2 += (cz0 - v) ** 2
+                    elif v > cz1:
+                        d2 += (v - cz1) ** 2
+                    if d2 > r2:
+                        continue
+                if count == out.shape[0]:
+                    grown = np.empty(2 * count, dtype=np.int64)
+                    grown[:count] = out
+                    out = grown
+                out[count] = r * cells_x + c
+                count += 1
+    return out[:count].copy(), visited

@@ -10,7 +10,47 @@ rebuild rate follows the deformation: a resting terrain never rebuilds, a blast 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
+
+
+@njit(cache=True)
+def _csr_from_pairs(n, pairs):
+    """Both-direction CSR lists from (i < j) pairs, each row sorted (deterministic sums).
+
+    Two stable counting sorts of the directed edges, by target then by source: O(n + pairs).
+    """
+    m = pairs.shape[0]
+    src = np.empty(2 * m, dtype=np.int64)
+    dst = np.empty(2 * m, dtype=np.int64)
+    for k in range(m):
+        src[2 * k] = pairs[k, 0]
+        dst[2 * k] = pairs[k, 1]
+        src[2 * k + 1] = pairs[k, 1]
+        dst[2 * k + 1] = pairs[k, 0]
+    # Pass 1: order edges by target.
+    count = np.zeros(n + 1, dtype=np.int64)
+    for e in range(2 * m):
+        count[dst[e] + 1] += 1
+    for i in range(n):
+        count[i + 1] += count[i]
+    by_dst = np.empty(2 * m, dtype=np.int64)
+    for e in range(2 * m):
+        by_dst[count[dst[e]]] = e
+        count[dst[e]] += 1
+    # Pass 2 (stable): by source; rows come out sorted by target.
+    start = np.zeros(n + 1, dtype=np.int64)
+    for e in range(2 * m):
+        start[src[e] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    cursor = start[:-1].copy()
+    index = np.empty(2 * m, dtype=np.int64)
+    for k in range(2 * m):
+        e = by_dst[k]
+        index[cursor[src[e]]] = dst[e]
+        cursor[src[e]] += 1
+    return start, index
 
 
 class NeighbourList:
@@ -36,13 +76,7 @@ class NeighbourList:
         else:
             tree = cKDTree(pos)
             pairs = tree.query_pairs(self.cutoff + self.skin, output_type="ndarray").astype(np.int64)
-        rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        order = np.lexsort((cols, rows))  # deterministic order for reproducible sums
-        self.index = np.ascontiguousarray(cols[order])
-        counts = np.bincount(rows, minlength=n)
-        self.start = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(counts, out=self.start[1:])
+        self.start, self.index = _csr_from_pairs(n, np.ascontiguousarray(pairs))
         self.pos_at_build = pos.copy()
         self.builds += 1
 
