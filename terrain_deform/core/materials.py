@@ -88,26 +88,26 @@ PRESETS: dict[str, Material] = {
     "mud": Material(
         name="mud", areal_density=360.0, dissociation_energy=150.0, e0_reference_spacing=1.0,
         lj_m=2, lj_n=4, support_modulus=5.0e6, bearing_capacity=6.0e3, damping_ratio=0.9,
-        bond_damping_ratio=0.1, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=2.2,
+        bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=2.2,
         friction=0.4),
     # Medium-dense dry sand: 30 MN/m^3 subgrade modulus, 30 kPa surface bearing capacity.
     "sand": Material(
         name="sand", areal_density=320.0, dissociation_energy=300.0, e0_reference_spacing=1.0,
         lj_m=2, lj_n=4, support_modulus=3.0e7, bearing_capacity=3.0e4, damping_ratio=0.7,
-        bond_damping_ratio=0.1, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=2.0,
+        bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=2.0,
         friction=0.6),
     # Tilled field soil with crop cover: softer than sand, a little cohesive.
     "wheat_field": Material(
         name="wheat_field", areal_density=300.0, dissociation_energy=220.0,
         e0_reference_spacing=1.0, lj_m=2, lj_n=4, support_modulus=1.2e7, bearing_capacity=1.5e4,
-        damping_ratio=0.8, bond_damping_ratio=0.1, blast_coupling=_REFERENCE_COUPLING,
+        damping_ratio=0.8, bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING,
         blast_depth_attenuation=2.0, friction=0.55),
     # Asphalt pavement on a base course: stiff (1 GN/m^3) and strong (5 MPa); deformation by a
     # rolling body stays elastic and well under a millimetre.
     "asphalt": Material(
         name="asphalt", areal_density=240.0, dissociation_energy=2000.0, e0_reference_spacing=1.0,
         lj_m=2, lj_n=4, support_modulus=1.0e9, bearing_capacity=5.0e6, damping_ratio=0.7,
-        bond_damping_ratio=0.1, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=1.6,
+        bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=1.6,
         friction=0.8),
 }
 
