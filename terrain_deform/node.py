@@ -35,6 +35,8 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
 STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 STEP_HISTORY = 600  # steps kept for the step-time statistics
+RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
+MAX_CATCH_UP = 4  # most steps one timer callback takes to catch up with the clock
 
 
 class _LogBridge(logging.Handler):
@@ -110,8 +112,8 @@ class TerrainNode(Node):
         self._step_ms = deque(maxlen=STEP_HISTORY)
         self._ros_ms = deque(maxlen=STEP_HISTORY)
         self._overruns = 0
-        self._wall_start = time.monotonic()
-        self._sim_start = 0.0
+        self._rtf_window = deque(maxlen=RTF_WINDOW_STEPS)
+        self._restart_clock()
         self._last_report = None
 
         self._step_timer = self.create_timer(1.0 / self._param("step_rate_hz"), self._on_step)
@@ -192,13 +194,41 @@ class TerrainNode(Node):
     def _on_reset(self, request, response):
         self.sim.reset()
         self._pending_pose.clear()
+        self._restart_clock()
         self._dirty_tiles = set(range(self.tiler.tile_count))
         self._publish_heightmap(force=True)
         response.success, response.message = True, "terrain and bodies back to their initial state"
         return response
 
     # ----------------------------------------------------------------- stepping
+    def _restart_clock(self) -> None:
+        self._clock_origin = None
+        self._steps_since_origin = 0
+        self._rtf_window.clear()
+
     def _on_step(self) -> None:
+        """Advance as many steps as the node clock says are due (at most MAX_CATCH_UP): the
+        simulation tracks the clock (wall or /clock) instead of drifting with timer jitter, and an
+        overrun is counted and dropped, never queued."""
+        now = self.get_clock().now().nanoseconds * 1e-9
+        dt = self.sim.dt
+        if self._clock_origin is None or now < self._clock_origin:  # start, reset or clock jump back
+            self._clock_origin = now - dt
+            self._steps_since_origin = 0
+        due = int((now - self._clock_origin) / dt + 1e-6) - self._steps_since_origin
+        if due <= 0:
+            return
+        if due > MAX_CATCH_UP:
+            self._overruns += due - MAX_CATCH_UP
+            self._steps_since_origin += due - MAX_CATCH_UP
+            due = MAX_CATCH_UP
+        for _ in range(due):
+            self._step_once()
+            self._steps_since_origin += 1
+        # Sampled after catching up, so the ratio is exact to one step over the window.
+        self._rtf_window.append((now, self.sim.time))
+
+    def _step_once(self) -> None:
         t0 = time.perf_counter()
         for name, (position, orientation) in self._pending_pose.items():
             self.sim.set_body_pose(name, position, orientation)
@@ -223,8 +253,6 @@ class TerrainNode(Node):
         total_ms = (time.perf_counter() - t0) * 1e3
         self._step_ms.append(core_ms)
         self._ros_ms.append(total_ms - core_ms)
-        if total_ms > 1e3 / self._param("step_rate_hz"):
-            self._overruns += 1
 
     def _publish_heightmap(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -258,8 +286,11 @@ class TerrainNode(Node):
     def _publish_diagnostics(self) -> None:
         steps = np.asarray(self._step_ms) if self._step_ms else np.zeros(1)
         ros = np.asarray(self._ros_ms) if self._ros_ms else np.zeros(1)
-        wall = time.monotonic() - self._wall_start
-        rtf = (self.sim.time - self._sim_start) / wall if wall > 0 else 0.0
+        if len(self._rtf_window) >= 2:
+            (w0, s0), (w1, s1) = self._rtf_window[0], self._rtf_window[-1]
+            rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+        else:
+            rtf = 0.0
         report = self._last_report
         values = {
             "sim_time_s": f"{self.sim.time:.3f}",

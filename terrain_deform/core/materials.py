@@ -109,6 +109,13 @@ PRESETS: dict[str, Material] = {
         lj_m=2, lj_n=4, support_modulus=1.0e9, bearing_capacity=5.0e6, damping_ratio=0.7,
         bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=1.6,
         friction=0.8),
+    # The paper's §4 scene: its 1 kg particles and e0 = 300 J at the scene's 8 m spacing; the
+    # support and bearing constants (which the paper lacks) scaled to such light particles, and a
+    # coupling for which 5000 t open eq. 10's 122 m crater (docs/MODEL.md, "The paper's scene").
+    "paper": Material(
+        name="paper", areal_density=1.0 / 64.0, dissociation_energy=300.0, e0_reference_spacing=8.0,
+        lj_m=2, lj_n=4, support_modulus=14.0, bearing_capacity=5.0, damping_ratio=0.7,
+        bond_damping_ratio=0.3, blast_coupling=2.3e-7, blast_depth_attenuation=2.0, friction=0.5),
 }
 
 

@@ -15,17 +15,14 @@ import numpy as np
 
 from .bodies import SphereBody
 from .grid import GridGeometry
-from .materials import Material
+from .materials import material_preset
 from .simulator import GRAVITY, TerrainSimulator
 
 PAPER_GRID = GridGeometry(size_x=37, size_y=40, resolution=8.0)
 PAPER_TNT_KG = 5.0e6
 PAPER_DT = 1.0 / 60.0
 
-PAPER_MATERIAL = Material(
-    name="paper", areal_density=1.0 / 64.0, dissociation_energy=300.0, e0_reference_spacing=8.0,
-    lj_m=2, lj_n=4, support_modulus=14.0, bearing_capacity=5.0, damping_ratio=0.7,
-    bond_damping_ratio=0.3, blast_coupling=2.3e-7, blast_depth_attenuation=2.0, friction=0.5)
+PAPER_MATERIAL = material_preset("paper")
 
 SPHERE_START = (30.0, 110.0, 7.5)
 SPHERE_VELOCITY = (14.0, 0.0, 0.0)

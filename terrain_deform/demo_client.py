@@ -1,0 +1,171 @@
+"""The scripted client of `make demo`: drives the paper's scene through terrain_node's topics and
+services only, records every topic to MCAP and saves what the pictures need.
+
+Two runs of the same scene: first the sphere alone, then (after ~/reset) with the 5000 t bomb,
+which this client drops under gravity (RK4) and detonates through `explosions` when it reaches
+the ground. Simulated time is counted in the node's steps (one odometry message per step).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from std_srvs.srv import Trigger
+from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
+from visualization_msgs.msg import MarkerArray
+
+from .convert import heightmap_array
+from .core.grid import GridGeometry, bilinear_heights
+from .core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb
+from .node import LATCHED, STREAM
+from .recording import McapRecorder
+
+NODE = "terrain_deform"
+RECORDED = {
+    "/terrain/heightmap": (HeightMap, LATCHED),
+    "/terrain/heightmap_updates": (HeightMapUpdate, STREAM),
+    "/terrain/mesh": (MarkerArray, STREAM),
+    "/bodies/sphere/wrench": (WrenchStamped, STREAM),
+    "/bodies/sphere/odom": (Odometry, STREAM),
+    "/bodies/sphere/contact": (BodyContact, STREAM),
+    "/diagnostics": (DiagnosticArray, STREAM),
+    "/explosions": (Explosion, STREAM),
+}
+
+
+class DemoClient(Node):
+    def __init__(self, recorder: McapRecorder):
+        super().__init__("terrain_demo_client")
+        self.recorder = recorder
+        self.odometry: list[np.ndarray] = []
+        self.heightmap: HeightMap | None = None
+        self.diagnostics: dict[str, str] = {}
+        for topic, (msg_type, qos) in RECORDED.items():
+            recorder.add_topic(topic, msg_type)
+            self.create_subscription(msg_type, topic, lambda data, t=topic: self._record(t, data), qos, raw=True)
+        self.explosion_pub = self.create_publisher(Explosion, "/explosions", STREAM)
+        self.reset_client = self.create_client(Trigger, f"/{NODE}/reset")
+
+    def _record(self, topic: str, data: bytes) -> None:
+        self.recorder.write(topic, data, time.time_ns())
+        if topic == "/bodies/sphere/odom":
+            msg = deserialize_message(data, Odometry)
+            p = msg.pose.pose.position
+            self.odometry.append(np.array([p.x, p.y, p.z]))
+        elif topic == "/terrain/heightmap":
+            self.heightmap = deserialize_message(data, HeightMap)
+        elif topic == "/diagnostics":
+            msg = deserialize_message(data, DiagnosticArray)
+            for status in msg.status:
+                self.diagnostics.update({kv.key: kv.value for kv in status.values})
+
+    def ground_at(self, x: float, y: float) -> float:
+        info = self.heightmap.info
+        g = GridGeometry(info.width, info.height, info.resolution, info.origin.position.x, info.origin.position.y)
+        z, valid = bilinear_heights(g, heightmap_array(self.heightmap).astype(np.float64), np.array([x]), np.array([y]))
+        return float(z[0]) if valid[0] else float("nan")
+
+
+def _spin_until(executor, condition, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not condition():
+        executor.spin_once(timeout_sec=0.01)
+    return condition()
+
+
+def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    rclpy.init()
+    recorder = McapRecorder(out / "demo.mcap")
+    client = DemoClient(recorder)
+    executor = SingleThreadedExecutor()
+    executor.add_node(client)
+    steps = int(round(seconds * step_rate))
+    dt = 1.0 / step_rate
+    result = {"steps_per_run": steps, "dt": dt}
+    try:
+        if not _spin_until(executor, lambda: client.heightmap is not None and client.reset_client.service_is_ready(), 60.0):
+            print("demo client: terrain_node did not come up", file=sys.stderr)
+            return 1
+        runs = {}
+        snapshots = []
+        for label in ("without_bomb", "with_bomb"):
+            future = client.reset_client.call_async(Trigger.Request())
+            _spin_until(executor, future.done, 10.0)
+            client.odometry.clear()
+            bomb = FallingBomb(np.array(BOMB_START), np.zeros(3), BOMB_RADIUS, PAPER_TNT_KG)
+            bomb_path, detonated_at, done = [], None, 0
+            wanted = {1, int(1.5 * step_rate), steps}  # panels: start, bomb falling, end
+            wall0 = time.monotonic()
+            while done < steps:
+                if not _spin_until(executor, lambda: len(client.odometry) > done, 10.0):
+                    print("demo client: odometry stopped", file=sys.stderr)
+                    return 1
+                while done < len(client.odometry) and done < steps:
+                    done += 1
+                    if label == "with_bomb" and not bomb.exploded:
+                        bomb.advance(dt)
+                        if bomb.position[2] - bomb.radius <= client.ground_at(*bomb.position[:2]):
+                            msg = Explosion(tnt_mass_kg=PAPER_TNT_KG)
+                            msg.header.frame_id = "map"
+                            msg.header.stamp = client.get_clock().now().to_msg()
+                            msg.position.x, msg.position.y, msg.position.z = (float(v) for v in bomb.position)
+                            client.explosion_pub.publish(msg)
+                            bomb.exploded = True
+                            detonated_at = done * dt
+                            wanted |= {done + int(0.5 * step_rate), done + int(2.0 * step_rate)}
+                    bomb_path.append(bomb.position.copy())
+                    if label == "with_bomb" and done in wanted:
+                        snapshots.append({"t": done * dt, "grid": heightmap_array(client.heightmap).copy(),
+                                          "sphere": client.odometry[done - 1].copy(),
+                                          "bomb": None if bomb.exploded else bomb.position.copy()})
+                    if done % int(step_rate) == 0:
+                        d = client.diagnostics
+                        print(f"  [{label}] sim {done * dt:5.1f} s   real-time factor {d.get('real_time_factor', '?'):>5}"
+                              f"   particles {d.get('free_particles', '?'):>4}   step {d.get('step_time_median_ms', '?')} ms",
+                              flush=True)
+            runs[label] = {"path": np.array(client.odometry[:steps]), "bomb": np.array(bomb_path),
+                           "detonated_at": detonated_at, "wall_s": time.monotonic() - wall0}
+        _spin_until(executor, lambda: False, 1.2)  # one more diagnostics message
+        final = heightmap_array(client.heightmap).copy()
+        info = client.heightmap.info
+        np.savez_compressed(
+            out / "run.npz", path_without=runs["without_bomb"]["path"], path_with=runs["with_bomb"]["path"],
+            bomb_path=runs["with_bomb"]["bomb"], final_grid=final,
+            grid_info=np.array([info.width, info.height, info.resolution, info.origin.position.x, info.origin.position.y]),
+            snapshot_t=np.array([s["t"] for s in snapshots]), snapshot_grids=np.array([s["grid"] for s in snapshots]),
+            snapshot_sphere=np.array([s["sphere"] for s in snapshots]),
+            snapshot_bomb=np.array([s["bomb"] if s["bomb"] is not None else [np.nan] * 3 for s in snapshots]))
+        result.update({"detonated_at_s": runs["with_bomb"]["detonated_at"],
+                       "wall_s": {k: v["wall_s"] for k, v in runs.items()},
+                       "diagnostics": client.diagnostics, "recorded_messages": recorder.counts})
+        (out / "client.json").write_text(json.dumps(result, indent=2))
+        return 0
+    finally:
+        recorder.close()
+        executor.shutdown()
+        client.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description="scripted client of the paper-scene demo")
+    parser.add_argument("--out", default="out/demo")
+    parser.add_argument("--seconds", type=float, default=8.0, help="simulated seconds per run")
+    args = parser.parse_args(argv)
+    return run(pathlib.Path(args.out), args.seconds)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
