@@ -225,7 +225,9 @@ def _table(records):
     return "\n".join(lines)
 
 
-CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150, "explosion_1t_1024": 100}
+# Steps per case. The 1 t explosion frees 130 000 particles; its RK4 figures come from the
+# ~300 substeps of its first steps.
+CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150, "explosion_1t_1024": 8}
 
 
 def main(argv=None) -> int:
@@ -239,7 +241,8 @@ def main(argv=None) -> int:
         if name == "node_shell_1024":
             records.append(_in_process(_run_node_shell, 60 if args.quick else 300))
         else:
-            steps = max(CASES[name] // (4 if args.quick else 1), 100 if not args.quick else 20)
+            steps = CASES[name] // 4 if args.quick else CASES[name]
+            steps = max(steps, 2 if name.startswith("explosion") else 20)
             for optimise in ((True,) if args.quick else (True, False)):
                 records.append(_in_process(_run_case, name, optimise, steps))
         print(_table(records[-2:] if name != "node_shell_1024" else records[-1:]), flush=True)

@@ -313,10 +313,55 @@ def _clamp_speed(vel, i):
         vel[i, 2] *= scale
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
+def _rk4_stage_state(pos, vel, kx, kv, a, pos_s, vel_s):
+    for i in prange(pos.shape[0]):
+        for d in range(3):
+            pos_s[i, d] = pos[i, d] + a * kx[i, d]
+            vel_s[i, d] = vel[i, d] + a * kv[i, d]
+
+
+@njit(parallel=True, cache=True)
+def _rk4_derivative(free, mass, vel_s, force, contact, kx, kv):
+    for i in prange(free.shape[0]):
+        if free[i]:
+            inv_m = 1.0 / mass[i]
+            for d in range(3):
+                kx[i, d] = vel_s[i, d]
+                kv[i, d] = (force[i, d] + contact[i, d]) * inv_m
+        else:
+            for d in range(3):
+                kx[i, d] = 0.0
+                kv[i, d] = 0.0
+
+
+@njit(parallel=True, cache=True)
+def _rk4_combine(pos, vel, free, h, k1x, k1v, k2x, k2v, k3x, k3v, k4x, k4v):
+    for i in prange(pos.shape[0]):
+        if free[i]:
+            for d in range(3):
+                pos[i, d] += h / 6.0 * (k1x[i, d] + 2.0 * k2x[i, d] + 2.0 * k3x[i, d] + k4x[i, d])
+                vel[i, d] += h / 6.0 * (k1v[i, d] + 2.0 * k2v[i, d] + 2.0 * k3v[i, d] + k4v[i, d])
+            _clamp_speed(vel, i)
+
+
+@njit(parallel=True, cache=True)
+def _euler_update(pos, vel, free, mass, force, contact, h):
+    """Symplectic Euler: velocity first, then position with the new velocity."""
+    for i in prange(pos.shape[0]):
+        if free[i]:
+            inv_m = 1.0 / mass[i]
+            for d in range(3):
+                vel[i, d] += h * (force[i, d] + contact[i, d]) * inv_m
+            _clamp_speed(vel, i)
+            for d in range(3):
+                pos[i, d] += h * vel[i, d]
+
+
+@njit(parallel=True, cache=True)
 def _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force):
     """Return mapping of the soil support: the rest height follows a yielding particle down."""
-    for i in range(pos.shape[0]):
+    for i in prange(pos.shape[0]):
         if free[i]:
             limit = pos[i, 2] + (yield_force - mass[i] * gravity) / support_k
             if z_rest[i] > limit:
@@ -422,58 +467,32 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
                             gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m,
                             lj_n, bond_model, cutoff, area, blast_on, charge, p_total, r_epi,
                             kappa, gamma_blast, blast_reach, p_cap, force)
-            for i in range(n):
-                if free[i]:
-                    inv_m = 1.0 / mass[i]
-                    for d in range(3):
-                        vel[i, d] += h * (force[i, d] + contact[i, d]) * inv_m
-                    _clamp_speed(vel, i)
-                    for d in range(3):
-                        pos[i, d] += h * vel[i, d]
+            _euler_update(pos, vel, free, mass, force, contact, h)
         else:
             # Classic RK4 on (x, v); the contact load is held constant over the substep.
             for stage in range(4):
                 if stage == 0:
-                    for i in range(n):
-                        for d in range(3):
-                            pos_s[i, d] = pos[i, d]
-                            vel_s[i, d] = vel[i, d]
-                    kx = k1x; kv = k1v
-                elif stage == 1 or stage == 2:
-                    px = k1x if stage == 1 else k2x
-                    pv = k1v if stage == 1 else k2v
-                    for i in range(n):
-                        for d in range(3):
-                            pos_s[i, d] = pos[i, d] + 0.5 * h * px[i, d]
-                            vel_s[i, d] = vel[i, d] + 0.5 * h * pv[i, d]
-                    kx = k2x if stage == 1 else k3x
-                    kv = k2v if stage == 1 else k3v
+                    _rk4_stage_state(pos, vel, k1x, k1v, 0.0, pos_s, vel_s)
+                    kx = k1x
+                    kv = k1v
+                elif stage == 1:
+                    _rk4_stage_state(pos, vel, k1x, k1v, 0.5 * h, pos_s, vel_s)
+                    kx = k2x
+                    kv = k2v
+                elif stage == 2:
+                    _rk4_stage_state(pos, vel, k2x, k2v, 0.5 * h, pos_s, vel_s)
+                    kx = k3x
+                    kv = k3v
                 else:
-                    for i in range(n):
-                        for d in range(3):
-                            pos_s[i, d] = pos[i, d] + h * k3x[i, d]
-                            vel_s[i, d] = vel[i, d] + h * k3v[i, d]
-                    kx = k4x; kv = k4v
+                    _rk4_stage_state(pos, vel, k3x, k3v, h, pos_s, vel_s)
+                    kx = k4x
+                    kv = k4v
                 particle_forces(pos_s, vel_s, mass, free, home_xy, z_rest, normal_nbr, nbr_start,
                                 nbr_idx, gravity, support_k, yield_force, gamma, bond_damping,
                                 e0_scale, lj_m, lj_n, bond_model, cutoff, area, blast_on, charge,
                                 p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force)
-                for i in range(n):
-                    if free[i]:
-                        inv_m = 1.0 / mass[i]
-                        for d in range(3):
-                            kx[i, d] = vel_s[i, d]
-                            kv[i, d] = (force[i, d] + contact[i, d]) * inv_m
-                    else:
-                        for d in range(3):
-                            kx[i, d] = 0.0
-                            kv[i, d] = 0.0
-            for i in range(n):
-                if free[i]:
-                    for d in range(3):
-                        pos[i, d] += h / 6.0 * (k1x[i, d] + 2.0 * k2x[i, d] + 2.0 * k3x[i, d] + k4x[i, d])
-                        vel[i, d] += h / 6.0 * (k1v[i, d] + 2.0 * k2v[i, d] + 2.0 * k3v[i, d] + k4v[i, d])
-                    _clamp_speed(vel, i)
+                _rk4_derivative(free, mass, vel_s, force, contact, kx, kv)
+            _rk4_combine(pos, vel, free, h, k1x, k1v, k2x, k2v, k3x, k3v, k4x, k4v)
         _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force)
         _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_mass,
                         body_inertia, body_dynamic, body_force, body_torque, kin_start,

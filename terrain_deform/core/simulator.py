@@ -52,7 +52,7 @@ BLAST_DAMPING_RATIO = 1.0
 # The ground load of a blast is capped at this multiple of the bearing capacity: stress beyond
 # the soil's strength goes into ejecta, which a surface model does not carry. The cap leaves the
 # yield surface (where the load equals the bearing capacity) and so the crater unchanged.
-BLAST_LOAD_CAP = 10.0
+BLAST_LOAD_CAP = 4.0
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings  # overdamped: the soil creeps onto the yield surface, no overshoot
 
 
@@ -492,7 +492,7 @@ class TerrainSimulator:
                 self.body_omega, self.body_radius, self.body_mass, self.body_inertia,
                 self.body_dynamic, kin_start, kin_velocity, done * h,
                 self.contact_modulus * 0.5 * self.area, damping_ratio, friction,
-                0.05, acc_force, acc_torque, acc_patch, touched, 1 if self.optimise else 0)
+                0.05, acc_force, acc_torque, acc_patch, touched, 1)
             self.timers.substeps += time.perf_counter() - t0
             done += did
             if done < n_sub:
