@@ -110,7 +110,9 @@ def _run_case(name, optimise, steps, queue):
     forces_one = _kernel_split(sim) if len(sim.pos) else 0.0
     n_steps = phase_totals["steps"]
     sub_per_step = phase_totals["substep_count"] / n_steps
-    forces_ms = forces_one * sub_per_step * 1e3
+    # RK4 evaluates the forces four times a substep, symplectic Euler once.
+    evaluations = phase_totals["substep_count"] + 3 * rk4_substeps
+    forces_ms = forces_one * evaluations / n_steps * 1e3
     substeps_ms = phase_totals["substeps"] / n_steps * 1e3
     median, p90 = _percentiles(step_times)
     record = {
@@ -131,7 +133,7 @@ def _run_case(name, optimise, steps, queue):
     queue.put(record)
 
 
-def _run_node_shell(queue, steps):
+def _run_node_shell(steps, queue):
     """The ROS shell on a 1024 x 1024 grid: heightmap build + publish, and a 60 Hz loop with four
     kinematic bodies, ROS overhead per step beside the core's."""
     import rclpy

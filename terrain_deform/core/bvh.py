@@ -20,8 +20,10 @@ LEAF = 8
 
 
 @njit(cache=True)
-def _refit_leaves(surface, leaf_r, leaf_c, leaf, zmin, zmax):
+def _refit(surface, leaf_r, leaf_c, leaf, zmin, zmax, offsets, shapes):
+    """Refit the given leaves from the surface, then their ancestors level by level."""
     ny, nx = surface.shape
+    width0 = shapes[0, 1]
     for k in range(leaf_r.shape[0]):
         br = leaf_r[k]
         bc = leaf_c[k]
@@ -34,12 +36,43 @@ def _refit_leaves(surface, leaf_r, leaf_c, leaf, zmin, zmax):
         for r in range(r0, r1 + 1):
             for c in range(c0, c1 + 1):
                 z = surface[r, c]
-                if z < lo:
-                    lo = z
-                if z > hi:
-                    hi = z
-        zmin[br, bc] = lo
-        zmax[br, bc] = hi
+                lo = min(lo, z)
+                hi = max(hi, z)
+        zmin[offsets[0] + br * width0 + bc] = lo
+        zmax[offsets[0] + br * width0 + bc] = hi
+    rows = leaf_r.copy()
+    cols = leaf_c.copy()
+    count = rows.shape[0]
+    for level in range(1, shapes.shape[0]):
+        h = shapes[level, 0]
+        w = shapes[level, 1]
+        ch = shapes[level - 1, 0]
+        cw = shapes[level - 1, 1]
+        seen = np.zeros(h * w, dtype=np.bool_)
+        n_parents = 0
+        for k in range(count):
+            pr = rows[k] // 2
+            pc = cols[k] // 2
+            idx = pr * w + pc
+            if seen[idx]:
+                continue
+            seen[idx] = True
+            lo = np.inf
+            hi = -np.inf
+            for dr in range(2):
+                for dc in range(2):
+                    r = 2 * pr + dr
+                    c = 2 * pc + dc
+                    if r < ch and c < cw:
+                        child = offsets[level - 1] + r * cw + c
+                        lo = min(lo, zmin[child])
+                        hi = max(hi, zmax[child])
+            zmin[offsets[level] + idx] = lo
+            zmax[offsets[level] + idx] = hi
+            rows[n_parents] = pr
+            cols[n_parents] = pc
+            n_parents += 1
+        count = n_parents
 
 
 class TerrainBVH:
@@ -49,19 +82,20 @@ class TerrainBVH:
         self.lazy = lazy
         cells_y = geometry.size_y - 1
         cells_x = geometry.size_x - 1
-        shape = (-(-cells_y // LEAF), -(-cells_x // LEAF))
-        self.zmin = [np.empty(shape)]
-        self.zmax = [np.empty(shape)]
-        while shape != (1, 1):
-            shape = (-(-shape[0] // 2), -(-shape[1] // 2))
-            self.zmin.append(np.empty(shape))
-            self.zmax.append(np.empty(shape))
-        self._dirty = np.ones(self.zmin[0].shape, dtype=bool)
+        shapes = [(-(-cells_y // LEAF), -(-cells_x // LEAF))]
+        while shapes[-1] != (1, 1):
+            shapes.append((-(-shapes[-1][0] // 2), -(-shapes[-1][1] // 2)))
+        self._shapes = np.array(shapes, dtype=np.int64)
+        self._offsets = np.zeros(len(shapes) + 1, dtype=np.int64)
+        self._offsets[1:] = np.cumsum([a * b for a, b in shapes])
+        # One flat array per bound; zmin[level] / zmax[level] are views into it.
+        self._zmin_flat = np.empty(self._offsets[-1])
+        self._zmax_flat = np.empty(self._offsets[-1])
+        self.zmin = [self._zmin_flat[self._offsets[k]:self._offsets[k + 1]].reshape(shapes[k]) for k in range(len(shapes))]
+        self.zmax = [self._zmax_flat[self._offsets[k]:self._offsets[k + 1]].reshape(shapes[k]) for k in range(len(shapes))]
+        self._dirty = np.ones(shapes[0], dtype=bool)
         self.refits = 0  # leaves refitted, for the benchmark
         self.nodes_visited = 0
-        self._flat_arrays = None
-        self._flat_version = -1
-        self._flat_cache = None
 
     @property
     def levels(self) -> int:
@@ -90,48 +124,16 @@ class TerrainBVH:
         leaf_r, leaf_c = np.nonzero(self._dirty)
         if len(leaf_r) == 0:
             return
-        _refit_leaves(self.surface, leaf_r.astype(np.int64), leaf_c.astype(np.int64), LEAF,
-                      self.zmin[0], self.zmax[0])
+        _refit(self.surface, leaf_r.astype(np.int64), leaf_c.astype(np.int64), LEAF,
+               self._zmin_flat, self._zmax_flat, self._offsets, self._shapes)
         self.refits += len(leaf_r)
         self._dirty[:] = False
-        for level in range(1, self.levels):
-            prows, pcols = np.unique(np.stack([leaf_r // (1 << level), leaf_c // (1 << level)]),
-                                     axis=1)
-            child_min, child_max = self.zmin[level - 1], self.zmax[level - 1]
-            cy, cx = child_min.shape
-            lo = np.full(len(prows), np.inf)
-            hi = np.full(len(prows), -np.inf)
-            for dr in (0, 1):
-                for dc in (0, 1):
-                    r = 2 * prows + dr
-                    c = 2 * pcols + dc
-                    ok = (r < cy) & (c < cx)
-                    lo[ok] = np.minimum(lo[ok], child_min[r[ok], c[ok]])
-                    hi[ok] = np.maximum(hi[ok], child_max[r[ok], c[ok]])
-            self.zmin[level][prows, pcols] = lo
-            self.zmax[level][prows, pcols] = hi
-
-    def _flat(self):
-        if getattr(self, "_flat_cache", None) is None or self._flat_cache[0] is not self.zmin[0]:
-            offsets = np.zeros(self.levels + 1, dtype=np.int64)
-            shapes = np.zeros((self.levels, 2), dtype=np.int64)
-            for k, level in enumerate(self.zmin):
-                shapes[k] = level.shape
-                offsets[k + 1] = offsets[k] + level.size
-            self._flat_cache = (self.zmin[0], offsets, shapes)
-        _, offsets, shapes = self._flat_cache
-        zmin = np.concatenate([a.ravel() for a in self.zmin])
-        zmax = np.concatenate([a.ravel() for a in self.zmax])
-        return zmin, zmax, offsets, shapes
 
     def query_cells(self, lo: np.ndarray, hi: np.ndarray, sphere_centre=None, sphere_radius: float = -1.0) -> np.ndarray:
         """Flat indices (row * (size_x-1) + col) of grid cells whose box overlaps [lo, hi] and,
         when a sphere is given, lies within sphere_radius of its centre."""
         self.refit()
-        if self._flat_version != self.refits or self._flat_arrays is None:
-            self._flat_arrays = self._flat()
-            self._flat_version = self.refits
-        zmin, zmax, offsets, shapes = self._flat_arrays
+        zmin, zmax, offsets, shapes = self._zmin_flat, self._zmax_flat, self._offsets, self._shapes
         g = self.geometry
         centre = np.zeros(3) if sphere_centre is None else np.asarray(sphere_centre, dtype=np.float64)
         cells, visited = _query(zmin, zmax, offsets, shapes, self.surface, np.asarray(lo, dtype=np.float64),

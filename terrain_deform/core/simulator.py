@@ -38,7 +38,7 @@ CONTACT_STIFFNESS_RATIO = 4.0  # body contact modulus / support modulus
 SAFETY = 0.5  # fraction of the explicit stability limit a substep may use
 RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omega
 COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
-REST_SPEED_RATIO = 0.05  # particle at rest below this many grid spacings per second
+REST_SPEED_RATIO = 0.25  # particle at rest below this many grid spacings per second
 RETIRE_AFTER_STEPS = 8  # steps at rest before a particle returns to the grid
 COMPACT_EVERY_STEPS = 30
 # Particles are freed around a body with this much slack (grid spacings), and freed again only
@@ -411,7 +411,6 @@ class TerrainSimulator:
                 self._activation_centre[i] = self.body_pos[i].copy()
                 self._activation_nodes[i] = _cell_corners(wide, g)
                 self._activate(self._activation_nodes[i])
-            held.append(self._activation_nodes[i])
             cells = self.bvh.query_cells(self.body_pos[i] - margin, self.body_pos[i] + margin,
                                          self.body_pos[i], float(np.max(margin)))
             if len(cells) == 0:
@@ -423,6 +422,7 @@ class TerrainSimulator:
             corners = _cell_corners(cells, g)
             if np.any(self.node_particle[corners] < 0) or not np.all(self.free[self.node_particle[corners]]):
                 self._activate(corners)
+            held.append(corners)
             tri = np.empty((2 * len(cells), 3), dtype=np.int64)
             tri[0::2] = np.stack([n00, n00 + 1, n00 + g.size_x + 1], axis=1)
             tri[1::2] = np.stack([n00, n00 + g.size_x + 1, n00 + g.size_x], axis=1)
