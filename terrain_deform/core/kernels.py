@@ -60,8 +60,7 @@ def _bond_force_scalar(r, r0, e0_scale, m, n, model):
     return -lj_dphi_dr(r_eff, r0, e0, m, n)
 
 
-@njit(parallel=True, cache=True)
-def particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
+def _particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
                     gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
                     bond_model, cutoff, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
                     blast_reach, p_cap, out_force):
@@ -151,6 +150,13 @@ def particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start
         out_force[i, 0] = fx
         out_force[i, 1] = fy
         out_force[i, 2] = fz
+
+
+# The same kernel twice: threads pay off for blasts (10^5 particles), not for the few hundred
+# particles under a wheel, where launching them costs more than the loop.
+particle_forces = njit(parallel=True, cache=True)(_particle_forces)
+particle_forces_serial = njit(cache=True)(_particle_forces)
+PARALLEL_MIN_PARTICLES = 4000
 
 
 @njit(cache=True)
@@ -345,10 +351,11 @@ def _rk4_combine(pos, vel, free, h, k1x, k1v, k2x, k2v, k3x, k3v, k4x, k4v):
             _clamp_speed(vel, i)
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def _euler_update(pos, vel, free, mass, force, contact, h):
-    """Symplectic Euler: velocity first, then position with the new velocity."""
-    for i in prange(pos.shape[0]):
+    """Symplectic Euler: velocity first, then position with the new velocity. Serial: for the few
+    hundred particles under bodies a parallel launch costs more than the loop."""
+    for i in range(pos.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
             for d in range(3):
@@ -358,10 +365,10 @@ def _euler_update(pos, vel, free, mass, force, contact, h):
                 pos[i, d] += h * vel[i, d]
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force):
     """Return mapping of the soil support: the rest height follows a yielding particle down."""
-    for i in prange(pos.shape[0]):
+    for i in range(pos.shape[0]):
         if free[i]:
             limit = pos[i, 2] + (yield_force - mass[i] * gravity) / support_k
             if z_rest[i] > limit:
@@ -463,10 +470,16 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
                       body_mass, contact_k, contact_damping_ratio, friction, friction_slip_speed,
                       contact, body_force, body_torque, patch, touched)
         if not use_rk4:
-            particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
-                            gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m,
-                            lj_n, bond_model, cutoff, area, blast_on, charge, p_total, r_epi,
-                            kappa, gamma_blast, blast_reach, p_cap, force)
+            if n >= PARALLEL_MIN_PARTICLES:
+                particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
+                                gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m,
+                                lj_n, bond_model, cutoff, area, blast_on, charge, p_total, r_epi,
+                                kappa, gamma_blast, blast_reach, p_cap, force)
+            else:
+                particle_forces_serial(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start,
+                                       nbr_idx, gravity, support_k, yield_force, gamma, bond_damping,
+                                       e0_scale, lj_m, lj_n, bond_model, cutoff, area, blast_on, charge,
+                                       p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force)
             _euler_update(pos, vel, free, mass, force, contact, h)
         else:
             # Classic RK4 on (x, v); the contact load is held constant over the substep.
