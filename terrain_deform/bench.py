@@ -47,7 +47,7 @@ def _kernel_split(sim, reps=20):
                                 sim.neighbours.start, sim.neighbours.index, GRAVITY, sim.support_k,
                                 sim.yield_force, sim.gamma, sim.bond_damping, sim.e0_scale, m.lj_m, m.lj_n,
                                 model, sim.cutoff, sim.area, False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0,
-                                0.0, force)
+                                0.0, force, np.zeros(n))
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))
 

@@ -72,7 +72,7 @@ def test_undamped_pair_oscillates_at_predicted_frequency(model):
     for _ in range(20000):
         kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, normal, start, idx,
                                 0.0, 0.0, 1e9, 0.0, 0.0, e0_scale, 2, 4, model, 10.0, 1.0,
-                                False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force)
+                                False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force, np.zeros(2))
         vel += h * force / m_part
         pos += h * vel
         xs.append(pos[1, 0] - pos[0, 0] - 1.0)
@@ -100,9 +100,10 @@ def test_kernel_matches_naive_numpy_twin():
     normal = np.tile(np.arange(n)[:, None], (1, 4)).astype(np.int64)
     g, ks, fy, gamma, kd, e0s, cutoff = 9.81, 500.0, 40.0, 3.0, 0.7, 300.0, 1.75
     out = np.zeros((n, 3))
+    damping = np.zeros(n)
     kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, normal, start, idx, g, ks, fy,
                             gamma, kd, e0s, 2, 4, kernels.BOND_LENNARD_JONES, cutoff, 1.0, False,
-                            np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, out)
+                            np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, out, damping)
     anchors = np.column_stack([home_xy, z_rest])
     expected = np.zeros((n, 3))
     for i in range(n):
@@ -122,6 +123,7 @@ def test_kernel_matches_naive_numpy_twin():
             e0 = e0s * r0 ** 2
             dphi = e0 * 8 / (-2 * r) * (x ** 4 - x ** 2)
             f += -dphi * d / r + kd * (vel[j] - vel[i])
-        f -= gamma * vel[i]
         expected[i] = f
     np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-9)
+    # Eq. 3's gamma is handed to the integrator (implicit in Euler steps), not added as a force.
+    np.testing.assert_array_equal(damping, np.where(free, gamma, 0.0))

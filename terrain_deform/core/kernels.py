@@ -63,8 +63,10 @@ def _bond_force_scalar(r, r0, e0_scale, m, n, model):
 def _particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
                     gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
                     bond_model, cutoff, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
-                    blast_reach, p_cap, out_force):
-    """All particle forces except body contact, into out_force (N). Pinned particles get zero."""
+                    blast_reach, p_cap, out_force, out_damping):
+    """All particle forces except body contact and global damping, into out_force (N); the
+    global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the integrator to
+    apply (implicitly in Euler steps). Pinned particles get zero."""
     n_particles = pos.shape[0]
     for i in prange(n_particles):
         fx = 0.0
@@ -143,10 +145,9 @@ def _particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_star
                 # (critical for the approach to the yield surface), not the elastic support's.
                 if x_eff < blast_reach:
                     g = gamma_blast
-            # Eq. 3: global damping.
-            fx -= g * vel[i, 0]
-            fy -= g * vel[i, 1]
-            fz -= g * vel[i, 2]
+            out_damping[i] = g
+        else:
+            out_damping[i] = 0.0
         out_force[i, 0] = fx
         out_force[i, 1] = fy
         out_force[i, 2] = fz
@@ -201,7 +202,7 @@ def closest_point_triangle(p, a, b, c):
 
 
 @njit(cache=True)
-def body_contacts(pos, vel, cand_tri, cand_body, body_pos, body_vel, body_omega, body_radius,
+def body_contacts(pos, vel, mass, cand_tri, cand_body, body_pos, body_vel, body_omega, body_radius,
                   body_mass, contact_k, contact_damping_ratio, friction, friction_slip_speed,
                   part_force, body_force, body_torque, body_patch, touched):
     """Sphere-triangle penalty contact; adds reactions to part_force and loads to body arrays.
@@ -268,7 +269,10 @@ def body_contacts(pos, vel, cand_tri, cand_body, body_pos, body_vel, body_omega,
         vry = vby - vty
         vrz = vbz - vtz
         vn = vrx * nx + vry * ny + vrz * nz
-        damping = 2.0 * contact_damping_ratio * math.sqrt(k * body_mass[ib])
+        # Damped for the pair's reduced mass: the light particle side sets the stable step.
+        m_terrain = u * mass[i0] + v * mass[i1] + w * mass[i2]
+        m_eff = body_mass[ib] * m_terrain / (body_mass[ib] + m_terrain)
+        damping = 2.0 * contact_damping_ratio * math.sqrt(k * m_eff)
         fn = k * delta - damping * vn
         if fn <= 0.0:
             continue
@@ -328,13 +332,13 @@ def _rk4_stage_state(pos, vel, kx, kv, a, pos_s, vel_s):
 
 
 @njit(parallel=True, cache=True)
-def _rk4_derivative(free, mass, vel_s, force, contact, kx, kv):
+def _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv):
     for i in prange(free.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
             for d in range(3):
                 kx[i, d] = vel_s[i, d]
-                kv[i, d] = (force[i, d] + contact[i, d]) * inv_m
+                kv[i, d] = (force[i, d] + contact[i, d] - damping[i] * vel_s[i, d]) * inv_m
         else:
             for d in range(3):
                 kx[i, d] = 0.0
@@ -352,14 +356,16 @@ def _rk4_combine(pos, vel, free, h, k1x, k1v, k2x, k2v, k3x, k3v, k4x, k4v):
 
 
 @njit(cache=True)
-def _euler_update(pos, vel, free, mass, force, contact, h):
-    """Symplectic Euler: velocity first, then position with the new velocity. Serial: for the few
-    hundred particles under bodies a parallel launch costs more than the loop."""
+def _euler_update(pos, vel, free, mass, force, contact, damping, h):
+    """Symplectic Euler: velocity first, then position with the new velocity. The global damping
+    (eq. 3) is taken implicitly, v' = (v + h F/m) / (1 + h gamma/m), so it never limits the step.
+    Serial: for the few hundred particles under bodies threads cost more than the loop."""
     for i in range(pos.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
+            relax = 1.0 / (1.0 + h * damping[i] * inv_m)
             for d in range(3):
-                vel[i, d] += h * (force[i, d] + contact[i, d]) * inv_m
+                vel[i, d] = (vel[i, d] + h * (force[i, d] + contact[i, d]) * inv_m) * relax
             _clamp_speed(vel, i)
             for d in range(3):
                 pos[i, d] += h * vel[i, d]
@@ -449,6 +455,7 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
     n = pos.shape[0]
     n_bodies = body_pos.shape[0]
     force = np.zeros((n, 3))
+    damping = np.zeros(n)
     contact = np.zeros((n, 3))
     body_force = np.zeros((n_bodies, 3))
     body_torque = np.zeros((n_bodies, 3))
@@ -466,7 +473,7 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
         body_force[:, :] = 0.0
         body_torque[:, :] = 0.0
         patch[:, :] = 0.0
-        body_contacts(pos, vel, cand_tri, cand_body, body_pos, body_vel, body_omega, body_radius,
+        body_contacts(pos, vel, mass, cand_tri, cand_body, body_pos, body_vel, body_omega, body_radius,
                       body_mass, contact_k, contact_damping_ratio, friction, friction_slip_speed,
                       contact, body_force, body_torque, patch, touched)
         if not use_rk4:
@@ -474,13 +481,13 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
                 particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
                                 gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m,
                                 lj_n, bond_model, cutoff, area, blast_on, charge, p_total, r_epi,
-                                kappa, gamma_blast, blast_reach, p_cap, force)
+                                kappa, gamma_blast, blast_reach, p_cap, force, damping)
             else:
                 particle_forces_serial(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start,
                                        nbr_idx, gravity, support_k, yield_force, gamma, bond_damping,
                                        e0_scale, lj_m, lj_n, bond_model, cutoff, area, blast_on, charge,
-                                       p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force)
-            _euler_update(pos, vel, free, mass, force, contact, h)
+                                       p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping)
+            _euler_update(pos, vel, free, mass, force, contact, damping, h)
         else:
             # Classic RK4 on (x, v); the contact load is held constant over the substep.
             for stage in range(4):
@@ -503,8 +510,8 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
                 particle_forces(pos_s, vel_s, mass, free, home_xy, z_rest, normal_nbr, nbr_start,
                                 nbr_idx, gravity, support_k, yield_force, gamma, bond_damping,
                                 e0_scale, lj_m, lj_n, bond_model, cutoff, area, blast_on, charge,
-                                p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force)
-                _rk4_derivative(free, mass, vel_s, force, contact, kx, kv)
+                                p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping)
+                _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv)
             _rk4_combine(pos, vel, free, h, k1x, k1v, k2x, k2v, k3x, k3v, k4x, k4v)
         _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force)
         _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_mass,

@@ -372,7 +372,8 @@ class TerrainSimulator:
         k_contact = self.contact_modulus * self.area if n_contacts else 0.0
         omega = math.sqrt((self.support_k + k_bond + k_contact) / m)
         limit = (RK4_LIMIT if blast_on else 2.0) * SAFETY / omega
-        damping = self.gamma + 8.0 * self.bond_damping
+        # Global damping is implicit in Euler steps; the neighbours' viscous damping is not.
+        damping = 8.0 * self.bond_damping + (self.gamma if blast_on else 0.0)
         if blast_on:
             gamma_blast = min(self._blast_damping(b) for b in self.blasts)
             damping = max(damping, max(self._blast_damping(b) for b in self.blasts) + 8.0 * self.bond_damping)
