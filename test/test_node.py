@@ -230,9 +230,12 @@ def test_bad_input_is_rejected_counted_and_the_node_keeps_answering(harness):
 def test_reset_service_restores_the_flat_terrain(harness):
     harness.node.sim.explode((8.0, 8.0, 0.0), 300.0)
     harness.spin_for(0.5)
+    assert harness.node.sim.surface.min() < -0.3
     res = harness.call(Trigger, "terrain_deform/reset", Trigger.Request())
     assert res.success
-    assert np.abs(harness.node.sim.surface).max() == 0.0
+    # The crater (around 8, 8 m) is gone; the bodies may have touched the ground again since.
+    crater = harness.node.sim.surface[16:48, 16:48]
+    assert np.abs(crater).max() == 0.0
 
 
 def test_out_of_range_parameters_are_refused(harness):

@@ -39,12 +39,12 @@ SAFETY = 0.5  # fraction of the explicit stability limit a substep may use
 RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omega
 COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
 REST_SPEED_RATIO = 0.25  # particle at rest below this many grid spacings per second
-RETIRE_AFTER_STEPS = 8  # steps at rest before a particle returns to the grid
+RETIRE_AFTER_STEPS = 4  # steps at rest before a particle returns to the grid
 COMPACT_EVERY_STEPS = 30
 # Particles are freed around a body with this much slack (grid spacings), and freed again only
 # when the body has used half of it: the particle set, and so the neighbour list, changes
 # every few steps rather than every step.
-ACTIVATION_SLACK = 2.0
+ACTIVATION_SLACK = 3.0
 MAX_SUBSTEPS = 4000
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
@@ -403,7 +403,7 @@ class TerrainSimulator:
             if not self.body_dynamic[i]:
                 travel = np.abs(self._kin_target[i] - self.body_pos[i])
             margin = self.body_radius[i] + travel + 0.5 * g.resolution
-            slack = max(ACTIVATION_SLACK * g.resolution, 2.0 * float(np.max(travel)))
+            slack = max(ACTIVATION_SLACK * g.resolution, 4.0 * float(np.max(travel)))
             centre = self._activation_centre.get(i)
             if (centre is None
                     or np.max(np.abs(self.body_pos[i] - centre)) > 0.5 * slack - float(np.max(travel))):
