@@ -15,7 +15,7 @@ from collections import deque
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -97,6 +97,8 @@ class TerrainNode(Node):
                 self.odom_pubs[n] = self.create_publisher(Odometry, f"bodies/{n}/odom", STREAM)
             self.create_subscription(PoseStamped, f"bodies/{n}/pose",
                                      lambda msg, name=n: self._on_pose(name, msg), STREAM)
+        self.config_body_names = {b.name for b in cfg.bodies}
+        self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Explode, "~/explode", self._on_explode)
         self.create_service(GetHeights, "~/get_heights", self._on_get_heights)
@@ -146,15 +148,24 @@ class TerrainNode(Node):
             self.get_logger().info(f"limits now {self.guard.limits}")
 
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
-        body = self.sim.bodies[self.sim.body_index(name)]
-        if body.mode != "kinematic":
+        p, q = msg.pose.position, msg.pose.orientation
+        self._accept_pose(name, msg.header.frame_id, (p.x, p.y, p.z), (q.w, q.x, q.y, q.z))
+
+    def _on_transform(self, msg: TransformStamped) -> None:
+        """bodies/transforms: any body's pose, named by child_frame_id (as tf carries it)."""
+        name = msg.child_frame_id
+        if name not in self.config_body_names:
+            self.guard.reject("unknown_body", f"transform for body {name!r}; bodies are {sorted(self.config_body_names)}")
+            return
+        t, q = msg.transform.translation, msg.transform.rotation
+        self._accept_pose(name, msg.header.frame_id, (t.x, t.y, t.z), (q.w, q.x, q.y, q.z))
+
+    def _accept_pose(self, name: str, frame_id: str, position, orientation) -> None:
+        index = self.sim.body_index(name)
+        if self.sim.bodies[index].mode != "kinematic":
             self.guard.reject("dynamic_body", f"pose for {name!r}, which is dynamic (its pose is integrated)")
             return
-        p, q = msg.pose.position, msg.pose.orientation
-        position = (p.x, p.y, p.z)
-        orientation = (q.w, q.x, q.y, q.z)
-        current = self.sim.body_pos[self.sim.body_index(name)]
-        if self.guard.check_pose(msg.header.frame_id, position, orientation, current):
+        if self.guard.check_pose(frame_id, position, orientation, self.sim.body_pos[index]):
             return
         # Latest wins: a flood of poses costs nothing but the conversion.
         self._pending_pose[name] = (position, orientation)

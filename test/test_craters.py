@@ -59,6 +59,7 @@ def test_crater_stays_after_the_particles_settle():
         sim.step()
         if not sim.free.any():
             break
+    assert not sim.free.any()  # the damped system has come to rest and returned to the grid
     width, depth, _ = apparent_size(sim, 0.0713)
     assert width > 6.0 and depth > 1.0
     # What the grid holds after write-back is the crater, not a spring-back.

@@ -127,3 +127,26 @@ def test_kernel_matches_naive_numpy_twin():
     np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-9)
     # Eq. 3's gamma is handed to the integrator (implicit in Euler steps), not added as a force.
     np.testing.assert_array_equal(damping, np.where(free, gamma, 0.0))
+
+
+def test_damped_pair_comes_to_rest():
+    """Eq. 2 (viscous) and eq. 3 (global) damping take the oscillation's energy out."""
+    pos, home_xy = _pair_state(0.01)
+    vel = np.zeros((2, 3))
+    mass = np.full(2, 1.0)
+    free = np.ones(2, dtype=np.bool_)
+    normal = np.array([[0, 0, 0, 0], [1, 1, 1, 1]], dtype=np.int64)
+    start = np.array([0, 1, 2], dtype=np.int64)
+    idx = np.array([1, 0], dtype=np.int64)
+    force, damping = np.zeros((2, 3)), np.zeros(2)
+    h = 1e-4
+    for model in (kernels.BOND_LENNARD_JONES, kernels.BOND_MASS_SPRING):
+        p, v = pos.copy(), vel.copy()
+        for _ in range(20000):
+            kernels.particle_forces(p, v, mass, free, home_xy, np.zeros(2), normal, start, idx,
+                                    0.0, 0.0, 1e9, 2.0, 3.0, 300.0, 2, 4, model, 10.0, 1.0,
+                                    False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force, damping)
+            v = (v + h * force) / (1.0 + h * damping[:, None])
+            p += h * v
+        assert abs(p[1, 0] - p[0, 0] - 1.0) < 1e-5
+        assert np.abs(v).max() < 1e-4

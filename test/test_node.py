@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
@@ -120,6 +120,17 @@ def test_kinematic_sphere_pressed_in_feels_an_upward_force(harness):
     assert abs(last.wrench.force.x) < 0.1 * last.wrench.force.z
 
 
+def test_transforms_drive_a_named_kinematic_body(harness):
+    pub = harness.publisher(TransformStamped, "bodies/transforms")
+    msg = TransformStamped(child_frame_id="press")
+    msg.header.frame_id = "map"
+    msg.transform.translation.x, msg.transform.translation.y, msg.transform.translation.z = 5.0, 4.0, 0.6
+    msg.transform.rotation.w = 1.0
+    pub.publish(msg)
+    index = harness.node.sim.body_index("press")
+    assert harness.spin_until(lambda: abs(harness.node.sim.body_pos[index][0] - 5.0) < 1e-9, 5.0)
+
+
 def test_dynamic_sphere_odometry_rolls_and_settles(harness):
     odom = harness.collect(Odometry, "bodies/ball/odom")
     assert harness.spin_until(lambda: len(odom) > 90, 20.0)
@@ -195,8 +206,13 @@ def test_bad_input_is_rejected_counted_and_the_node_keeps_answering(harness):
     poses.publish(nan_pose)
     ball_pose = harness.publisher(PoseStamped, "bodies/ball/pose")
     ball_pose.publish(jump)
-    harness.spin_until(lambda: sum(node.guard.rejected.values()) >= len(bad) + 3, 5.0)
-    for reason in list(bad) + ["pose_jump", "dynamic_body"]:
+    transforms = harness.publisher(TransformStamped, "bodies/transforms")
+    stranger = TransformStamped(child_frame_id="nobody")
+    stranger.header.frame_id = "map"
+    stranger.transform.rotation.w = 1.0
+    transforms.publish(stranger)
+    harness.spin_until(lambda: sum(node.guard.rejected.values()) >= len(bad) + 4, 5.0)
+    for reason in list(bad) + ["pose_jump", "dynamic_body", "unknown_body"]:
         assert node.guard.rejected[reason] >= 1, reason
     # A flood: 1000 charges in about a second. The token bucket lets its burst and its rate
     # through; the rest are rejected (or dropped by the bounded subscription queue).

@@ -150,3 +150,42 @@ def test_initial_surface_from_files(tmp_path):
     with pytest.raises(ValueError):
         load_surface(g, str(tmp_path / "missing.npy"))
     assert load_surface(g, "flat").sum() == 0.0
+
+
+def test_core_imports_no_ros():
+    import subprocess
+    import sys
+    code = ("import sys, terrain_deform.core, terrain_deform.core.scenes, terrain_deform.core.warmup; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', 'std_msgs')]; "
+            "print(bad); sys.exit(1 if bad else 0)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            cwd=__import__("pathlib").Path(__file__).resolve().parents[1])
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_closest_point_matches_dense_sampling_of_the_triangle():
+    from terrain_deform.core.kernels import closest_point_triangle
+    rng = np.random.default_rng(8)
+    uv = rng.random((20000, 2))
+    uv = np.where(uv.sum(axis=1, keepdims=True) > 1.0, 1.0 - uv, uv)
+    for _ in range(30):
+        a, b, c = rng.normal(size=(3, 3))
+        p = rng.normal(size=3) * 2.0
+        u, v, w, feature = closest_point_triangle(p, a, b, c)
+        assert min(u, v, w) >= -1e-12 and abs(u + v + w - 1.0) < 1e-12
+        q = u * a + v * b + w * c
+        samples = a + uv[:, :1] * (b - a) + uv[:, 1:] * (c - a)
+        best = np.min(np.linalg.norm(samples - p, axis=1))
+        assert np.linalg.norm(q - p) <= best + 1e-12
+        assert np.linalg.norm(q - p) == pytest.approx(best, abs=0.02)
+        assert feature in (0, 1, 2)
+
+
+def test_a_2048_grid_steps_locally():
+    sim = TerrainSimulator(GridGeometry(2048, 2048, 0.02), material_preset("sand"))
+    sim.add_body(SphereBody("ball", 0.3, 45.0, position=(20.0, 20.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    for _ in range(5):
+        report = sim.step()
+    assert 0 < report.free_particles < 5000  # the work follows the body, not the grid
+    assert report.bodies[0].in_contact
+    assert np.all(np.isfinite(sim.surface[950:1050, 950:1050]))
