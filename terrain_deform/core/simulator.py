@@ -44,16 +44,16 @@ COMPACT_EVERY_STEPS = 30
 # Particles are freed around a body with this much slack (grid spacings), and freed again only
 # when the body has used half of it: the particle set, and so the neighbour list, changes
 # every few steps rather than every step.
-ACTIVATION_SLACK = 3.0
+ACTIVATION_SLACK = 2.0
 MAX_SUBSTEPS = 4000
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
-BLAST_DAMPING_RATIO = 1.0
+BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
 # The ground load of a blast is capped at this multiple of the bearing capacity: stress beyond
 # the soil's strength goes into ejecta, which a surface model does not carry. The cap leaves the
 # yield surface (where the load equals the bearing capacity) and so the crater unchanged.
 BLAST_LOAD_CAP = 4.0
-BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings  # overdamped: the soil creeps onto the yield surface, no overshoot
+BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
 
 
 @dataclass
@@ -403,7 +403,7 @@ class TerrainSimulator:
             if not self.body_dynamic[i]:
                 travel = np.abs(self._kin_target[i] - self.body_pos[i])
             margin = self.body_radius[i] + travel + 0.5 * g.resolution
-            slack = max(ACTIVATION_SLACK * g.resolution, 4.0 * float(np.max(travel)))
+            slack = max(ACTIVATION_SLACK * g.resolution, 2.0 * float(np.max(travel)))
             centre = self._activation_centre.get(i)
             if (centre is None
                     or np.max(np.abs(self.body_pos[i] - centre)) > 0.5 * slack - float(np.max(travel))):
