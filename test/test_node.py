@@ -249,8 +249,9 @@ def test_reset_service_restores_the_flat_terrain(harness):
     assert harness.node.sim.surface.min() < -0.3
     res = harness.call(Trigger, "terrain_deform/reset", Trigger.Request())
     assert res.success
-    # The crater (around 8, 8 m) is gone; the bodies may have touched the ground again since.
-    crater = harness.node.sim.surface[16:48, 16:48]
+    # The crater (around 8, 8 m) is gone; the bodies (at 4, 4 and 4, 12 m) may have touched the
+    # ground again since.
+    crater = harness.node.sim.surface[26:38, 26:38]
     assert np.abs(crater).max() == 0.0
 
 
