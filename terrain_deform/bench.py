@@ -27,6 +27,11 @@ RK4_TARGET_MS = 20.0
 MEMORY_TARGET_MB = 200.0
 
 
+def _current_rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+
+
 def _percentiles(samples_s):
     a = np.asarray(samples_s) * 1e3
     return float(np.median(a)), float(np.percentile(a, 90))
@@ -57,6 +62,7 @@ def _run_case(name, optimise, steps, queue):
     from .core.scenes import FallingBomb, paper_simulator, PAPER_TNT_KG, BOMB_START, BOMB_RADIUS
     from .core.warmup import warm_up
     warm_up()
+    base_mb = _current_rss_mb()  # interpreter, numpy, scipy, numba and the compiled kernels
     rk4_substeps = 0
     rk4_time = 0.0
     if name.startswith("paper_scene"):
@@ -129,6 +135,8 @@ def _run_case(name, optimise, steps, queue):
         },
         "rk4_ms_per_substep": (rk4_time / rk4_substeps * 1e3) if rk4_substeps else None,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "baseline_rss_mb": base_mb,
+        "simulation_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 - base_mb,
     }
     queue.put(record)
 
@@ -205,7 +213,7 @@ def _in_process(target, *args):
 def _table(records):
     lines = [f"{'case':<20} {'opt':<4} {'steps':>5} {'median ms':>10} {'p90 ms':>8} {'particles':>9} "
              f"{'subst':>6} {'builds':>6} {'forces':>7} {'int+con':>7} {'nbrs':>6} {'bvh':>6} {'wback':>6} "
-             f"{'rk4/sub':>8} {'RSS MB':>7}"]
+             f"{'rk4/sub':>8} {'RSS MB':>7} {'sim MB':>6}"]
     for r in records:
         if r["case"] == "node_shell_1024":
             continue
@@ -215,7 +223,7 @@ def _table(records):
                      f"{r['p90_ms']:>8.3f} {r['particles_median']:>9} {r['substeps_per_step']:>6.1f} "
                      f"{r['neighbour_builds']:>6} {p['forces']:>7.3f} {p['integration_and_contact']:>7.3f} "
                      f"{p['neighbour_structure']:>6.3f} {p['bvh']:>6.3f} {p['write_back']:>6.3f} {rk4:>8} "
-                     f"{r['peak_rss_mb']:>7.0f}")
+                     f"{r['peak_rss_mb']:>7.0f} {r['simulation_mb']:>6.0f}")
     for r in records:
         if r["case"] == "node_shell_1024":
             lines.append("")
