@@ -28,6 +28,8 @@ $(VENV)/.deps.stamp: tools/requirements.txt | $(PY)
 	touch $@
 
 $(VENV)/.msgs.stamp: $(VENV)/.deps.stamp $(MSG_SOURCES)
+	@command -v cmake >/dev/null && command -v c++ >/dev/null || \
+	    { echo "make setup needs cmake and a C/C++ compiler to build msg_defs/ (apt-get install cmake g++)"; exit 1; }
 	mkdir -p $(BUILD)
 	PATH="$(VENV)/bin:$$PATH" cmake -S msg_defs -B $(BUILD)/terrain_deform_msgs \
 	    -DCMAKE_INSTALL_PREFIX=$(VENV) -DPython3_EXECUTABLE=$(PY) -DBUILD_TESTING=OFF \
