@@ -13,7 +13,7 @@ VENV_BIN = os.path.dirname(sys.executable)
 PREFIX = os.path.dirname(VENV_BIN)
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(420)
 def test_colcon_builds_both_packages_and_the_installed_node_starts(tmp_path):
     colcon = os.path.join(VENV_BIN, "colcon")
     if not os.path.exists(colcon) or shutil.which("cmake") is None:
@@ -39,7 +39,7 @@ exec {tmp_path}/install/terrain_deform/lib/terrain_deform/terrain_node --ros-arg
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines = []
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 240  # a fresh install compiles the kernels first (cached after)
         while time.monotonic() < deadline:
             line = proc.stdout.readline()
             if not line and proc.poll() is not None:

@@ -275,7 +275,7 @@ def test_console_script_runs_with_params_file_and_stops_on_sigint(tmp_path):
     proc = subprocess.Popen([exe, "--ros-args", "--params-file", os.path.join(REPO, "config", "terrain.yaml")],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 240  # a fresh install compiles the kernels first (cached after)
         lines = []
         while time.monotonic() < deadline:
             line = proc.stdout.readline()
