@@ -144,7 +144,6 @@ def _run_case(name, optimise, steps, queue):
 def _run_node_shell(steps, queue):
     """The ROS shell on a 1024 x 1024 grid: heightmap build + publish, and a 60 Hz loop with four
     kinematic bodies, ROS overhead per step beside the core's."""
-    import rclpy
     from rclpy.parameter import Parameter
     from geometry_msgs.msg import PoseStamped
     from . import convert

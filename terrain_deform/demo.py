@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from .core.explosion import crater_width
+from .core.measure import apparent_crater
 from .core.scenes import PAPER_TNT_KG, run_paper_scene
 from .core.simulator import PhaseTimes
 
@@ -34,15 +35,6 @@ def _config_path() -> pathlib.Path:
         return local
     from ament_index_python.packages import get_package_share_directory
     return pathlib.Path(get_package_share_directory("terrain_deform")) / "config" / "paper_scene.yaml"
-
-
-def _crater(grid: np.ndarray, res: float, tolerance: float):
-    r, c = np.unravel_index(np.argmin(grid), grid.shape)
-    widths = []
-    for line in (grid[r, :], grid[:, c]):
-        below = np.nonzero(line < -tolerance)[0]
-        widths.append((below.max() - below.min() + 1) * res if len(below) else 0.0)
-    return float(np.mean(widths)), float(-grid.min())
 
 
 def _heading(path: np.ndarray, start: int, stop: int) -> float:
@@ -169,7 +161,9 @@ def main(argv=None) -> int:
 
     res = float(data["grid_info"][2])
     w_eq10 = float(crater_width(PAPER_TNT_KG / 1000.0))
-    width, depth = _crater(data["final_grid"].astype(np.float64), res, 0.01 * w_eq10)
+    # The scene starts flat, so the final heights are the height change.
+    crater = apparent_crater(data["final_grid"].astype(np.float64), res, 0.01 * w_eq10)
+    width, depth = crater.width, crater.depth
     detonated = info.get("detonated_at_s")
     det_step = int(round(detonated * 60)) if detonated else len(data["path_with"]) // 2
     late = (det_step + 60, len(data["path_with"]) - 1)

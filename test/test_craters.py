@@ -5,6 +5,7 @@ import pytest
 
 from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
 from terrain_deform.core.explosion import crater_width
+from terrain_deform.core.measure import apparent_crater
 
 CELLS = 64
 
@@ -26,16 +27,9 @@ def settle_crater(tnt_kg, material="sand", height=0.0, cells=CELLS, spacing=None
 
 
 def apparent_size(sim, tolerance):
-    """Diameter (mean of x and y sections through the lowest point) where the surface lies
-    below the original ground by more than tolerance, and the depth."""
-    surface = sim.surface - sim.initial_heights
-    r, c = np.unravel_index(np.argmin(surface), surface.shape)
-    res = sim.geometry.resolution
-    widths = []
-    for line in (surface[r, :], surface[:, c]):
-        below = np.nonzero(line < -tolerance)[0]
-        widths.append((below.max() - below.min() + 1) * res if len(below) else 0.0)
-    return float(np.mean(widths)), float(-surface.min()), (r, c)
+    """(apparent diameter, depth, (row, col) of the deepest point) of the crater in sim."""
+    size = apparent_crater(sim.surface - sim.initial_heights, sim.geometry.resolution, tolerance)
+    return size.width, size.depth, (size.row, size.col)
 
 
 @pytest.mark.parametrize("tnt_kg", [1.0, 1000.0, 5.0e6])

@@ -19,6 +19,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from terrain_deform.convert import heightmap_array
 from terrain_deform.core.explosion import crater_width
+from terrain_deform.core.measure import apparent_crater
 from terrain_deform.testing import LATCHED, TerrainHarness
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -52,16 +53,11 @@ def explosion(x, y, z, kg, frame="map"):
 
 
 def crater_of(msg: HeightMap, tolerance: float):
-    grid = heightmap_array(msg)
-    r, c = np.unravel_index(np.argmin(grid), grid.shape)
+    """(apparent diameter, x, y of the deepest point) of the crater in a flat-start heightmap."""
+    size = apparent_crater(heightmap_array(msg).astype(np.float64), msg.info.resolution, tolerance)
     res = msg.info.resolution
-    widths = []
-    for line in (grid[r, :], grid[:, c]):
-        below = np.nonzero(line < -tolerance)[0]
-        widths.append((below.max() - below.min() + 1) * res if len(below) else 0.0)
-    x = msg.info.origin.position.x + (c + 0.5) * res
-    y = msg.info.origin.position.y + (r + 0.5) * res
-    return float(np.mean(widths)), x, y
+    return (size.width, msg.info.origin.position.x + (size.col + 0.5) * res,
+            msg.info.origin.position.y + (size.row + 0.5) * res)
 
 
 def test_node_declares_parameters_and_latches_a_flat_heightmap(harness):
