@@ -175,15 +175,17 @@ def _run_node_shell(steps, queue):
         pose = PoseStamped()
         pose.header.frame_id = "map"
         pose.pose.orientation.w = 1.0
-        k = 0
+        # A stack's controller: each body's pose at the step rate, the body driving at 1 m/s.
+        next_pose = time.monotonic()
         while node.sim.timers.steps < steps + 30 and time.monotonic() - wall_t0 < 60:
-            for i, pub in enumerate(pubs):
-                pose.pose.position.x = 2.0 + 1.0 * node.sim.time
-                pose.pose.position.y = 3.0 + 4.0 * i
-                pose.pose.position.z = 0.29
-                pub.publish(pose)
-            h.executor.spin_once(timeout_sec=0.005)
-            k += 1
+            if time.monotonic() >= next_pose:
+                next_pose += 1.0 / 60.0
+                for i, pub in enumerate(pubs):
+                    pose.pose.position.x = 2.0 + 1.0 * node.sim.time
+                    pose.pose.position.y = 3.0 + 4.0 * i
+                    pose.pose.position.z = 0.29
+                    pub.publish(pose)
+            h.executor.spin_once(timeout_sec=0.002)
         wall = time.monotonic() - wall_t0
         rtf = (node.sim.time - sim_t0) / wall
         core = np.asarray(node._step_ms)

@@ -40,7 +40,7 @@ RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omeg
 COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
 REST_SPEED_RATIO = 0.25  # particle at rest below this many grid spacings per second
 RETIRE_AFTER_STEPS = 4  # steps at rest before a particle returns to the grid
-COMPACT_EVERY_STEPS = 30
+COMPACT_EVERY_STEPS = 10
 # Particles are freed around a body with this much slack (grid spacings), and freed again only
 # when the body has used half of it: the particle set, and so the neighbour list, changes
 # every few steps rather than every step.
