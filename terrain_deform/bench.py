@@ -238,6 +238,7 @@ def _table(records):
 
 # Steps per case. The 1 t explosion frees 130 000 particles; its RK4 figures come from the
 # ~300 substeps of its first steps.
+REPEATS = 3
 CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150, "explosion_1t_1024": 8}
 
 
@@ -254,8 +255,16 @@ def main(argv=None) -> int:
         else:
             steps = CASES[name] // 4 if args.quick else CASES[name]
             steps = max(steps, 2 if name.startswith("explosion") else 20)
-            for optimise in ((True,) if args.quick else (True, False)):
-                records.append(_in_process(_run_case, name, optimise, steps))
+            variants = (True,) if args.quick else (True, False)
+            # Timings on shared machines drift by tens of percent: run the variants alternately,
+            # REPEATS times, and keep each one's fastest run.
+            best = {}
+            for _ in range(1 if args.quick or name.startswith("explosion") else REPEATS):
+                for optimise in variants:
+                    record = _in_process(_run_case, name, optimise, steps)
+                    if optimise not in best or record["median_ms"] < best[optimise]["median_ms"]:
+                        best[optimise] = record
+            records.extend(best[v] for v in variants)
         print(_table(records[-2:] if name != "node_shell_1024" else records[-1:]), flush=True)
     table = _table(records)
     print("\n" + table)

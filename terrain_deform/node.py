@@ -146,6 +146,9 @@ class TerrainNode(Node):
         if any(p.name.startswith("limits.") for p in params):
             self.guard.set_limits(read_limits(self))
             self.get_logger().info(f"limits now {self.guard.limits}")
+        if any(p.name == "diagnostics_rate_hz" for p in params):
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
 
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation

@@ -258,6 +258,9 @@ def test_out_of_range_parameters_are_refused(harness):
     assert not result[0].successful  # read-only
     result = harness.node.set_parameters([Parameter("limits.max_tnt_mass_kg", value=5.0)])
     assert result[0].successful and harness.node.guard.limits.max_tnt_mass_kg == 5.0
+    result = harness.node.set_parameters([Parameter("diagnostics_rate_hz", value=20.0)])
+    assert result[0].successful
+    assert harness.node._diag_timer.timer_period_ns == 50_000_000
     with pytest.raises(Exception):
         TerrainHarness(parameter_overrides=[Parameter("grid.resolution", value=-1.0)])
     with pytest.raises(ValueError):
