@@ -337,10 +337,10 @@ def convert_union(a, b):
 def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
+    executor = SingleThreadedExecutor()
     code = 0
     try:
         node = TerrainNode()
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -349,6 +349,8 @@ def main(args=None) -> int:
         print(f"terrain_node: refusing to start: {error}", file=sys.stderr)
         code = 2
     finally:
+        # The executor goes first: its signal guard must not outlive the context.
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -293,3 +293,14 @@ def test_console_script_runs_with_params_file_and_stops_on_sigint(tmp_path):
     assert elapsed < 2.0
     assert proc.returncode == 0
     assert "Traceback" not in out
+
+
+def test_console_script_refuses_out_of_range_parameters_with_a_clear_message():
+    exe = os.path.join(os.path.dirname(sys.executable), "terrain_node")
+    if not os.path.exists(exe):
+        pytest.skip("terrain_node is not installed in this environment (run make setup)")
+    result = subprocess.run([exe, "--ros-args", "-p", "grid.resolution:=-1.0"], capture_output=True,
+                            text=True, timeout=240)
+    assert result.returncode == 2
+    assert "refusing to start" in result.stderr and "grid.resolution" in result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
