@@ -151,6 +151,7 @@ class TerrainSimulator:
         self.normal_nbr = np.zeros((0, 4), dtype=np.int64)
         self.neighbours = NeighbourList(self.cutoff, SKIN_RATIO * g.resolution)
         self._neighbours_stale = True
+        self._halo_needed = False
         self.bvh = TerrainBVH(g, self.surface, lazy=self.optimise)
         self._activation_centre: dict[int, np.ndarray] = {}
         self._activation_nodes: dict[int, np.ndarray] = {}
@@ -291,8 +292,11 @@ class TerrainSimulator:
         newly_freed = existing[has][~self.free[existing[has]]]
         if len(newly_freed):
             self.free[newly_freed] = True
+            self._halo_needed = True
             self.rest_steps[newly_freed] = 0
-        self._add_particles(nodes[~has], free=True)
+        if not np.all(has):
+            self._add_particles(nodes[~has], free=True)
+            self._halo_needed = True
 
     def _add_particles(self, nodes: np.ndarray, free: bool) -> None:
         if len(nodes) == 0:
@@ -450,8 +454,10 @@ class TerrainSimulator:
 
         tri_nodes, tri_body = self._broad_phase()
         t0 = time.perf_counter()
-        if np.any(self.free):
+        # Only newly freed particles can lack pinned neighbours.
+        if self._halo_needed:
             self._ensure_halo()
+            self._halo_needed = False
         self.timers.bookkeeping += time.perf_counter() - t0
         if self._neighbours_stale or not self.optimise:
             self._rebuild_neighbours()
