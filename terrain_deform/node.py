@@ -27,6 +27,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import convert
 from .core import TerrainSimulator, load_surface
+from .core.simulator import union_box
 from .core.warmup import warm_up
 from .input_guard import InputGuard
 from .params import declare_all, read_limits
@@ -252,7 +253,7 @@ class TerrainNode(Node):
         core_ms = (time.perf_counter() - t_core) * 1e3
         self._last_report = report
         if report.changed_box is not None:
-            self._dirty_box = convert_union(self._dirty_box, report.changed_box)
+            self._dirty_box = union_box(self._dirty_box, report.changed_box)
             self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
             self._heightmap_due = True
         stamp = self._stamp()
@@ -326,12 +327,6 @@ class TerrainNode(Node):
         status.message = "running" if status.level == DiagnosticStatus.OK else "behind real time"
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=convert.header("", self._stamp()), status=[status]))
-
-
-def convert_union(a, b):
-    if a is None:
-        return b
-    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
 
 
 def main(args=None) -> int:

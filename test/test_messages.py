@@ -53,3 +53,21 @@ def test_field_types_are_as_documented():
     assert Explosion.get_fields_and_field_types()["tnt_mass_kg"] == "double"
     assert HeightMap.get_fields_and_field_types()["info"] == "nav_msgs/MapMetaData"
     assert HeightMap.get_fields_and_field_types()["elevation"] == "sequence<float>"
+
+
+def test_heightmap_update_applied_to_the_full_map_reproduces_the_surface():
+    import numpy as np
+    from builtin_interfaces.msg import Time
+
+    from terrain_deform.convert import apply_update, heightmap_array, heightmap_msg, heightmap_update_msg
+    from terrain_deform.core import GridGeometry
+
+    g = GridGeometry(7, 5, 0.5)
+    before = np.zeros((5, 7))
+    after = before.copy()
+    after[1:4, 2:6] = np.arange(12.0).reshape(3, 4) - 6.0
+    full = heightmap_array(heightmap_msg(g, before, "map", Time())).copy()
+    update = heightmap_update_msg(after, (1, 2, 3, 5), "map", Time())
+    assert (update.x, update.y, update.width, update.height) == (2, 1, 4, 3)
+    apply_update(full, update)
+    np.testing.assert_array_equal(full, after.astype(np.float32))

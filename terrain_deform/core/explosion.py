@@ -29,7 +29,6 @@ SHOCK_PRESSURE_1T_DB = 210.6  # eq. 9: starting shock pressure of 1 t TNT
 CRATER_WIDTH_1T_M = 7.13232  # eq. 10: crater width of 1 t TNT (23.4 ft)
 BLAST_WAVE_THRESHOLD_DB = 207.46  # the paper: above this the blast wave dominates
 TNT_ENERGY_J_PER_TON = 4.184e9
-TNT_DENSITY_KG_M3 = 1600.0
 SPEED_OF_SOUND_M_S = 343.0
 
 
@@ -81,11 +80,6 @@ def particle_force(total_pa, distance_m, epicentre_radius_m, width_m, particle_c
     """Eq. 14 (repaired): P(x) times the particle's share pi W^2 / (4 C) of the crater area, N."""
     share = math.pi * width_m * width_m / (4.0 * particle_count)
     return pressure_at_distance(total_pa, distance_m, epicentre_radius_m) * share
-
-
-def charge_radius(tnt_mass_kg: float) -> float:
-    """Radius of a sphere of cast TNT of the given mass, metres."""
-    return (3.0 * tnt_mass_kg / (4.0 * math.pi * TNT_DENSITY_KG_M3)) ** (1.0 / 3.0)
 
 
 @dataclass(frozen=True)

@@ -516,7 +516,7 @@ class TerrainSimulator:
         if self.timers.steps % COMPACT_EVERY_STEPS == 0:
             self._compact()
         self.timers.write_back += time.perf_counter() - t0
-        changed = _union_box(changed, retired_box)
+        changed = union_box(changed, retired_box)
 
         reports = self._body_reports(acc_force, acc_torque, acc_patch, impulses)
         return StepReport(self.time, n_sub, int(self.free.sum()), len(self.pos),
@@ -600,9 +600,6 @@ class TerrainSimulator:
     def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         return bilinear_heights(self.geometry, self.surface, x, y)
 
-    def body_report(self, name: str) -> dict:
-        i = self.body_index(name)
-        return {"position": self.body_pos[i].copy(), "velocity": self.body_vel[i].copy()}
 
 
 def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
@@ -612,7 +609,8 @@ def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
     return np.unique(np.concatenate([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1]))
 
 
-def _union_box(a, b):
+def union_box(a, b):
+    """Smallest (row0, col0, row1, col1) box holding both (either may be None)."""
     if a is None:
         return b
     if b is None:
