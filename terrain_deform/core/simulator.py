@@ -601,7 +601,6 @@ class TerrainSimulator:
         return bilinear_heights(self.geometry, self.surface, x, y)
 
 
-
 def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
     r = cells // (g.size_x - 1)
     c = cells % (g.size_x - 1)
