@@ -48,10 +48,10 @@ def _kernel_split(sim, reps=20):
     t_f = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        kernels.particle_forces(sim.pos, sim.vel, sim.mass, sim.free, sim.home_xy, sim.z_rest, sim.normal_nbr,
+        kernels.particle_forces(sim.pos, sim.vel, sim.mass, sim.free, sim.home_xy, sim.z_rest,
                                 sim.neighbours.start, sim.neighbours.index, GRAVITY, sim.support_k,
                                 sim.yield_force, sim.gamma, sim.bond_damping, sim.e0_scale, m.lj_m, m.lj_n,
-                                model, sim.cutoff, sim.area, False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0,
+                                model, sim.area, False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0,
                                 0.0, force, np.zeros(n))
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))

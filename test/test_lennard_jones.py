@@ -61,7 +61,6 @@ def test_undamped_pair_oscillates_at_predicted_frequency(model):
     mass = np.full(2, m_part)
     free = np.ones(2, dtype=np.bool_)
     z_rest = np.zeros(2)
-    normal = np.array([[0, 0, 0, 0], [1, 1, 1, 1]], dtype=np.int64)
     start = np.array([0, 1, 2], dtype=np.int64)
     idx = np.array([1, 0], dtype=np.int64)
     force = np.zeros((2, 3))
@@ -70,8 +69,8 @@ def test_undamped_pair_oscillates_at_predicted_frequency(model):
     h = 1e-4
     xs = []
     for _ in range(20000):
-        kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, normal, start, idx,
-                                0.0, 0.0, 1e9, 0.0, 0.0, e0_scale, 2, 4, model, 10.0, 1.0,
+        kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, start, idx,
+                                0.0, 0.0, 1e9, 0.0, 0.0, e0_scale, 2, 4, model, 1.0,
                                 False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force, np.zeros(2))
         vel += h * force / m_part
         pos += h * vel
@@ -97,12 +96,11 @@ def test_kernel_matches_naive_numpy_twin():
     start = np.zeros(n + 1, dtype=np.int64)
     idx = np.array([j for i in range(n) for j in range(n) if i != j], dtype=np.int64)
     start[1:] = np.cumsum([n - 1] * n)
-    normal = np.tile(np.arange(n)[:, None], (1, 4)).astype(np.int64)
-    g, ks, fy, gamma, kd, e0s, cutoff = 9.81, 500.0, 40.0, 3.0, 0.7, 300.0, 1.75
+    g, ks, fy, gamma, kd, e0s = 9.81, 500.0, 40.0, 3.0, 0.7, 300.0
     out = np.zeros((n, 3))
     damping = np.zeros(n)
-    kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, normal, start, idx, g, ks, fy,
-                            gamma, kd, e0s, 2, 4, kernels.BOND_LENNARD_JONES, cutoff, 1.0, False,
+    kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, start, idx, g, ks, fy,
+                            gamma, kd, e0s, 2, 4, kernels.BOND_LENNARD_JONES, 1.0, False,
                             np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, out, damping)
     anchors = np.column_stack([home_xy, z_rest])
     expected = np.zeros((n, 3))
@@ -111,13 +109,12 @@ def test_kernel_matches_naive_numpy_twin():
             continue
         f = np.array([0.0, 0.0, -mass[i] * g])
         f[2] += np.clip(mass[i] * g + ks * (z_rest[i] - pos[i, 2]), 0.0, fy)
+        f[:2] -= ks * (pos[i, :2] - home_xy[i])  # the column holds the particle over its node
         for j in range(n):
             if j == i:
                 continue
             d = pos[i] - pos[j]
             r = np.linalg.norm(d)
-            if r >= cutoff:
-                continue
             r0 = np.linalg.norm(anchors[i] - anchors[j])
             x = r0 / r
             e0 = e0s * r0 ** 2
@@ -135,7 +132,6 @@ def test_damped_pair_comes_to_rest():
     vel = np.zeros((2, 3))
     mass = np.full(2, 1.0)
     free = np.ones(2, dtype=np.bool_)
-    normal = np.array([[0, 0, 0, 0], [1, 1, 1, 1]], dtype=np.int64)
     start = np.array([0, 1, 2], dtype=np.int64)
     idx = np.array([1, 0], dtype=np.int64)
     force, damping = np.zeros((2, 3)), np.zeros(2)
@@ -143,8 +139,8 @@ def test_damped_pair_comes_to_rest():
     for model in (kernels.BOND_LENNARD_JONES, kernels.BOND_MASS_SPRING):
         p, v = pos.copy(), vel.copy()
         for _ in range(20000):
-            kernels.particle_forces(p, v, mass, free, home_xy, np.zeros(2), normal, start, idx,
-                                    0.0, 0.0, 1e9, 2.0, 3.0, 300.0, 2, 4, model, 10.0, 1.0,
+            kernels.particle_forces(p, v, mass, free, home_xy, np.zeros(2), start, idx,
+                                    0.0, 0.0, 1e9, 2.0, 3.0, 300.0, 2, 4, model, 1.0,
                                     False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force, damping)
             v = (v + h * force) / (1.0 + h * damping[:, None])
             p += h * v

@@ -33,7 +33,8 @@ BODIES = [
     Parameter("bodies.press.mass", value=100.0),
     Parameter("bodies.press.initial_position", value=[4.0, 4.0, 0.5]),
     Parameter("bodies.ball.mode", value="dynamic"),
-    Parameter("bodies.ball.initial_position", value=[4.0, 12.0, 0.3]),
+    Parameter("bodies.ball.radius", value=0.6),  # a few soil columns under it at 0.25 m
+    Parameter("bodies.ball.initial_position", value=[4.0, 12.0, 0.6]),
     Parameter("bodies.ball.initial_velocity", value=[1.5, 0.0, 0.0]),
 ]
 
@@ -133,7 +134,7 @@ def test_dynamic_sphere_odometry_rolls_and_settles(harness):
     first, last = odom[0], odom[-1]
     assert last.child_frame_id == "ball" and last.header.frame_id == "map"
     assert last.pose.pose.position.x > first.pose.pose.position.x + 0.5
-    assert abs(last.pose.pose.position.z - 0.3) < 0.05  # resting on the surface, not falling
+    assert abs(last.pose.pose.position.z - 0.6) < 0.05  # resting on the surface, not falling
     q = last.pose.pose.orientation
     assert math.isclose(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2, 1.0, rel_tol=1e-6)
 

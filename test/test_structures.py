@@ -6,38 +6,37 @@ import pytest
 from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
 from terrain_deform.core.bvh import TerrainBVH
 from terrain_deform.core.grid import bilinear_heights, hills_surface, load_surface, triangle_nodes
-from terrain_deform.core.neighbors import NeighbourList, brute_force_pairs
+from terrain_deform.core.neighbors import brute_force_pairs
 
 
-def test_kdtree_pairs_equal_brute_force():
-    rng = np.random.default_rng(0)
-    pos = rng.uniform(0, 1, (300, 3)) * [1.0, 1.0, 0.2]
-    nl = NeighbourList(cutoff=0.07, skin=0.03)
-    nl.build(pos)
-    listed = {(i, int(j)) for i in range(len(pos)) for j in nl.index[nl.start[i]:nl.start[i + 1]] if i < j}
-    assert listed == brute_force_pairs(pos, 0.1)
-    assert nl.pair_count() == len(listed)
+def _bonded_sim(cells=12, h=0.05):
+    sim = TerrainSimulator(GridGeometry(cells, cells + 3, h), material_preset("sand"))
+    sim._add_particles(np.arange(sim.geometry.node_count), free=True)
+    sim._rebuild_neighbours()
+    return sim
 
 
-def test_list_stays_exact_while_displacements_are_below_half_the_skin():
-    """The documented rebuild bound: no pair can enter the cutoff unlisted."""
+def test_stencil_bonds_equal_the_kdtree_neighbourhood_at_rest():
+    """At rest the grid stencil finds what the paper's kd-tree search finds within 1.75 h."""
+    sim = _bonded_sim()
+    assert sim.neighbours.pairs() == brute_force_pairs(sim.pos, 1.75 * sim.geometry.resolution)
+    interior = (sim.geometry.size_x - 2) * (sim.geometry.size_y - 2)
+    assert sum(np.diff(sim.neighbours.start) == 8) == interior
+
+
+def test_bonds_follow_the_surface_topology_under_any_displacement():
+    """Moving particles by many cells changes no bond: the kd-tree would drop and invent them."""
+    sim = _bonded_sim()
+    before = sim.neighbours.pairs()
     rng = np.random.default_rng(1)
-    cutoff, skin = 0.07, 0.03
-    for trial in range(20):
-        pos = rng.uniform(0, 1, (250, 3)) * [1.0, 1.0, 0.3]
-        nl = NeighbourList(cutoff, skin)
-        nl.build(pos)
-        step = rng.normal(size=pos.shape)
-        step *= (0.999 * skin / 2) / np.linalg.norm(step, axis=1, keepdims=True)
-        moved = pos + step * rng.uniform(0, 1, (len(pos), 1))
-        listed = {(i, int(j)) for i in range(len(pos)) for j in nl.index[nl.start[i]:nl.start[i + 1]] if i < j}
-        assert brute_force_pairs(moved, cutoff) <= listed
-    # And the bound is tight: moving two particles by more than skin/2 each can break it.
-    pos = np.array([[0.0, 0, 0], [cutoff + skin + 1e-4, 0, 0]])
-    nl = NeighbourList(cutoff, skin)
-    nl.build(pos)
-    moved = pos + np.array([[0.55 * skin, 0, 0], [-0.55 * skin, 0, 0]])
-    assert brute_force_pairs(moved, cutoff) and nl.pair_count() == 0
+    sim.pos += rng.normal(0.0, 4 * sim.geometry.resolution, sim.pos.shape)
+    sim._rebuild_neighbours()
+    assert sim.neighbours.pairs() == before
+    rows, cols = np.divmod(sim.home, sim.geometry.size_x)
+    adjacent = {(i, j) for i in range(len(rows)) for j in range(i + 1, len(rows))
+                if max(abs(rows[i] - rows[j]), abs(cols[i] - cols[j])) == 1}
+    assert before == adjacent
+    assert brute_force_pairs(sim.pos, 1.75 * sim.geometry.resolution) != before
 
 
 def _run(optimise, steps=90, blast=True):
@@ -58,8 +57,7 @@ def test_adaptive_rebuilds_give_the_same_result_as_rebuilding_every_step(blast):
     np.testing.assert_allclose(lazy.body_pos, eager.body_pos, atol=1e-9)
     assert lazy.bvh.refits < eager.bvh.refits
     assert lazy.timers.neighbour_builds < eager.timers.neighbour_builds
-    if not blast:  # a rolling body: list and tree outlive several steps
-        assert lazy.timers.neighbour_builds < eager.timers.neighbour_builds / 2
+    if not blast:  # a rolling body: the tree outlives several steps
         assert lazy.bvh.refits < eager.bvh.refits / 3
 
 
@@ -163,22 +161,50 @@ def test_core_imports_no_ros():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_closest_point_matches_dense_sampling_of_the_triangle():
-    from terrain_deform.core.kernels import closest_point_triangle
+def test_column_contact_matches_a_numpy_twin():
+    """Sphere against soil columns: vertical ray per node, penalty along the sphere's normal."""
+    from terrain_deform.core.kernels import body_contacts
     rng = np.random.default_rng(8)
-    uv = rng.random((20000, 2))
-    uv = np.where(uv.sum(axis=1, keepdims=True) > 1.0, 1.0 - uv, uv)
-    for _ in range(30):
-        a, b, c = rng.normal(size=(3, 3))
-        p = rng.normal(size=3) * 2.0
-        u, v, w, feature = closest_point_triangle(p, a, b, c)
-        assert min(u, v, w) >= -1e-12 and abs(u + v + w - 1.0) < 1e-12
-        q = u * a + v * b + w * c
-        samples = a + uv[:, :1] * (b - a) + uv[:, 1:] * (c - a)
-        best = np.min(np.linalg.norm(samples - p, axis=1))
-        assert np.linalg.norm(q - p) <= best + 1e-12
-        assert np.linalg.norm(q - p) == pytest.approx(best, abs=0.02)
-        assert feature in (0, 1, 2)
+    n = 400
+    pos = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-0.4, 0.1, n)])
+    vel = rng.normal(0, 0.2, (n, 3))
+    mass = np.full(n, 0.1)
+    centre, radius, k, mu, slip = np.array([0.1, -0.2, 0.15]), 0.5, 1e4, 0.6, 0.05
+    body_vel = np.array([[1.0, 0.0, -0.2]])
+    omega = np.array([[0.0, 2.0, 0.5]])
+    part_force = np.zeros((n, 3))
+    force, torque, patch = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 4))
+    touched = np.zeros(n, dtype=np.bool_)
+    body_contacts(pos, vel, mass, np.arange(n), np.zeros(n, dtype=np.int64), centre[None], body_vel, omega,
+                  np.array([radius]), np.array([45.0]), k, 0.3, mu, slip, part_force, force, torque, patch,
+                  touched)
+    f_sum, t_sum = np.zeros(3), np.zeros(3)
+    expected_particles = np.zeros((n, 3))
+    for i in range(n):
+        e = pos[i, :2] - centre[:2]
+        if e @ e >= radius ** 2:
+            continue
+        half = np.sqrt(radius ** 2 - e @ e)
+        if not (centre[2] - half < pos[i, 2] < centre[2] + half):
+            continue
+        q = np.array([pos[i, 0], pos[i, 1], centre[2] - half])
+        normal = (centre - q) / radius
+        r = q - centre
+        v_rel = body_vel[0] + np.cross(omega[0], r) - vel[i]
+        vn = v_rel @ normal
+        m_eff = 45.0 * 0.1 / 45.1
+        fn = k * (pos[i, 2] - q[2]) * normal[2] - 2 * 0.3 * np.sqrt(k * m_eff) * vn
+        if fn <= 0:
+            continue
+        vt = v_rel - vn * normal
+        f = fn * normal - mu * fn * min(np.linalg.norm(vt) / slip, 1.0) * vt / np.linalg.norm(vt)
+        f_sum += f
+        t_sum += np.cross(r, f)
+        expected_particles[i, 2] = -f[2]
+    assert touched.sum() > 20
+    np.testing.assert_allclose(force[0], f_sum, rtol=1e-10)
+    np.testing.assert_allclose(torque[0], t_sum, rtol=1e-10)
+    np.testing.assert_allclose(part_force, expected_particles, rtol=1e-10, atol=1e-12)
 
 
 def test_a_2048_grid_steps_locally():

@@ -1,14 +1,15 @@
 """numba kernels of the surface particle system: forces, contact and the substep loops.
 
 Everything here works on flat structure-of-arrays state owned by TerrainSimulator. The
-substep loops run inside compiled code (stable steps are a fraction of a millisecond) and return
-early when a particle has moved far enough to invalidate the neighbour list (see neighbors.py).
+substep loops run inside compiled code (stable steps are a fraction of a millisecond); the bond
+lists come from the grid stencil (neighbors.py) and stay valid however far particles move.
 
 Per particle i (free particles only; pinned ones stand for the static terrain):
     m a = gravity + support + sum_j (bond_ij + viscous_ij) - gamma v + blast + contact
 bond_ij: eq. 6 (Lennard-Jones) or eq. 1 (mass-spring) with the rest length taken from the two
 particles' rest anchors (home x, home y, rest height); viscous_ij: eq. 2; -gamma v: eq. 3.
-support: elastic-perfectly-plastic soil column, min(max(m g + k_s (z_rest - z), 0), F_yield).
+support: elastic-perfectly-plastic soil column, min(max(m g + k_s (z_rest - z), 0), F_yield)
+vertically, -k_s (x - home) horizontally.
 """
 import math
 
@@ -21,9 +22,6 @@ BOND_MASS_SPRING = 1
 MAX_SPEED = 2000.0  # m/s; bounds every velocity so that no input can produce inf
 MIN_DISTANCE_RATIO = 0.25  # r >= r0/4 in the bond law: finite force under any overlap
 
-# Contact feature weights: a vertex belongs to six triangles of the grid, an edge to two.
-VERTEX_WEIGHT = 1.0 / 6.0
-EDGE_WEIGHT = 0.5
 
 
 @njit(cache=True, inline="always")
@@ -60,13 +58,17 @@ def _bond_force_scalar(r, r0, e0_scale, m, n, model):
     return -lj_dphi_dr(r_eff, r0, e0, m, n)
 
 
-def _particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
+def _particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx,
                     gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
-                    bond_model, cutoff, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
+                    bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
                     blast_reach, p_cap, out_force, out_damping):
     """All particle forces except body contact and global damping, into out_force (N); the
     global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the integrator to
-    apply (implicitly in Euler steps). Pinned particles get zero."""
+    apply (implicitly in Euler steps). Pinned particles get zero.
+
+    Bonds are the grid stencil's (neighbors.py), whatever the distance. The soil column holds
+    each particle over its home node elastically (stiffness support_k in x and y); horizontal
+    mass transport is carried by heights, not by particles leaving their columns."""
     n_particles = pos.shape[0]
     for i in prange(n_particles):
         fx = 0.0
@@ -85,13 +87,15 @@ def _particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_star
             ax = home_xy[i, 0]
             ay = home_xy[i, 1]
             az = z_rest[i]
+            fx -= support_k * (pos[i, 0] - ax)
+            fy -= support_k * (pos[i, 1] - ay)
             for k in range(nbr_start[i], nbr_start[i + 1]):
                 j = nbr_idx[k]
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
                 dz = pos[i, 2] - pos[j, 2]
                 r = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if r >= cutoff or r < 1e-12:
+                if r < 1e-12:
                     continue
                 bx = ax - home_xy[j, 0]
                 by = ay - home_xy[j, 1]
@@ -119,28 +123,10 @@ def _particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_star
                     p = p_total * ratio * ratio * ratio
                 if p > p_cap:
                     p = p_cap
-                # Pressure acts along the inward surface normal (eq. 7, eq. 14).
-                il = normal_nbr[i, 0]
-                ir = normal_nbr[i, 1]
-                idn = normal_nbr[i, 2]
-                iup = normal_nbr[i, 3]
-                ux = pos[ir, 0] - pos[il, 0]
-                uy = pos[ir, 1] - pos[il, 1]
-                uz = pos[ir, 2] - pos[il, 2]
-                wx = pos[iup, 0] - pos[idn, 0]
-                wy = pos[iup, 1] - pos[idn, 1]
-                wz = pos[iup, 2] - pos[idn, 2]
-                nx = uy * wz - uz * wy
-                ny = uz * wx - ux * wz
-                nz = ux * wy - uy * wx
-                nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-                if nn > 1e-12 and nz > 0.0:
-                    scale = -p * area / nn
-                    fx += scale * nx
-                    fy += scale * ny
-                    fz += scale * nz
-                else:
-                    fz -= p * area
+                # Eq. 7 and 14 over the particle's surface patch: the pressure integrated over
+                # a patch whose plan area is A has the vertical resultant P A at any slope; the
+                # horizontal part is borne by the column.
+                fz -= p * area
                 # Soil inside the blast's reach flows plastically: its damping is the blast's
                 # (critical for the approach to the yield surface), not the elastic support's.
                 if x_eff < blast_reach:
@@ -161,122 +147,62 @@ PARALLEL_MIN_PARTICLES = 4000
 
 
 @njit(cache=True)
-def closest_point_triangle(p, a, b, c):
-    """Closest point of triangle abc to p (Ericson, Real-Time Collision Detection, 5.1.5).
-
-    Returns (q, u, v, w, feature): barycentrics of q and 0 = face, 1 = edge, 2 = vertex.
-    """
-    abx = b[0] - a[0]; aby = b[1] - a[1]; abz = b[2] - a[2]
-    acx = c[0] - a[0]; acy = c[1] - a[1]; acz = c[2] - a[2]
-    apx = p[0] - a[0]; apy = p[1] - a[1]; apz = p[2] - a[2]
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
-    if d1 <= 0.0 and d2 <= 0.0:
-        return 1.0, 0.0, 0.0, 2
-    bpx = p[0] - b[0]; bpy = p[1] - b[1]; bpz = p[2] - b[2]
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
-    if d3 >= 0.0 and d4 <= d3:
-        return 0.0, 1.0, 0.0, 2
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        v = d1 / (d1 - d3)
-        return 1.0 - v, v, 0.0, 1
-    cpx = p[0] - c[0]; cpy = p[1] - c[1]; cpz = p[2] - c[2]
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
-    if d6 >= 0.0 and d5 <= d6:
-        return 0.0, 0.0, 1.0, 2
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        w = d2 / (d2 - d6)
-        return 1.0 - w, 0.0, w, 1
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        return 0.0, 1.0 - w, w, 1
-    denom = 1.0 / (va + vb + vc)
-    v = vb * denom
-    w = vc * denom
-    return 1.0 - v - w, v, w, 0
-
-
-@njit(cache=True)
-def body_contacts(pos, vel, mass, cand_tri, cand_body, body_pos, body_vel, body_omega, body_radius,
+def body_contacts(pos, vel, mass, cand_node, cand_body, body_pos, body_vel, body_omega, body_radius,
                   body_mass, contact_k, contact_damping_ratio, friction, friction_slip_speed,
                   part_force, body_force, body_torque, body_patch, touched):
-    """Sphere-triangle penalty contact; adds reactions to part_force and loads to body arrays.
+    """Penalty contact of spheres with the soil columns (a vertical ray per node, as terramechanics
+    height-field models do).
 
-    Each candidate triangle contributes k_t * delta along the normal from its closest point, with
-    weight 1 (face), 1/2 (edge) or 1/6 (vertex), so a feature shared by several triangles counts
-    once. Friction is regularised Coulomb, bounded by mu times the normal force.
-    body_patch[b] accumulates (sum f_n q, sum f_n) for the contact centroid.
+    A particle that stands inside the sphere is above the sphere's lower surface at its column,
+    z_b = c_z - sqrt(R^2 - rho^2). The penalty acts along the sphere's normal n there, with the
+    penetration measured along n (depth (z - z_b) |n_z|), damped for the pair's reduced mass, with
+    regularised Coulomb friction bounded by mu times the normal force. The body feels the whole
+    force; the particle its vertical part, which is what its column can yield to; the horizontal
+    part is carried by the ground under the column. body_patch[b] accumulates (sum f_n q, sum f_n)
+    for the contact centroid.
     """
-    p = np.empty(3)
-    a = np.empty(3)
-    b = np.empty(3)
-    c = np.empty(3)
-    for t in range(cand_tri.shape[0]):
+    for t in range(cand_node.shape[0]):
+        i = cand_node[t]
         ib = cand_body[t]
-        i0 = cand_tri[t, 0]
-        i1 = cand_tri[t, 1]
-        i2 = cand_tri[t, 2]
-        for d in range(3):
-            p[d] = body_pos[ib, d]
-            a[d] = pos[i0, d]
-            b[d] = pos[i1, d]
-            c[d] = pos[i2, d]
-        u, v, w, feature = closest_point_triangle(p, a, b, c)
-        qx = u * a[0] + v * b[0] + w * c[0]
-        qy = u * a[1] + v * b[1] + w * c[1]
-        qz = u * a[2] + v * b[2] + w * c[2]
-        nx = p[0] - qx
-        ny = p[1] - qy
-        nz = p[2] - qz
-        dist = math.sqrt(nx * nx + ny * ny + nz * nz)
         radius = body_radius[ib]
-        if dist >= radius:
+        cx = body_pos[ib, 0]
+        cy = body_pos[ib, 1]
+        cz = body_pos[ib, 2]
+        ex = pos[i, 0] - cx
+        ey = pos[i, 1] - cy
+        rho2 = ex * ex + ey * ey
+        if rho2 >= radius * radius:
             continue
-        if dist < 1e-9:
-            nx = 0.0
-            ny = 0.0
-            nz = 1.0
-        else:
-            nx /= dist
-            ny /= dist
-            nz /= dist
-        weight = 1.0
-        if feature == 1:
-            weight = EDGE_WEIGHT
-        elif feature == 2:
-            weight = VERTEX_WEIGHT
-        k = contact_k * weight
-        delta = radius - dist
-        # Velocity of the body's surface point relative to the terrain point.
-        rx = qx - p[0]
-        ry = qy - p[1]
-        rz = qz - p[2]
+        half = math.sqrt(radius * radius - rho2)
+        z_bottom = cz - half
+        rise = pos[i, 2] - z_bottom
+        if rise <= 0.0 or pos[i, 2] >= cz + half:
+            continue
+        # Inward normal at the contact point q (from the soil into the body).
+        nx = -ex / radius
+        ny = -ey / radius
+        nz = half / radius
+        delta = rise * nz
+        qx = pos[i, 0]
+        qy = pos[i, 1]
+        qz = z_bottom
+        # Velocity of the body's surface point relative to the particle.
+        rx = qx - cx
+        ry = qy - cy
+        rz = qz - cz
         ox = body_omega[ib, 0]
         oy = body_omega[ib, 1]
         oz = body_omega[ib, 2]
-        vbx = body_vel[ib, 0] + oy * rz - oz * ry
-        vby = body_vel[ib, 1] + oz * rx - ox * rz
-        vbz = body_vel[ib, 2] + ox * ry - oy * rx
-        vtx = u * vel[i0, 0] + v * vel[i1, 0] + w * vel[i2, 0]
-        vty = u * vel[i0, 1] + v * vel[i1, 1] + w * vel[i2, 1]
-        vtz = u * vel[i0, 2] + v * vel[i1, 2] + w * vel[i2, 2]
-        vrx = vbx - vtx
-        vry = vby - vty
-        vrz = vbz - vtz
+        vrx = body_vel[ib, 0] + oy * rz - oz * ry - vel[i, 0]
+        vry = body_vel[ib, 1] + oz * rx - ox * rz - vel[i, 1]
+        vrz = body_vel[ib, 2] + ox * ry - oy * rx - vel[i, 2]
         vn = vrx * nx + vry * ny + vrz * nz
         # Damped for the pair's reduced mass: the light particle side sets the stable step.
-        m_terrain = u * mass[i0] + v * mass[i1] + w * mass[i2]
-        m_eff = body_mass[ib] * m_terrain / (body_mass[ib] + m_terrain)
-        damping = 2.0 * contact_damping_ratio * math.sqrt(k * m_eff)
-        fn = k * delta - damping * vn
+        m_eff = body_mass[ib] * mass[i] / (body_mass[ib] + mass[i])
+        damping = 2.0 * contact_damping_ratio * math.sqrt(contact_k * m_eff)
+        fn = contact_k * delta - damping * vn
         if fn <= 0.0:
             continue
-        # Tangential slip and friction.
         tx = vrx - vn * nx
         ty = vry - vn * ny
         tz = vrz - vn * nz
@@ -299,18 +225,8 @@ def body_contacts(pos, vel, mass, cand_tri, cand_body, body_pos, body_vel, body_
         body_patch[ib, 1] += fn * qy
         body_patch[ib, 2] += fn * qz
         body_patch[ib, 3] += fn
-        part_force[i0, 0] -= u * fx
-        part_force[i0, 1] -= u * fy
-        part_force[i0, 2] -= u * fz
-        part_force[i1, 0] -= v * fx
-        part_force[i1, 1] -= v * fy
-        part_force[i1, 2] -= v * fz
-        part_force[i2, 0] -= w * fx
-        part_force[i2, 1] -= w * fy
-        part_force[i2, 2] -= w * fz
-        touched[i0] = True
-        touched[i1] = True
-        touched[i2] = True
+        part_force[i, 2] -= fz
+        touched[i] = True
 
 
 @njit(cache=True)
@@ -346,12 +262,20 @@ def _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv):
 
 
 @njit(parallel=True, cache=True)
-def _rk4_combine(pos, vel, free, h, k1x, k1v, k2x, k2v, k3x, k3v, k4x, k4v):
+def _rk4_accumulate(sum_x, sum_v, kx, kv, b):
+    for i in prange(sum_x.shape[0]):
+        for d in range(3):
+            sum_x[i, d] += b * kx[i, d]
+            sum_v[i, d] += b * kv[i, d]
+
+
+@njit(parallel=True, cache=True)
+def _rk4_combine(pos, vel, free, h, sum_x, sum_v):
     for i in prange(pos.shape[0]):
         if free[i]:
             for d in range(3):
-                pos[i, d] += h / 6.0 * (k1x[i, d] + 2.0 * k2x[i, d] + 2.0 * k3x[i, d] + k4x[i, d])
-                vel[i, d] += h / 6.0 * (k1v[i, d] + 2.0 * k2v[i, d] + 2.0 * k3v[i, d] + k4v[i, d])
+                pos[i, d] += h * sum_x[i, d]
+                vel[i, d] += h * sum_v[i, d]
             _clamp_speed(vel, i)
 
 
@@ -379,19 +303,6 @@ def _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force):
             limit = pos[i, 2] + (yield_force - mass[i] * gravity) / support_k
             if z_rest[i] > limit:
                 z_rest[i] = limit
-
-
-@njit(cache=True)
-def _max_displacement_exceeded(pos, pos_at_build, free, limit):
-    limit2 = limit * limit
-    for i in range(pos.shape[0]):
-        if free[i]:
-            dx = pos[i, 0] - pos_at_build[i, 0]
-            dy = pos[i, 1] - pos_at_build[i, 1]
-            dz = pos[i, 2] - pos_at_build[i, 2]
-            if dx * dx + dy * dy + dz * dz > limit2:
-                return True
-    return False
 
 
 @njit(cache=True)
@@ -437,16 +348,37 @@ def _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_
 
 
 @njit(cache=True)
-def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, normal_nbr,
-                 nbr_start, nbr_idx, pos_at_build, skin_half, gravity, support_k, yield_force,
-                 gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, cutoff, area,
+def _forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
+            yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area, blast_on,
+            charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping):
+    """The one call of the particle forces: threaded for blasts, serial for small sets."""
+    if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
+        particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
+                        support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
+                        bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
+                        blast_reach, p_cap, force, damping)
+    else:
+        particle_forces_serial(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
+                               support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
+                               bond_model, area, blast_on, charge, p_total, r_epi, kappa,
+                               gamma_blast, blast_reach, p_cap, force, damping)
+
+
+# Classic RK4: stage i evaluates at x + RK4_A[i] h k_(i-1); the step combines with RK4_B.
+RK4_A = np.array([0.0, 0.5, 0.5, 1.0])
+RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+
+
+@njit(cache=True)
+def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest,
+                 nbr_start, nbr_idx, gravity, support_k, yield_force,
+                 gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,
                  blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
-                 cand_tri, cand_body, body_pos, body_vel, body_quat, body_omega, body_radius,
+                 cand_node, cand_body, body_pos, body_vel, body_quat, body_omega, body_radius,
                  body_mass, body_inertia, body_dynamic, kin_start, kin_velocity, frame_time0,
                  contact_k, contact_damping_ratio, friction, friction_slip_speed,
-                 acc_force, acc_torque, acc_patch, touched, check_every):
-    """Advance n_sub substeps of length h. Returns how many were done before the neighbour
-    list went stale (max displacement since its build > skin/2), at most n_sub.
+                 acc_force, acc_torque, acc_patch, touched):
+    """Advance n_sub substeps of length h.
 
     Euler frames: symplectic Euler for particles and bodies. Blast frames (use_rk4): classic RK4
     for the particles, the contact loads held over the substep, Euler for the bodies.
@@ -461,58 +393,39 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
     body_torque = np.zeros((n_bodies, 3))
     patch = np.zeros((n_bodies, 4))
     n_rk = n if use_rk4 else 1
-    k1x = np.zeros((n_rk, 3)); k1v = np.zeros((n_rk, 3))
-    k2x = np.zeros((n_rk, 3)); k2v = np.zeros((n_rk, 3))
-    k3x = np.zeros((n_rk, 3)); k3v = np.zeros((n_rk, 3))
-    k4x = np.zeros((n_rk, 3)); k4v = np.zeros((n_rk, 3))
+    kx = np.zeros((n_rk, 3))
+    kv = np.zeros((n_rk, 3))
+    sum_x = np.zeros((n_rk, 3))
+    sum_v = np.zeros((n_rk, 3))
     pos_s = np.empty((n_rk, 3))
     vel_s = np.empty((n_rk, 3))
-    done = 0
     for s in range(n_sub):
         contact[:, :] = 0.0
         body_force[:, :] = 0.0
         body_torque[:, :] = 0.0
         patch[:, :] = 0.0
-        body_contacts(pos, vel, mass, cand_tri, cand_body, body_pos, body_vel, body_omega, body_radius,
+        body_contacts(pos, vel, mass, cand_node, cand_body, body_pos, body_vel, body_omega, body_radius,
                       body_mass, contact_k, contact_damping_ratio, friction, friction_slip_speed,
                       contact, body_force, body_torque, patch, touched)
         if not use_rk4:
-            if n >= PARALLEL_MIN_PARTICLES:
-                particle_forces(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start, nbr_idx,
-                                gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m,
-                                lj_n, bond_model, cutoff, area, blast_on, charge, p_total, r_epi,
-                                kappa, gamma_blast, blast_reach, p_cap, force, damping)
-            else:
-                particle_forces_serial(pos, vel, mass, free, home_xy, z_rest, normal_nbr, nbr_start,
-                                       nbr_idx, gravity, support_k, yield_force, gamma, bond_damping,
-                                       e0_scale, lj_m, lj_n, bond_model, cutoff, area, blast_on, charge,
-                                       p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping)
+            _forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
+                    yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,
+                    blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
+                    force, damping)
             _euler_update(pos, vel, free, mass, force, contact, damping, h)
         else:
             # Classic RK4 on (x, v); the contact load is held constant over the substep.
+            sum_x[:, :] = 0.0
+            sum_v[:, :] = 0.0
             for stage in range(4):
-                if stage == 0:
-                    _rk4_stage_state(pos, vel, k1x, k1v, 0.0, pos_s, vel_s)
-                    kx = k1x
-                    kv = k1v
-                elif stage == 1:
-                    _rk4_stage_state(pos, vel, k1x, k1v, 0.5 * h, pos_s, vel_s)
-                    kx = k2x
-                    kv = k2v
-                elif stage == 2:
-                    _rk4_stage_state(pos, vel, k2x, k2v, 0.5 * h, pos_s, vel_s)
-                    kx = k3x
-                    kv = k3v
-                else:
-                    _rk4_stage_state(pos, vel, k3x, k3v, h, pos_s, vel_s)
-                    kx = k4x
-                    kv = k4v
-                particle_forces(pos_s, vel_s, mass, free, home_xy, z_rest, normal_nbr, nbr_start,
-                                nbr_idx, gravity, support_k, yield_force, gamma, bond_damping,
-                                e0_scale, lj_m, lj_n, bond_model, cutoff, area, blast_on, charge,
-                                p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping)
+                _rk4_stage_state(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
+                _forces(pos_s, vel_s, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
+                        support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
+                        bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
+                        blast_reach, p_cap, force, damping)
                 _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv)
-            _rk4_combine(pos, vel, free, h, k1x, k1v, k2x, k2v, k3x, k3v, k4x, k4v)
+                _rk4_accumulate(sum_x, sum_v, kx, kv, RK4_B[stage])
+            _rk4_combine(pos, vel, free, h, sum_x, sum_v)
         _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force)
         _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_mass,
                         body_inertia, body_dynamic, body_force, body_torque, kin_start,
@@ -523,8 +436,4 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest, norma
                 acc_torque[b, d] += h * body_torque[b, d]
             for d in range(4):
                 acc_patch[b, d] += h * patch[b, d]
-        done = s + 1
-        if check_every > 0 and done % check_every == 0:
-            if _max_displacement_exceeded(pos, pos_at_build, free, skin_half):
-                return done
-    return done
+    return n_sub

@@ -1,87 +1,81 @@
-"""Neighbour lists of the surface particles from a kd-tree, rebuilt adaptively (paper §3.5).
+"""Bond lists of the surface particles: the grid's 8-neighbourhood of their home nodes.
 
-The list holds every pair closer than cutoff + skin when it is built (scipy's cKDTree). Bond
-forces act only inside the cutoff, so the list stays exact while no pair that was farther than
-cutoff + skin can have come inside the cutoff: that needs the two particles together to move
-more than skin, which cannot happen while every particle has moved less than skin / 2 since the
-build. The substep loop checks that bound and returns early; the simulator then rebuilds. So the
-rebuild rate follows the deformation: a resting terrain never rebuilds, a blast rebuilds often.
+Every particle belongs to one grid node (its column) and bonds to the particles of the eight
+nodes around it. At rest this is exactly the set a kd-tree finds within the 1.75 h cutoff (the
+paper's §3.5 search: neighbours at h and sqrt(2) h, none at 2 h); under deformation it keeps the
+bonds of the surface's own topology, where a distance search loses bonds that stretched past the
+cutoff and makes bonds between columns that were never adjacent, with rest lengths of several
+cells: that was what made large deformations blow up (docs/MODEL.md, "Large deformation").
+
+The list depends only on which nodes hold particles, so it is rebuilt when particles are
+created or compacted away, never because particles moved.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
+
+# The eight neighbour offsets (d_row, d_col), in a fixed order so that sums are deterministic.
+STENCIL = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)],
+                   dtype=np.int64)
 
 
 @njit(cache=True)
-def _csr_from_pairs(n, pairs):
-    """Both-direction CSR lists from (i < j) pairs, each row sorted (deterministic sums).
-
-    Two stable counting sorts of the directed edges, by target then by source: O(n + pairs).
-    """
-    m = pairs.shape[0]
-    src = np.empty(2 * m, dtype=np.int64)
-    dst = np.empty(2 * m, dtype=np.int64)
-    for k in range(m):
-        src[2 * k] = pairs[k, 0]
-        dst[2 * k] = pairs[k, 1]
-        src[2 * k + 1] = pairs[k, 1]
-        dst[2 * k + 1] = pairs[k, 0]
-    # Pass 1: order edges by target.
-    count = np.zeros(n + 1, dtype=np.int64)
-    for e in range(2 * m):
-        count[dst[e] + 1] += 1
-    for i in range(n):
-        count[i + 1] += count[i]
-    by_dst = np.empty(2 * m, dtype=np.int64)
-    for e in range(2 * m):
-        by_dst[count[dst[e]]] = e
-        count[dst[e]] += 1
-    # Pass 2 (stable): by source; rows come out sorted by target.
+def stencil_bonds(home, node_particle, size_x, size_y, stencil):
+    """CSR lists (start, index): for each particle, the particles of its home node's
+    8-neighbourhood that exist, in stencil order."""
+    n = home.shape[0]
     start = np.zeros(n + 1, dtype=np.int64)
-    for e in range(2 * m):
-        start[src[e] + 1] += 1
     for i in range(n):
-        start[i + 1] += start[i]
-    cursor = start[:-1].copy()
-    index = np.empty(2 * m, dtype=np.int64)
-    for k in range(2 * m):
-        e = by_dst[k]
-        index[cursor[src[e]]] = dst[e]
-        cursor[src[e]] += 1
+        row = home[i] // size_x
+        col = home[i] % size_x
+        count = 0
+        for k in range(stencil.shape[0]):
+            r = row + stencil[k, 0]
+            c = col + stencil[k, 1]
+            if 0 <= r < size_y and 0 <= c < size_x and node_particle[r * size_x + c] >= 0:
+                count += 1
+        start[i + 1] = start[i] + count
+    index = np.empty(start[n], dtype=np.int64)
+    for i in range(n):
+        row = home[i] // size_x
+        col = home[i] % size_x
+        cursor = start[i]
+        for k in range(stencil.shape[0]):
+            r = row + stencil[k, 0]
+            c = col + stencil[k, 1]
+            if 0 <= r < size_y and 0 <= c < size_x:
+                j = node_particle[r * size_x + c]
+                if j >= 0:
+                    index[cursor] = j
+                    cursor += 1
     return start, index
 
 
-class NeighbourList:
-    def __init__(self, cutoff: float, skin: float):
-        if cutoff <= 0.0 or skin <= 0.0:
-            raise ValueError("cutoff and skin must be positive")
-        self.cutoff = float(cutoff)
-        self.skin = float(skin)
+class BondList:
+    """The particles' bonds as CSR lists (both directions); rebuilt when the particle set
+    changes."""
+
+    def __init__(self):
         self.start = np.zeros(1, dtype=np.int64)
         self.index = np.zeros(0, dtype=np.int64)
-        self.pos_at_build = np.zeros((0, 3))
         self.builds = 0
 
-    @property
-    def skin_half(self) -> float:
-        return 0.5 * self.skin
-
-    def build(self, pos: np.ndarray) -> None:
-        """Full (both directions) CSR lists of all pairs within cutoff + skin."""
-        n = len(pos)
-        if n < 2:
-            pairs = np.zeros((0, 2), dtype=np.int64)
-        else:
-            tree = cKDTree(pos)
-            pairs = tree.query_pairs(self.cutoff + self.skin, output_type="ndarray").astype(np.int64)
-        self.start, self.index = _csr_from_pairs(n, np.ascontiguousarray(pairs))
-        self.pos_at_build = pos.copy()
+    def build(self, home: np.ndarray, node_particle: np.ndarray, size_x: int, size_y: int) -> None:
+        self.start, self.index = stencil_bonds(home, node_particle, size_x, size_y, STENCIL)
         self.builds += 1
 
     def pair_count(self) -> int:
         return len(self.index) // 2
+
+    def pairs(self) -> set[tuple[int, int]]:
+        """All bonds (i < j), for tests."""
+        out = set()
+        for i in range(len(self.start) - 1):
+            for j in self.index[self.start[i]:self.start[i + 1]]:
+                if i < j:
+                    out.add((i, int(j)))
+        return out
 
 
 def brute_force_pairs(pos: np.ndarray, radius: float) -> set[tuple[int, int]]:

@@ -3,11 +3,10 @@
 One call of step() advances the world by dt (default 1/60 s):
   1. detonate queued charges: free the particles the blast can move, kick exposed bodies;
   2. broad phase: query the BVH with each body's swept box, free the particles under it and
-     collect the candidate triangles;
+     collect the candidate nodes (soil columns) for contact;
   3. keep a ring of pinned particles around the free ones (the static terrain they bond to) and
-     rebuild the neighbour list if the particle set changed;
-  4. substeps inside compiled code (kernels.run_substeps), rebuilding the neighbour list when
-     the substep loop reports it stale;
+     rebuild the bond lists (the grid stencil) if the particle set changed;
+  4. substeps inside compiled code (kernels.run_substeps);
   5. write the free particles' heights into the surface the BVH and the node read;
   6. retire particles that have come to rest: their heights go back into the grid.
 Nothing here imports ROS; the node converts messages to and from these calls.
@@ -27,13 +26,11 @@ from .bvh import TerrainBVH
 from .explosion import Blast
 from .grid import GridGeometry, bilinear_heights, flat_surface
 from .materials import Material
-from .neighbors import NeighbourList
+from .neighbors import BondList
 
 log = logging.getLogger(__name__)
 
 GRAVITY = 9.81
-CUTOFF_RATIO = 1.75  # bond cutoff / grid spacing: the 8-neighbourhood with room to stretch
-SKIN_RATIO = 1.0  # neighbour-list skin / grid spacing
 CONTACT_STIFFNESS_RATIO = 4.0  # body contact modulus / support modulus
 SAFETY = 0.5  # fraction of the explicit stability limit a substep may use
 RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omega
@@ -116,7 +113,6 @@ class TerrainSimulator:
         self.bond_damping = 2.0 * material.bond_damping_ratio * math.sqrt(k_bond * self.particle_mass)
         self.e0_scale = material.dissociation_energy / material.e0_reference_spacing ** 2
         self.contact_modulus = CONTACT_STIFFNESS_RATIO * material.support_modulus
-        self.cutoff = CUTOFF_RATIO * res
         self.rest_speed = REST_SPEED_RATIO * res
         self.bodies: list[SphereBody] = []
         self._body_index: dict[str, int] = {}
@@ -148,8 +144,7 @@ class TerrainSimulator:
         self.z_rest = np.zeros(0)
         self.mass = np.zeros(0)
         self.rest_steps = np.zeros(0, dtype=np.int64)
-        self.normal_nbr = np.zeros((0, 4), dtype=np.int64)
-        self.neighbours = NeighbourList(self.cutoff, SKIN_RATIO * g.resolution)
+        self.neighbours = BondList()
         self._neighbours_stale = True
         self._halo_needed = False
         self.bvh = TerrainBVH(g, self.surface, lazy=self.optimise)
@@ -352,18 +347,8 @@ class TerrainSimulator:
 
     def _rebuild_neighbours(self) -> None:
         t0 = time.perf_counter()
-        self.neighbours.build(self.pos)
         g = self.geometry
-        rows = self.home // g.size_x
-        cols = self.home % g.size_x
-        self_idx = np.arange(len(self.home))
-        nbr = np.empty((len(self.home), 4), dtype=np.int64)
-        for k, (dr, dc) in enumerate(((0, -1), (0, 1), (-1, 0), (1, 0))):
-            r = np.clip(rows + dr, 0, g.size_y - 1)
-            c = np.clip(cols + dc, 0, g.size_x - 1)
-            idx = self.node_particle[r * g.size_x + c]
-            nbr[:, k] = np.where(idx >= 0, idx, self_idx)
-        self.normal_nbr = nbr
+        self.neighbours.build(self.home, self.node_particle, g.size_x, g.size_y)
         self._neighbours_stale = False
         self.timers.neighbours += time.perf_counter() - t0
         self.timers.neighbour_builds += 1
@@ -397,11 +382,10 @@ class TerrainSimulator:
         return 2.0 * BLAST_DAMPING_RATIO * self.particle_mass * active.blast.response_rate
 
     def _broad_phase(self) -> tuple[np.ndarray, np.ndarray]:
-        """Free the particles under each body's swept box; candidate triangles per body."""
+        """Free the particles under each body's swept box; candidate nodes (columns) per body."""
         t0 = time.perf_counter()
         g = self.geometry
-        cells_x = g.size_x - 1
-        tris, owners, held = [], [], []
+        nodes, owners = [], []
         for i in range(len(self.bodies)):
             travel = np.abs(self.body_vel[i]) * self.dt
             if not self.body_dynamic[i]:
@@ -420,25 +404,19 @@ class TerrainSimulator:
                                          self.body_pos[i], float(np.max(margin)))
             if len(cells) == 0:
                 continue
-            r = cells // cells_x
-            c = cells % cells_x
-            n00 = r * g.size_x + c
             # The wide box can miss nodes whose height was outside it; free them too.
             corners = _cell_corners(cells, g)
             if np.any(self.node_particle[corners] < 0) or not np.all(self.free[self.node_particle[corners]]):
                 self._activate(corners)
-            held.append(corners)
-            tri = np.empty((2 * len(cells), 3), dtype=np.int64)
-            tri[0::2] = np.stack([n00, n00 + 1, n00 + g.size_x + 1], axis=1)
-            tri[1::2] = np.stack([n00, n00 + g.size_x + 1, n00 + g.size_x], axis=1)
-            tris.append(tri)
-            owners.append(np.full(len(tri), i, dtype=np.int64))
+            nodes.append(corners)
+            owners.append(np.full(len(corners), i, dtype=np.int64))
         self.timers.bvh += time.perf_counter() - t0
         # Nodes under a body stay free while it is there: retiring them would only re-free them.
-        self._held_nodes = np.unique(np.concatenate(held)) if held else np.zeros(0, dtype=np.int64)
-        if not tris:
-            return np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
-        return np.concatenate(tris), np.concatenate(owners)
+        if not nodes:
+            self._held_nodes = np.zeros(0, dtype=np.int64)
+            return self._held_nodes, np.zeros(0, dtype=np.int64)
+        self._held_nodes = np.unique(np.concatenate(nodes))
+        return np.concatenate(nodes), np.concatenate(owners)
 
     def step(self) -> StepReport:
         t_start = time.perf_counter()
@@ -452,7 +430,7 @@ class TerrainSimulator:
         kin_velocity = np.where(self.body_dynamic[:, None], 0.0, (self._kin_target - self.body_pos) / self.dt)
         self.timers.bookkeeping += time.perf_counter() - t_start
 
-        tri_nodes, tri_body = self._broad_phase()
+        contact_nodes, contact_body = self._broad_phase()
         t0 = time.perf_counter()
         # Only newly freed particles can lack pinned neighbours.
         if self._halo_needed:
@@ -461,7 +439,7 @@ class TerrainSimulator:
         self.timers.bookkeeping += time.perf_counter() - t0
         if self._neighbours_stale or not self.optimise:
             self._rebuild_neighbours()
-        cand_tri = self.node_particle[tri_nodes] if len(tri_nodes) else np.zeros((0, 3), dtype=np.int64)
+        cand_node = self.node_particle[contact_nodes]
 
         if blast_on:
             blast = self.blasts[-1]
@@ -474,7 +452,7 @@ class TerrainSimulator:
             charge = np.zeros(3)
             p_total = r_epi = gamma_blast = blast_reach = 0.0
         p_cap = BLAST_LOAD_CAP * self.material.bearing_capacity
-        h_max = self._substep_length(blast_on, len(cand_tri))
+        h_max = self._substep_length(blast_on, len(cand_node))
         n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
         h = self.dt / n_sub
         acc_force = np.zeros((n_bodies, 3))
@@ -484,26 +462,20 @@ class TerrainSimulator:
         touched[self.node_particle[self._held_nodes]] = True
         friction = self.material.friction
         damping_ratio = float(np.mean([b.contact_damping_ratio for b in self.bodies])) if self.bodies else 0.0
-        done = 0
         bond_model = kernels.BOND_MASS_SPRING if self.material.bond_model == "mass_spring" else kernels.BOND_LENNARD_JONES
-        while done < n_sub:
-            t0 = time.perf_counter()
-            did = kernels.run_substeps(
-                n_sub - done, h, blast_on, self.pos, self.vel, self.mass, self.free, self.home_xy,
-                self.z_rest, self.normal_nbr, self.neighbours.start, self.neighbours.index,
-                self.neighbours.pos_at_build, self.neighbours.skin_half, GRAVITY, self.support_k,
-                self.yield_force, self.gamma, self.bond_damping, self.e0_scale,
-                self.material.lj_m, self.material.lj_n, bond_model, self.cutoff, self.area,
-                blast_on, charge, p_total, r_epi, self.material.blast_depth_attenuation,
-                gamma_blast, blast_reach, p_cap, cand_tri, tri_body, self.body_pos, self.body_vel, self.body_quat,
-                self.body_omega, self.body_radius, self.body_mass, self.body_inertia,
-                self.body_dynamic, kin_start, kin_velocity, done * h,
-                self.contact_modulus * 0.5 * self.area, damping_ratio, friction,
-                0.05, acc_force, acc_torque, acc_patch, touched, 1)
-            self.timers.substeps += time.perf_counter() - t0
-            done += did
-            if done < n_sub:
-                self._rebuild_neighbours()
+        t0 = time.perf_counter()
+        kernels.run_substeps(
+            n_sub, h, blast_on, self.pos, self.vel, self.mass, self.free, self.home_xy,
+            self.z_rest, self.neighbours.start, self.neighbours.index, GRAVITY, self.support_k,
+            self.yield_force, self.gamma, self.bond_damping, self.e0_scale,
+            self.material.lj_m, self.material.lj_n, bond_model, self.area,
+            blast_on, charge, p_total, r_epi, self.material.blast_depth_attenuation,
+            gamma_blast, blast_reach, p_cap, cand_node, contact_body, self.body_pos, self.body_vel, self.body_quat,
+            self.body_omega, self.body_radius, self.body_mass, self.body_inertia,
+            self.body_dynamic, kin_start, kin_velocity, 0.0,
+            self.contact_modulus * self.area, damping_ratio, friction,
+            0.05, acc_force, acc_torque, acc_patch, touched)
+        self.timers.substeps += time.perf_counter() - t0
         self.time += self.dt
         self.timers.steps += 1
         self.timers.substep_count += n_sub
