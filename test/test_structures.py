@@ -200,7 +200,7 @@ def test_column_contact_matches_a_numpy_twin():
         f = fn * normal - mu * fn * min(np.linalg.norm(vt) / slip, 1.0) * vt / np.linalg.norm(vt)
         f_sum += f
         t_sum += np.cross(r, f)
-        expected_particles[i, 2] = -f[2]
+        expected_particles[i, 2] = -max(f[2], 0.0)
     assert touched.sum() > 20
     np.testing.assert_allclose(force[0], f_sum, rtol=1e-10)
     np.testing.assert_allclose(torque[0], t_sum, rtol=1e-10)

@@ -157,8 +157,9 @@ def body_contacts(pos, vel, mass, cand_node, cand_body, body_pos, body_vel, body
     z_b = c_z - sqrt(R^2 - rho^2). The penalty acts along the sphere's normal n there, with the
     penetration measured along n (depth (z - z_b) |n_z|), damped for the pair's reduced mass, with
     regularised Coulomb friction bounded by mu times the normal force. The body feels the whole
-    force; the particle its vertical part, which is what its column can yield to; the horizontal
-    part is carried by the ground under the column. body_patch[b] accumulates (sum f_n q, sum f_n)
+    force; the particle its vertical part when that presses down, which is what its column can
+    yield to; the horizontal part, and friction that would lift the column, are carried by the
+    ground under it. body_patch[b] accumulates (sum f_n q, sum f_n)
     for the contact centroid.
     """
     for t in range(cand_node.shape[0]):
@@ -225,7 +226,9 @@ def body_contacts(pos, vel, mass, cand_node, cand_body, body_pos, body_vel, body
         body_patch[ib, 1] += fn * qy
         body_patch[ib, 2] += fn * qz
         body_patch[ib, 3] += fn
-        part_force[i, 2] -= fz
+        # A column carries compression only: friction that would lift it goes into the ground.
+        if fz > 0.0:
+            part_force[i, 2] -= fz
         touched[i] = True
 
 
