@@ -43,6 +43,7 @@ def _kernel_split(sim, reps=20):
     from .core.simulator import GRAVITY
     n = len(sim.pos)
     force = np.zeros((n, 3))
+    NO_CHARGES, NONE = np.zeros((0, 3)), np.zeros(0)  # noqa: N806 (no blast acting)
     m = sim.material
     model = kernels.BOND_MASS_SPRING if m.bond_model == "mass_spring" else kernels.BOND_LENNARD_JONES
     t_f = []
@@ -51,7 +52,7 @@ def _kernel_split(sim, reps=20):
         kernels.particle_forces(sim.pos, sim.vel, sim.mass, sim.free, sim.home_xy, sim.z_rest,
                                 sim.neighbours.start, sim.neighbours.index, GRAVITY, sim.support_k,
                                 sim.yield_force, sim.gamma, sim.bond_damping, sim.e0_scale, m.lj_m, m.lj_n,
-                                model, sim.area, False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0,
+                                model, sim.area, False, NO_CHARGES, NONE, NONE, 1.0, NONE, NONE,
                                 0.0, force, np.zeros(n))
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))

@@ -12,7 +12,6 @@ from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, mate
 MOVE_S = 0.6  # seconds of motion at depth
 SETTLE_S = 2.0  # after the body has left
 PRESS_SPEED = 1.0  # m/s
-PRESS_STEPS = 15
 IMPACT_S = 0.1
 
 
@@ -59,8 +58,8 @@ def drag(material, spacing, depth_cells, speed, turning=False, radius=0.3, dynam
     else:
         start = radius + spacing
         sim.add_body(SphereBody("body", radius, mass, mode="kinematic", position=(0.0, 0.0, start)))
-        # Pressed in as a stack lowers a wheel: at most PRESS_SPEED, in at most PRESS_STEPS steps.
-        n_press = min(PRESS_STEPS, max(1, int(math.ceil((start - z) / (PRESS_SPEED * dt)))))
+        # Pressed in as a stack lowers a wheel, at PRESS_SPEED.
+        n_press = max(1, int(math.ceil((start - z) / (PRESS_SPEED * dt))))
         for k in range(1, n_press + 1):
             sim.set_body_pose("body", (0.0, 0.0, start + (z - start) * k / n_press))
             sim.step()

@@ -91,10 +91,16 @@ def test_high_charge_predicts_smaller_crater_then_none():
     assert w2 == 0.0 and d2 == 0.0
 
 
-def test_weak_charge_on_strong_ground_makes_no_crater():
-    blast = ex.Blast(1.0, material_preset("asphalt"))  # 82 kPa against 5 MPa
-    assert blast.yield_radius_m == 0.0
-    assert blast.predicted_crater(0.0) == (0.0, 0.0)
+@pytest.mark.parametrize("tnt_kg", [1.0, 1000.0, 1.0e5, 5.0e6])
+def test_crater_radii_stand_as_the_cratering_tables_coefficients(tnt_kg):
+    """TM 5-855-1 surface bursts: 0.30 dry sand, 0.39 sandy clay, 0.46 wet clay, 0.15 pavement
+    (m/kg^1/3); every charge craters every material, pavement too."""
+    from terrain_deform.core.materials import CRATER_RADIUS_COEFFICIENTS
+    sand = ex.Blast(tnt_kg, material_preset("sand")).yield_radius_m
+    assert sand == pytest.approx(0.5 * ex.crater_width(tnt_kg / 1000.0), rel=1e-3)
+    for name, coefficient in CRATER_RADIUS_COEFFICIENTS.items():
+        radius = ex.Blast(tnt_kg, material_preset(name)).yield_radius_m
+        assert radius / sand == pytest.approx(coefficient / CRATER_RADIUS_COEFFICIENTS["sand"], rel=1e-9)
 
 
 def test_material_changes_crater_width():

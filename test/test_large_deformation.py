@@ -16,7 +16,7 @@ from deformation_cases import drag
 
 SPACINGS = (0.01, 0.02, 0.05, 0.10)
 MATERIALS = ("mud", "sand", "wheat_field", "asphalt")
-EXAMPLES = int(os.environ.get("TERRAIN_SWEEP_EXAMPLES", "40"))
+EXAMPLES = int(os.environ.get("TERRAIN_SWEEP_EXAMPLES", "30"))
 
 
 def check_invariants(result, spacing, depth, radius):

@@ -6,6 +6,8 @@ import pytest
 
 from terrain_deform.core import kernels
 
+NO_CHARGES, NONE = np.zeros((0, 3)), np.zeros(0)  # no blast acting
+
 
 @pytest.mark.parametrize("m, n", [(2, 4), (6, 12), (3, 5)])
 def test_force_is_minus_gradient_of_potential(m, n):
@@ -71,7 +73,7 @@ def test_undamped_pair_oscillates_at_predicted_frequency(model):
     for _ in range(20000):
         kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, start, idx,
                                 0.0, 0.0, 1e9, 0.0, 0.0, e0_scale, 2, 4, model, 1.0,
-                                False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force, np.zeros(2))
+                                False, NO_CHARGES, NONE, NONE, 1.0, NONE, NONE, 0.0, force, np.zeros(2))
         vel += h * force / m_part
         pos += h * vel
         xs.append(pos[1, 0] - pos[0, 0] - 1.0)
@@ -101,7 +103,7 @@ def test_kernel_matches_naive_numpy_twin():
     damping = np.zeros(n)
     kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, start, idx, g, ks, fy,
                             gamma, kd, e0s, 2, 4, kernels.BOND_LENNARD_JONES, 1.0, False,
-                            np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, out, damping)
+                            NO_CHARGES, NONE, NONE, 1.0, NONE, NONE, 0.0, out, damping)
     anchors = np.column_stack([home_xy, z_rest])
     expected = np.zeros((n, 3))
     for i in range(n):
@@ -141,7 +143,7 @@ def test_damped_pair_comes_to_rest():
         for _ in range(20000):
             kernels.particle_forces(p, v, mass, free, home_xy, np.zeros(2), start, idx,
                                     0.0, 0.0, 1e9, 2.0, 3.0, 300.0, 2, 4, model, 1.0,
-                                    False, np.zeros(3), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, force, damping)
+                                    False, NO_CHARGES, NONE, NONE, 1.0, NONE, NONE, 0.0, force, damping)
             v = (v + h * force) / (1.0 + h * damping[:, None])
             p += h * v
         assert abs(p[1, 0] - p[0, 0] - 1.0) < 1e-5

@@ -163,7 +163,7 @@ def test_core_imports_no_ros():
 
 def test_column_contact_matches_a_numpy_twin():
     """Sphere against soil columns: vertical ray per node, penalty along the sphere's normal."""
-    from terrain_deform.core.kernels import body_contacts
+    from terrain_deform.core.kernels import ContactSamples, body_contacts
     rng = np.random.default_rng(8)
     n = 400
     pos = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-0.4, 0.1, n)])
@@ -175,9 +175,13 @@ def test_column_contact_matches_a_numpy_twin():
     part_force = np.zeros((n, 3))
     force, torque, patch = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 4))
     touched = np.zeros(n, dtype=np.bool_)
-    body_contacts(pos, vel, mass, np.arange(n), np.zeros(n, dtype=np.int64), centre[None], body_vel, omega,
-                  np.array([radius]), np.array([45.0]), k, 0.3, mu, slip, part_force, force, torque, patch,
-                  touched)
+    # Node samples: each its own particle, at the particle's plan position.
+    weight = np.zeros((n, 4))
+    weight[:, 0] = 1.0
+    samples = ContactSamples(pos[:, :2].copy(), np.repeat(np.arange(n)[:, None], 4, axis=1), weight,
+                             np.full(n, k), np.zeros(n, dtype=np.int64))
+    body_contacts(pos, vel, mass, samples, centre[None], body_vel, omega, np.array([radius]),
+                  np.array([45.0]), 0.3, mu, slip, part_force, force, torque, patch, touched)
     f_sum, t_sum = np.zeros(3), np.zeros(3)
     expected_particles = np.zeros((n, 3))
     for i in range(n):

@@ -115,6 +115,12 @@ class TerrainBVH:
                 bc = np.clip((cols + dc) // LEAF, 0, shape[1] - 1)
                 self._dirty[br, bc] = True
 
+    def mark_dirty_box(self, row0: int, col0: int, row1: int, col1: int) -> None:
+        """Heights in the node box [row0, row1] x [col0, col1] changed."""
+        shape = self._dirty.shape
+        self._dirty[max((row0 - 1) // LEAF, 0):min(row1 // LEAF, shape[0] - 1) + 1,
+                    max((col0 - 1) // LEAF, 0):min(col1 // LEAF, shape[1] - 1) + 1] = True
+
     def mark_all_dirty(self) -> None:
         self._dirty[:] = True
 

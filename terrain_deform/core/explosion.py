@@ -109,12 +109,18 @@ class Blast:
 
     @property
     def yield_radius_m(self) -> float:
-        """x_c: where the pressure has fallen to the bearing capacity (0 if it never exceeds it)."""
-        sigma = self.material.bearing_capacity
-        if self.total_pressure_pa <= sigma:
-            return 0.0
+        """x_c: where the ground pressure has fallen to the material's blast strength. The
+        ground field continues eq. 13's 1/x^3 law inside R_N (a contact burst's ground shock
+        exceeds the epicentre pressure), so every charge craters every material."""
+        sigma = self.material.blast_strength
         coupled = self.material.blast_coupling * self.energy_j
         return (3.0 * coupled / (4.0 * math.pi * sigma)) ** (1.0 / 3.0)
+
+    def ground_pressure_at(self, distance_m):
+        """The ground's load (Pa) at this (depth-scaled) distance: eq. 13 without the cap."""
+        x = np.maximum(np.asarray(distance_m, dtype=np.float64), 1e-9)
+        ratio = self.epicentre_radius_m / x
+        return self.total_pressure_pa * ratio * ratio * ratio
 
     def pressure_at(self, distance_m):
         return pressure_at_distance(self.total_pressure_pa, distance_m, self.epicentre_radius_m)
@@ -144,7 +150,7 @@ class Blast:
         """
         x_c = max(self.yield_radius_m, 1e-6)
         m = self.material
-        return math.sqrt(3.0 * m.bearing_capacity * m.blast_depth_attenuation / (m.areal_density * x_c))
+        return math.sqrt(3.0 * m.blast_strength * m.blast_depth_attenuation / (m.areal_density * x_c))
 
     @property
     def duration_s(self) -> float:

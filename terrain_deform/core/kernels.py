@@ -12,9 +12,22 @@ support: elastic-perfectly-plastic soil column, min(max(m g + k_s (z_rest - z), 
 vertically, -k_s (x - home) horizontally.
 """
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
+
+class ContactSamples(NamedTuple):
+    """Points of the ground bodies are tested against: plan position, the particles whose
+    heights they blend (bilinear weights; a node sample is its own particle with weight 1), the
+    penalty stiffness (N/m) and the body whose broad phase found them."""
+
+    xy: np.ndarray  # (T, 2) m
+    particle: np.ndarray  # (T, 4) int64
+    weight: np.ndarray  # (T, 4)
+    stiffness: np.ndarray  # (T,)
+    body: np.ndarray  # (T,) int64
+
 
 BOND_LENNARD_JONES = 0
 BOND_MASS_SPRING = 1
@@ -113,24 +126,30 @@ def _particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx,
                 fz += bond_damping * (vel[j, 2] - vel[i, 2])
             g = gamma
             if blast_on:
-                rx = pos[i, 0] - charge[0]
-                ry = pos[i, 1] - charge[1]
-                rz = pos[i, 2] - charge[2]
-                x_eff = math.sqrt(rx * rx + ry * ry + kappa * kappa * rz * rz)
-                p = p_total
-                if x_eff > r_epi:
-                    ratio = r_epi / x_eff
-                    p = p_total * ratio * ratio * ratio
+                # Every active charge loads the ground; fields that overlap in time superpose.
+                p = 0.0
+                g_blast = -1.0
+                for k in range(charge.shape[0]):
+                    rx = pos[i, 0] - charge[k, 0]
+                    ry = pos[i, 1] - charge[k, 1]
+                    rz = pos[i, 2] - charge[k, 2]
+                    x_eff = math.sqrt(rx * rx + ry * ry + kappa * kappa * rz * rz)
+                    # Eq. 13 (repaired), continued inside R_N: near a contact burst the ground
+                    # shock exceeds the epicentre pressure; the load cap bounds it.
+                    ratio = r_epi[k] / max(x_eff, 1e-9 * r_epi[k])
+                    p += p_total[k] * ratio * ratio * ratio
+                    # Soil inside a blast's reach flows plastically: its damping is the blast's
+                    # (critical for the approach to the yield surface), not the elastic support's.
+                    if x_eff < blast_reach[k] and gamma_blast[k] > g_blast:
+                        g_blast = gamma_blast[k]
+                if g_blast >= 0.0:
+                    g = g_blast
                 if p > p_cap:
                     p = p_cap
                 # Eq. 7 and 14 over the particle's surface patch: the pressure integrated over
                 # a patch whose plan area is A has the vertical resultant P A at any slope; the
                 # horizontal part is borne by the column.
                 fz -= p * area
-                # Soil inside the blast's reach flows plastically: its damping is the blast's
-                # (critical for the approach to the yield surface), not the elastic support's.
-                if x_eff < blast_reach:
-                    g = gamma_blast
             out_damping[i] = g
         else:
             out_damping[i] = 0.0
@@ -147,61 +166,76 @@ PARALLEL_MIN_PARTICLES = 4000
 
 
 @njit(cache=True)
-def body_contacts(pos, vel, mass, cand_node, cand_body, body_pos, body_vel, body_omega, body_radius,
-                  body_mass, contact_k, contact_damping_ratio, friction, friction_slip_speed,
-                  part_force, body_force, body_torque, body_patch, touched):
-    """Penalty contact of spheres with the soil columns (a vertical ray per node, as terramechanics
+def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_radius, body_mass,
+                  contact_damping_ratio, friction, friction_slip_speed, part_force, body_force,
+                  body_torque, body_patch, touched):
+    """Penalty contact of spheres with the soil columns (vertical rays, as terramechanics
     height-field models do).
 
-    A particle that stands inside the sphere is above the sphere's lower surface at its column,
-    z_b = c_z - sqrt(R^2 - rho^2). The penalty acts along the sphere's normal n there, with the
-    penetration measured along n (depth (z - z_b) |n_z|), damped for the pair's reduced mass, with
-    regularised Coulomb friction bounded by mu times the normal force. The body feels the whole
-    force; the particle its vertical part when that presses down, which is what its column can
-    yield to; the horizontal part, and friction that would lift the column, are carried by the
-    ground under it. body_patch[b] accumulates (sum f_n q, sum f_n)
-    for the contact centroid.
+    Each contact sample (ContactSamples) is a point of the ground in plan with its stiffness: a
+    node, or on coarse grids a point inside a cell whose height and velocity are the bilinear
+    blend of the cell's four particles. A sample inside the sphere stands above the sphere's
+    lower surface, z_b = c_z - sqrt(R^2 - rho^2). The penalty acts along the sphere's normal n
+    there, with the penetration measured along n ((z - z_b) |n_z|), damped for the pair's reduced
+    mass, with regularised Coulomb friction bounded by mu times the normal force. The body feels
+    the whole force; the particles its vertical part when that presses down (shared by the blend
+    weights), which is what their columns can yield to; the horizontal part, and friction that
+    would lift a column, are carried by the ground under it. body_patch[b] accumulates
+    (sum f_n q, sum f_n) for the contact centroid.
     """
-    for t in range(cand_node.shape[0]):
-        i = cand_node[t]
-        ib = cand_body[t]
+    for t in range(samples.body.shape[0]):
+        ib = samples.body[t]
         radius = body_radius[ib]
         cx = body_pos[ib, 0]
         cy = body_pos[ib, 1]
         cz = body_pos[ib, 2]
-        ex = pos[i, 0] - cx
-        ey = pos[i, 1] - cy
+        qx = samples.xy[t, 0]
+        qy = samples.xy[t, 1]
+        ex = qx - cx
+        ey = qy - cy
         rho2 = ex * ex + ey * ey
         if rho2 >= radius * radius:
             continue
+        z = 0.0
+        vpx = 0.0
+        vpy = 0.0
+        vpz = 0.0
+        m_ground = 0.0
+        for k in range(4):
+            j = samples.particle[t, k]
+            w = samples.weight[t, k]
+            z += w * pos[j, 2]
+            vpx += w * vel[j, 0]
+            vpy += w * vel[j, 1]
+            vpz += w * vel[j, 2]
+            m_ground += w * mass[j]
         half = math.sqrt(radius * radius - rho2)
         z_bottom = cz - half
-        rise = pos[i, 2] - z_bottom
-        if rise <= 0.0 or pos[i, 2] >= cz + half:
+        rise = z - z_bottom
+        if rise <= 0.0 or z >= cz + half:
             continue
         # Inward normal at the contact point q (from the soil into the body).
         nx = -ex / radius
         ny = -ey / radius
         nz = half / radius
         delta = rise * nz
-        qx = pos[i, 0]
-        qy = pos[i, 1]
         qz = z_bottom
-        # Velocity of the body's surface point relative to the particle.
+        # Velocity of the body's surface point relative to the ground.
         rx = qx - cx
         ry = qy - cy
         rz = qz - cz
         ox = body_omega[ib, 0]
         oy = body_omega[ib, 1]
         oz = body_omega[ib, 2]
-        vrx = body_vel[ib, 0] + oy * rz - oz * ry - vel[i, 0]
-        vry = body_vel[ib, 1] + oz * rx - ox * rz - vel[i, 1]
-        vrz = body_vel[ib, 2] + ox * ry - oy * rx - vel[i, 2]
+        vrx = body_vel[ib, 0] + oy * rz - oz * ry - vpx
+        vry = body_vel[ib, 1] + oz * rx - ox * rz - vpy
+        vrz = body_vel[ib, 2] + ox * ry - oy * rx - vpz
         vn = vrx * nx + vry * ny + vrz * nz
-        # Damped for the pair's reduced mass: the light particle side sets the stable step.
-        m_eff = body_mass[ib] * mass[i] / (body_mass[ib] + mass[i])
-        damping = 2.0 * contact_damping_ratio * math.sqrt(contact_k * m_eff)
-        fn = contact_k * delta - damping * vn
+        # Damped for the pair's reduced mass: the light ground side sets the stable step.
+        k_c = samples.stiffness[t]
+        m_eff = body_mass[ib] * m_ground / (body_mass[ib] + m_ground)
+        damping = 2.0 * contact_damping_ratio * math.sqrt(k_c * m_eff)
+        fn = k_c * delta - damping * vn
         if fn <= 0.0:
             continue
         tx = vrx - vn * nx
@@ -226,10 +260,14 @@ def body_contacts(pos, vel, mass, cand_node, cand_body, body_pos, body_vel, body
         body_patch[ib, 1] += fn * qy
         body_patch[ib, 2] += fn * qz
         body_patch[ib, 3] += fn
-        # A column carries compression only: friction that would lift it goes into the ground.
-        if fz > 0.0:
-            part_force[i, 2] -= fz
-        touched[i] = True
+        for k in range(4):
+            j = samples.particle[t, k]
+            w = samples.weight[t, k]
+            # A column carries compression only: friction that would lift it goes into the ground.
+            if fz > 0.0:
+                part_force[j, 2] -= w * fz
+            if w > 0.0:
+                touched[j] = True
 
 
 @njit(cache=True)
@@ -377,9 +415,9 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest,
                  nbr_start, nbr_idx, gravity, support_k, yield_force,
                  gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,
                  blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
-                 cand_node, cand_body, body_pos, body_vel, body_quat, body_omega, body_radius,
+                 samples, body_pos, body_vel, body_quat, body_omega, body_radius,
                  body_mass, body_inertia, body_dynamic, kin_start, kin_velocity, frame_time0,
-                 contact_k, contact_damping_ratio, friction, friction_slip_speed,
+                 contact_damping_ratio, friction, friction_slip_speed,
                  acc_force, acc_torque, acc_patch, touched):
     """Advance n_sub substeps of length h.
 
@@ -407,9 +445,9 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest,
         body_force[:, :] = 0.0
         body_torque[:, :] = 0.0
         patch[:, :] = 0.0
-        body_contacts(pos, vel, mass, cand_node, cand_body, body_pos, body_vel, body_omega, body_radius,
-                      body_mass, contact_k, contact_damping_ratio, friction, friction_slip_speed,
-                      contact, body_force, body_torque, patch, touched)
+        body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_radius, body_mass,
+                      contact_damping_ratio, friction, friction_slip_speed, contact, body_force,
+                      body_torque, patch, touched)
         if not use_rk4:
             _forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
                     yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,

@@ -23,6 +23,7 @@ import numpy as np
 from . import kernels
 from .bodies import BodyReport, SphereBody
 from .bvh import TerrainBVH
+from .craters import PATCH_HALF_SIZE, BlastPatch, Charge
 from .explosion import Blast
 from .grid import GridGeometry, bilinear_heights, flat_surface
 from .materials import Material
@@ -43,6 +44,7 @@ COMPACT_EVERY_STEPS = 10
 # every few steps rather than every step.
 ACTIVATION_SLACK = 2.0
 MAX_SUBSTEPS = 4000
+MAX_SAMPLES_PER_SIDE = 4  # contact samples per cell side where a body spans few columns
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
 BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
@@ -93,13 +95,17 @@ class StepReport:
 
 class TerrainSimulator:
     def __init__(self, geometry: GridGeometry, material: Material, heights: np.ndarray | None = None,
-                 dt: float = 1.0 / 60.0, particle_mass: float | None = None, optimise: bool = True):
+                 dt: float = 1.0 / 60.0, particle_mass: float | None = None, optimise: bool = True,
+                 blast_patches: bool = True):
         if not (np.isfinite(dt) and 1e-5 <= dt <= 0.1):
             raise ValueError(f"dt must be in [1e-5, 0.1] s, got {dt}")
         self.geometry = geometry
         self.material = material
         self.dt = float(dt)
         self.optimise = optimise
+        # Blasts on patches of their own (craters.py), or on this grid's particles (a patch).
+        self.blast_patches = blast_patches
+        self._explicit_particle_mass = particle_mass
         res = geometry.resolution
         self.area = res * res
         self.particle_mass = float(particle_mass) if particle_mass else material.areal_density * self.area
@@ -151,7 +157,10 @@ class TerrainSimulator:
         self._activation_centre: dict[int, np.ndarray] = {}
         self._activation_nodes: dict[int, np.ndarray] = {}
         self.blasts: list[ActiveBlast] = []
-        self._queued: list[tuple[np.ndarray, float]] = []
+        self._queued: list[tuple[np.ndarray, float, float | None]] = []
+        self.patches: list[BlastPatch] = []
+        # (crater, ejecta) volume in m^3 of the last blast patch that ended.
+        self.last_crater_volumes: tuple[float, float] = (0.0, 0.0)
         n = len(self.bodies)
         self.body_pos = np.zeros((n, 3))
         self.body_vel = np.zeros((n, 3))
@@ -219,7 +228,7 @@ class TerrainSimulator:
 
     # ------------------------------------------------------------- explosions
     def blast_for(self, tnt_mass_kg: float) -> Blast:
-        return Blast(float(tnt_mass_kg), self.material)
+        return Blast(float(tnt_mass_kg), self.material.for_blast())
 
     def predict_crater(self, position, tnt_mass_kg: float) -> tuple[float, float]:
         """Quasi-static (width, depth) the model predicts for a charge at this position."""
@@ -239,16 +248,24 @@ class TerrainSimulator:
             raise ValueError("tnt_mass_kg must be positive and finite")
         if len(self._queued) >= MAX_QUEUED_BLASTS:
             raise ValueError("too many charges queued for one step")
-        self._queued.append((p, m))
+        self._queued.append((p, m, None))
         return self.predict_crater(p, m)
 
-    def _detonate(self, position: np.ndarray, tnt_mass_kg: float, impulses: np.ndarray) -> ActiveBlast:
+    def queue_charge(self, position, tnt_mass_kg: float, duration_s: float) -> None:
+        """A charge whose field acts for duration_s from the next step (a blast patch's own)."""
+        self._queued.append((np.asarray(position, dtype=np.float64), float(tnt_mass_kg), float(duration_s)))
+
+    def _detonate(self, position: np.ndarray, tnt_mass_kg: float, impulses: np.ndarray,
+                  duration_s: float | None = None) -> ActiveBlast:
         blast = self.blast_for(tnt_mass_kg)
         width, depth = self.predict_crater(position, tnt_mass_kg)
-        active = ActiveBlast(blast, position, self.time + blast.duration_s, width, depth)
+        duration = blast.duration_s if duration_s is None else duration_s
+        active = ActiveBlast(blast, position, self.time + duration, width, depth)
         g = self.geometry
         reach = BLAST_REACH * blast.yield_radius_m
-        if reach > 0.0:
+        if self.blast_patches:
+            self._start_patch(active)
+        elif reach > 0.0:
             res = g.resolution
             c_lo = max(int((position[0] - reach - g.origin_x) / res), 0)
             c_hi = min(int((position[0] + reach - g.origin_x) / res) + 1, g.size_x - 1)
@@ -381,11 +398,11 @@ class TerrainSimulator:
         yield surface (Blast.response_rate), so the crater settles without overshoot."""
         return 2.0 * BLAST_DAMPING_RATIO * self.particle_mass * active.blast.response_rate
 
-    def _broad_phase(self) -> tuple[np.ndarray, np.ndarray]:
-        """Free the particles under each body's swept box; candidate nodes (columns) per body."""
+    def _broad_phase(self) -> kernels.ContactSamples:
+        """Free the particles under each body's swept box; the contact samples of its cells."""
         t0 = time.perf_counter()
         g = self.geometry
-        nodes, owners = [], []
+        nodes, samples = [], []
         for i in range(len(self.bodies)):
             travel = np.abs(self.body_vel[i]) * self.dt
             if not self.body_dynamic[i]:
@@ -409,28 +426,57 @@ class TerrainSimulator:
             if np.any(self.node_particle[corners] < 0) or not np.all(self.free[self.node_particle[corners]]):
                 self._activate(corners)
             nodes.append(corners)
-            owners.append(np.full(len(corners), i, dtype=np.int64))
+            samples.append(self._contact_samples(cells, corners, i))
         self.timers.bvh += time.perf_counter() - t0
         # Nodes under a body stay free while it is there: retiring them would only re-free them.
         if not nodes:
             self._held_nodes = np.zeros(0, dtype=np.int64)
-            return self._held_nodes, np.zeros(0, dtype=np.int64)
+            return _no_samples()
         self._held_nodes = np.unique(np.concatenate(nodes))
-        return np.concatenate(nodes), np.concatenate(owners)
+        return kernels.ContactSamples(*(np.concatenate(parts) for parts in zip(*samples)))
+
+    def _contact_samples(self, cells: np.ndarray, corners: np.ndarray, body: int):
+        """Contact samples for one body: its nodes, or where the body spans few columns (coarse
+        grids), points inside its cells at a spacing of at most a third of its radius."""
+        g = self.geometry
+        res = g.resolution
+        per_side = int(min(MAX_SAMPLES_PER_SIDE, max(1, math.ceil(3.0 * res / self.body_radius[body]))))
+        k = self.contact_modulus * self.area / (per_side * per_side)
+        if per_side == 1:
+            part = self.node_particle[corners]
+            rows, cols = np.divmod(corners, g.size_x)
+            xy = np.column_stack([self._node_x[cols], self._node_y[rows]])
+            weight = np.zeros((len(corners), 4))
+            weight[:, 0] = 1.0
+            return (xy, np.repeat(part[:, None], 4, axis=1), weight, np.full(len(corners), k),
+                    np.full(len(corners), body, dtype=np.int64))
+        rows, cols = np.divmod(cells, g.size_x - 1)
+        n00 = rows * g.size_x + cols
+        quad = self.node_particle[np.stack([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1], axis=1)]
+        offsets = (np.arange(per_side) + 0.5) / per_side
+        ty, tx = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing="ij"))
+        weight = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty], axis=1)
+        n_sub = len(tx)
+        xy = np.stack([np.repeat(self._node_x[cols], n_sub) + np.tile(tx, len(cells)) * res,
+                       np.repeat(self._node_y[rows], n_sub) + np.tile(ty, len(cells)) * res], axis=1)
+        return (xy, np.repeat(quad, n_sub, axis=0), np.tile(weight, (len(cells), 1)),
+                np.full(len(xy), k), np.full(len(xy), body, dtype=np.int64))
 
     def step(self) -> StepReport:
         t_start = time.perf_counter()
         n_bodies = len(self.bodies)
         impulses = np.zeros((n_bodies, 3))
-        detonations = [self._detonate(p, m, impulses) for p, m in self._queued]
+        detonations = [self._detonate(p, m, impulses, d) for p, m, d in self._queued]
         self._queued.clear()
-        self.blasts = [b for b in self.blasts if b.ends_at > self.time]
-        blast_on = bool(self.blasts)
+        patch_box = self._advance_patches()
+        if not self.blast_patches:
+            self.blasts = [b for b in self.blasts if b.ends_at > self.time]
+        blast_on = bool(self.blasts) and not self.blast_patches
         kin_start = self.body_pos.copy()
         kin_velocity = np.where(self.body_dynamic[:, None], 0.0, (self._kin_target - self.body_pos) / self.dt)
         self.timers.bookkeeping += time.perf_counter() - t_start
 
-        contact_nodes, contact_body = self._broad_phase()
+        samples = self._broad_phase()
         t0 = time.perf_counter()
         # Only newly freed particles can lack pinned neighbours.
         if self._halo_needed:
@@ -439,20 +485,18 @@ class TerrainSimulator:
         self.timers.bookkeeping += time.perf_counter() - t0
         if self._neighbours_stale or not self.optimise:
             self._rebuild_neighbours()
-        cand_node = self.node_particle[contact_nodes]
 
         if blast_on:
-            blast = self.blasts[-1]
-            charge = blast.position
-            p_total = blast.blast.total_pressure_pa
-            r_epi = blast.blast.epicentre_radius_m
-            gamma_blast = self._blast_damping(blast)
-            blast_reach = BLAST_REACH * blast.blast.yield_radius_m
+            charge = np.array([b.position for b in self.blasts])
+            p_total = np.array([b.blast.total_pressure_pa for b in self.blasts])
+            r_epi = np.array([b.blast.epicentre_radius_m for b in self.blasts])
+            gamma_blast = np.array([self._blast_damping(b) for b in self.blasts])
+            blast_reach = np.array([BLAST_REACH * b.blast.yield_radius_m for b in self.blasts])
         else:
-            charge = np.zeros(3)
-            p_total = r_epi = gamma_blast = blast_reach = 0.0
+            charge = np.zeros((0, 3))
+            p_total = r_epi = gamma_blast = blast_reach = np.zeros(0)
         p_cap = BLAST_LOAD_CAP * self.material.bearing_capacity
-        h_max = self._substep_length(blast_on, len(cand_node))
+        h_max = self._substep_length(blast_on, len(samples.body))
         n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
         h = self.dt / n_sub
         acc_force = np.zeros((n_bodies, 3))
@@ -470,10 +514,10 @@ class TerrainSimulator:
             self.yield_force, self.gamma, self.bond_damping, self.e0_scale,
             self.material.lj_m, self.material.lj_n, bond_model, self.area,
             blast_on, charge, p_total, r_epi, self.material.blast_depth_attenuation,
-            gamma_blast, blast_reach, p_cap, cand_node, contact_body, self.body_pos, self.body_vel, self.body_quat,
+            gamma_blast, blast_reach, p_cap, samples, self.body_pos, self.body_vel, self.body_quat,
             self.body_omega, self.body_radius, self.body_mass, self.body_inertia,
             self.body_dynamic, kin_start, kin_velocity, 0.0,
-            self.contact_modulus * self.area, damping_ratio, friction,
+            damping_ratio, friction,
             0.05, acc_force, acc_torque, acc_patch, touched)
         self.timers.substeps += time.perf_counter() - t0
         self.time += self.dt
@@ -488,11 +532,65 @@ class TerrainSimulator:
         if self.timers.steps % COMPACT_EVERY_STEPS == 0:
             self._compact()
         self.timers.write_back += time.perf_counter() - t0
-        changed = union_box(changed, retired_box)
+        changed = union_box(union_box(changed, retired_box), patch_box)
 
         reports = self._body_reports(acc_force, acc_torque, acc_patch, impulses)
         return StepReport(self.time, n_sub, int(self.free.sum()), len(self.pos),
                           self.timers.neighbour_builds, reports, detonations, changed)
+
+    # ---------------------------------------------------------- blast patches
+    def _start_patch(self, active: ActiveBlast) -> None:
+        """A patch for this charge, merged with an overlapping patch that is still blasting, so
+        that their fields superpose."""
+        charge = Charge(active.position, active.blast.tnt_mass_kg, active.ends_at, 0.5 * active.predicted_width)
+        reach = PATCH_HALF_SIZE * active.blast.yield_radius_m
+        g = self.geometry
+        if not (g.origin_x - reach < charge.position[0] < g.origin_x + g.extent_x + reach
+                and g.origin_y - reach < charge.position[1] < g.origin_y + g.extent_y + reach):
+            return  # too far outside the terrain to touch it
+        charges, carried, blasts = [charge], 0.0, [active]
+        for patch in list(self.patches):
+            if not patch.deposited and patch.overlaps(charge.position, reach):
+                # The merged patch starts from the terrain as it is; the change the old one has
+                # handed over stays, its crater volume is carried for the ejecta.
+                charges = patch.charges + charges
+                carried += patch.crater_volume()
+                blasts = patch.active_blasts + blasts
+                self.patches.remove(patch)
+        patch = BlastPatch(g, self.surface, self.material, charges, self.time, self.dt,
+                           self._explicit_particle_mass, self.optimise, carried)
+        patch.active_blasts = blasts
+        self.patches.append(patch)
+
+    def _advance_patches(self):
+        """Step every patch and add its change to the terrain; finished patches end."""
+        changed = None
+        for patch in list(self.patches):
+            increment = patch.advance()
+            if np.any(increment != 0.0):
+                self._add_heights(patch.rows[0], patch.cols[0], increment)
+                changed = union_box(changed, patch.box)
+            if patch.finished:
+                self.last_crater_volumes = (patch.crater_volume_m3, patch.ejecta_volume_m3)
+                self.patches.remove(patch)
+                for active in patch.active_blasts:
+                    if active in self.blasts:
+                        self.blasts.remove(active)
+        return changed
+
+    def _add_heights(self, row0: int, col0: int, increment: np.ndarray) -> None:
+        """Raise (lower) the terrain over a box, particles and their rest heights with it."""
+        rows, cols = increment.shape
+        self.heights[row0:row0 + rows, col0:col0 + cols] += increment
+        self.surface[row0:row0 + rows, col0:col0 + cols] += increment
+        if len(self.home):
+            r, c = np.divmod(self.home, self.geometry.size_x)
+            inside = (r >= row0) & (r < row0 + rows) & (c >= col0) & (c < col0 + cols)
+            if np.any(inside):
+                dz = increment[r[inside] - row0, c[inside] - col0]
+                self.pos[inside, 2] += dz
+                self.z_rest[inside] += dz
+        self.bvh.mark_dirty_box(row0, col0, row0 + rows - 1, col0 + cols - 1)
 
     def _guard_finite(self) -> None:
         """Particles or bodies that went non-finite (never expected) go back to rest."""
@@ -571,6 +669,11 @@ class TerrainSimulator:
     # --------------------------------------------------------------- queries
     def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         return bilinear_heights(self.geometry, self.surface, x, y)
+
+
+def _no_samples() -> kernels.ContactSamples:
+    return kernels.ContactSamples(np.zeros((0, 2)), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4)),
+                                  np.zeros(0), np.zeros(0, dtype=np.int64))
 
 
 def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
