@@ -32,4 +32,5 @@ terrain_deform:
       max_explosions_per_s: 2.0
       max_height_queries: 1000000
       max_pose_jump_m: 50.0
+      max_body_speed_mps: 30.0
       max_charge_depth_m: 5.0

@@ -1,8 +1,8 @@
 """`make bench`: speed and memory of the core and the node shell, as a table and JSON.
 
-Each case runs in its own process (peak RSS per case), with the paper's optimisations on
-(adaptive kd-tree rebuilds, lazy BVH refits) and off (both rebuilt every step), as the paper's
-Figure 1 compares. Per step the simulator times its phases; the substep loop (forces,
+Each case runs in its own process (peak RSS per case), with the optimisations on (bond lists
+rebuilt only when the particle set changes, lazy BVH refits) and off (both rebuilt every step),
+as the paper's Figure 1 compares. Per step the simulator times its phases; the substep loop (forces,
 integration, contact, all in compiled code) is split by timing its kernels alone on the final
 state. Results: out/bench/results.json, one record per case and phase.
 
@@ -24,6 +24,7 @@ import numpy as np
 OUT = pathlib.Path("out/bench")
 TARGETS_MS = {"paper_scene": 1.0, "paper_scene_fine": 1.0, "rolling_1024": 2.0}
 RK4_TARGET_MS = 20.0
+BLAST_TARGETS_MS = {"mean": 1000.0 / 60.0, "max": 100.0}  # real time through a blast
 MEMORY_TARGET_MB = 200.0
 
 
@@ -91,12 +92,6 @@ def _run_case(name, optimise, steps, queue):
 
         def before_step(k):
             pass
-    elif name == "explosion_1t_1024":
-        sim = TerrainSimulator(GridGeometry(1024, 1024, 0.02), material_preset("sand"), optimise=optimise)
-        sim.explode((10.24, 10.24, 0.0), 1000.0)
-
-        def before_step(k):
-            pass
     else:
         raise ValueError(name)
     step_times, free_counts = [], []
@@ -140,6 +135,49 @@ def _run_case(name, optimise, steps, queue):
         "simulation_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 - base_mb,
     }
     queue.put(record)
+
+
+# Blast cases: grid (cells, spacing), material and the charges (x, y, kg, detonation step).
+BLAST_CASES = {
+    "explosion_1t_1024": (1024, 0.02, "sand", [(10.24, 10.24, 1000.0, 0)]),
+    "explosion_1t_asphalt_1024": (1024, 0.02, "asphalt", [(10.24, 10.24, 1000.0, 0)]),
+    "explosion_100t_2048": (2048, 0.05, "sand", [(51.2, 51.2, 1.0e5, 0)]),
+    "salvo_10x50kg_1024": (1024, 0.02, "sand", [(5.74 + k, 10.24, 50.0, 12 * k) for k in range(10)]),
+}
+
+
+def _run_blast_case(name, optimise, queue):
+    """From the first detonation until the last blast patch has ended: ms per step (mean, p90,
+    max), wall time over simulated time, particles on the blast patches and on the terrain."""
+    from .core import GridGeometry, TerrainSimulator, material_preset
+    from .core.warmup import warm_up
+    warm_up()
+    base_mb = _current_rss_mb()
+    cells, spacing, material, charges = BLAST_CASES[name]
+    t0 = time.perf_counter()
+    sim = TerrainSimulator(GridGeometry(cells, cells, spacing), material_preset(material), optimise=optimise)
+    start_s = time.perf_counter() - t0
+    step_times, patch_particles, terrain_particles = [], [], []
+    k = 0
+    while k <= charges[-1][3] or sim.blasts:
+        for x, y, kg, at in charges:
+            if at == k:
+                sim.explode((x, y, 0.0), kg)
+        t0 = time.perf_counter()
+        report = sim.step()
+        step_times.append(time.perf_counter() - t0)
+        patch_particles.append(sum(len(p.sim.pos) for p in sim.patches))
+        terrain_particles.append(report.total_particles)
+        k += 1
+    times = np.asarray(step_times) * 1e3
+    queue.put({
+        "case": name, "optimised": optimise, "steps": len(times), "mean_ms": float(times.mean()),
+        "median_ms": float(np.median(times)), "p90_ms": float(np.percentile(times, 90)),
+        "max_ms": float(times.max()), "wall_over_simulated": float(times.sum() / 1e3 / (len(times) * sim.dt)),
+        "patch_particles_max": int(max(patch_particles)), "terrain_particles_max": int(max(terrain_particles)),
+        "start_s": start_s, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "simulation_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 - base_mb,
+    })
 
 
 def _run_node_shell(steps, queue):
@@ -202,6 +240,38 @@ def _run_node_shell(steps, queue):
         })
 
 
+def _run_node_blast(queue):
+    """terrain_node on 1024 x 1024 at 2 cm with a 1 t charge from the explosions topic: the
+    real-time factor and overruns from detonation until the blast has settled."""
+    from rclpy.parameter import Parameter
+    from terrain_deform_msgs.msg import Explosion
+    from .testing import TerrainHarness
+    params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
+              Parameter("grid.resolution", value=0.02), Parameter("heightmap_rate_hz", value=5.0),
+              Parameter("mesh_rate_hz", value=1.0)]
+    with TerrainHarness(parameter_overrides=params) as h:
+        node = h.node
+        pub = h.probe.create_publisher(Explosion, "explosions", 10)
+        h.spin_for(0.5)
+        msg = Explosion()
+        msg.header.frame_id = "map"
+        msg.position.x, msg.position.y, msg.position.z = 10.24, 10.24, 0.0
+        msg.tnt_mass_kg = 1000.0
+        overruns0 = node._overruns
+        pub.publish(msg)
+        assert h.spin_until(lambda: bool(node.sim.blasts), 5.0)
+        sim_t0, wall_t0 = node.sim.time, time.monotonic()
+        node._step_ms.clear()
+        h.spin_until(lambda: not node.sim.blasts, 60.0)
+        wall = time.monotonic() - wall_t0
+        core = np.asarray(node._step_ms)
+        queue.put({
+            "case": "node_blast_1t_1024", "optimised": True, "steps": int(len(core)),
+            "real_time_factor": float((node.sim.time - sim_t0) / wall), "overruns": node._overruns - overruns0,
+            "core_ms_mean": float(core.mean()), "core_ms_max": float(core.max()),
+        })
+
+
 def _in_process(target, *args):
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
@@ -217,7 +287,7 @@ def _table(records):
              f"{'subst':>6} {'builds':>6} {'forces':>7} {'int+con':>7} {'nbrs':>6} {'bvh':>6} {'wback':>6} "
              f"{'rk4/sub':>8} {'RSS MB':>7} {'sim MB':>6}"]
     for r in records:
-        if r["case"] == "node_shell_1024":
+        if r["case"] in ("node_shell_1024", "node_blast_1t_1024") or r["case"] in BLAST_CASES:
             continue
         p = r["phases_ms_per_step"]
         rk4 = f"{r['rk4_ms_per_substep']:.2f}" if r["rk4_ms_per_substep"] else "-"
@@ -226,6 +296,22 @@ def _table(records):
                      f"{r['neighbour_builds']:>6} {p['forces']:>7.3f} {p['integration_and_contact']:>7.3f} "
                      f"{p['neighbour_structure']:>6.3f} {p['bvh']:>6.3f} {p['write_back']:>6.3f} {rk4:>8} "
                      f"{r['peak_rss_mb']:>7.0f} {r['simulation_mb']:>6.0f}")
+    blasts = [r for r in records if r["case"] in BLAST_CASES]
+    if blasts:
+        lines.append("")
+        lines.append(f"{'blast case':<26} {'opt':<4} {'steps':>5} {'mean ms':>8} {'p90 ms':>8} {'max ms':>8} "
+                     f"{'wall/sim':>8} {'patch particles':>15} {'terrain particles':>17}")
+        for r in blasts:
+            lines.append(f"{r['case']:<26} {'on' if r['optimised'] else 'off':<4} {r['steps']:>5} "
+                         f"{r['mean_ms']:>8.2f} {r['p90_ms']:>8.2f} {r['max_ms']:>8.1f} "
+                         f"{r['wall_over_simulated']:>8.3f} {r['patch_particles_max']:>15} "
+                         f"{r['terrain_particles_max']:>17}")
+    for r in records:
+        if r["case"] == "node_blast_1t_1024":
+            lines.append("")
+            lines.append(f"terrain_node, 1 t charge from the explosions topic on 1024 x 1024 at 2 cm: "
+                         f"{r['steps']} steps, core {r['core_ms_mean']:.2f} ms mean (max {r['core_ms_max']:.1f}), "
+                         f"real-time factor {r['real_time_factor']:.3f}, overruns {r['overruns']}")
     for r in records:
         if r["case"] == "node_shell_1024":
             lines.append("")
@@ -240,19 +326,24 @@ def _table(records):
 # Steps per case. The 1 t explosion frees 130 000 particles; its RK4 figures come from the
 # ~300 substeps of its first steps.
 REPEATS = 3
-CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150, "explosion_1t_1024": 8}
+CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
-    parser.add_argument("--cases", nargs="*", default=list(CASES) + ["node_shell_1024"])
+    parser.add_argument("--cases", nargs="*", default=list(CASES) + list(BLAST_CASES) + ["node_shell_1024", "node_blast_1t_1024"])
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
     for name in args.cases:
         if name == "node_shell_1024":
             records.append(_in_process(_run_node_shell, 60 if args.quick else 300))
+        elif name == "node_blast_1t_1024":
+            records.append(_in_process(_run_node_blast))
+        elif name in BLAST_CASES:
+            variants = (True,) if args.quick else (True, False)
+            records.extend(_in_process(_run_blast_case, name, optimise) for optimise in variants)
         else:
             steps = CASES[name] // 4 if args.quick else CASES[name]
             steps = max(steps, 2 if name.startswith("explosion") else 20)
@@ -266,11 +357,11 @@ def main(argv=None) -> int:
                     if optimise not in best or record["median_ms"] < best[optimise]["median_ms"]:
                         best[optimise] = record
             records.extend(best[v] for v in variants)
-        print(_table(records[-2:] if name != "node_shell_1024" else records[-1:]), flush=True)
+        print(_table(records[-2:] if name in CASES or name in BLAST_CASES else records[-1:]), flush=True)
     table = _table(records)
     print("\n" + table)
     meta = {"machine": platform.machine(), "cpus": os.cpu_count(), "python": platform.python_version(),
-            "targets_ms": TARGETS_MS, "rk4_target_ms": RK4_TARGET_MS, "memory_target_mb": MEMORY_TARGET_MB}
+            "targets_ms": TARGETS_MS, "rk4_target_ms": RK4_TARGET_MS, "blast_targets_ms": BLAST_TARGETS_MS, "memory_target_mb": MEMORY_TARGET_MB}
     (OUT / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=2))
     (OUT / "table.txt").write_text(table + "\n")
     print(f"\nwrote {OUT / 'results.json'}")

@@ -25,6 +25,7 @@ class Limits:
     max_explosions_per_s: float = 2.0
     max_height_queries: int = 1_000_000
     max_pose_jump_m: float = 50.0  # a kinematic pose further than this from the last is refused
+    max_body_speed_mps: float = 30.0  # a kinematic pose implying more teleports the body
     max_charge_depth_m: float = 5.0  # below the local ground
     max_charge_height_m: float = 1000.0  # above the local ground
     charge_margin_m: float = 10.0  # how far outside the grid a charge may sit

@@ -10,7 +10,7 @@ import logging
 import math
 import sys
 import time
-from collections import deque
+from collections import Counter, deque
 
 import numpy as np
 import rclpy
@@ -37,6 +37,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 STEP_HISTORY = 600  # steps kept for the step-time statistics
 RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
+TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
 MAX_CATCH_UP = 15  # most steps one timer callback takes to catch up with the clock (0.25 s at 60 Hz)
 
 
@@ -72,7 +73,8 @@ class TerrainNode(Node):
         warm_up()
         self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s")
         self.sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / self._param("step_rate_hz"),
-                                    particle_mass=cfg.particle_mass, optimise=cfg.optimise)
+                                    particle_mass=cfg.particle_mass, optimise=cfg.optimise,
+                                    max_body_speed=float(self._param("limits.max_body_speed_mps")))
         for body in cfg.bodies:
             self.sim.add_body(body)
         self.guard = InputGuard(cfg.geometry, cfg.frame_id, read_limits(self),
@@ -115,6 +117,8 @@ class TerrainNode(Node):
         self._step_ms = deque(maxlen=STEP_HISTORY)
         self._ros_ms = deque(maxlen=STEP_HISTORY)
         self._overruns = 0
+        self.teleported: Counter = Counter()  # per body: poses that teleported it
+        self._teleport_logged: dict[str, float] = {}
         self._rtf_window = deque(maxlen=RTF_WINDOW_STEPS)
         self._restart_clock()
         self._last_report = None
@@ -146,6 +150,7 @@ class TerrainNode(Node):
         """Runs after a successful change (ranges are checked by the descriptors first)."""
         if any(p.name.startswith("limits.") for p in params):
             self.guard.set_limits(read_limits(self))
+            self.sim.max_body_speed = self.guard.limits.max_body_speed_mps
             self.get_logger().info(f"limits now {self.guard.limits}")
         if any(p.name == "diagnostics_rate_hz" for p in params):
             self.destroy_timer(self._diag_timer)
@@ -252,6 +257,13 @@ class TerrainNode(Node):
         report = self.sim.step()
         core_ms = (time.perf_counter() - t_core) * 1e3
         self._last_report = report
+        for name in report.teleported:
+            self.teleported[name] += 1
+            now = time.monotonic()
+            if now - self._teleport_logged.get(name, -1e9) >= TELEPORT_LOG_PERIOD_S:
+                self._teleport_logged[name] = now
+                self.get_logger().info(f"body {name} teleported ({self.teleported[name]} so far): its pose "
+                                       f"implied more than limits.max_body_speed_mps; no swept contact")
         if report.changed_box is not None:
             self._dirty_box = union_box(self._dirty_box, report.changed_box)
             self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
@@ -322,6 +334,8 @@ class TerrainNode(Node):
         }
         for reason, count in sorted(self.guard.rejected.items()):
             values[f"rejected.{reason}"] = str(count)
+        for name, count in sorted(self.teleported.items()):
+            values[f"teleported.{name}"] = str(count)
         status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id=self.get_fully_qualified_name())
         status.level = DiagnosticStatus.OK if self._overruns == 0 or rtf >= 0.95 else DiagnosticStatus.WARN
         status.message = "running" if status.level == DiagnosticStatus.OK else "behind real time"

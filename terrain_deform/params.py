@@ -57,6 +57,8 @@ DYNAMIC_PARAMETERS = {
     "limits.max_explosions_per_s": (2.0, _float("Accepted explosions per second (token bucket)", 0.01, 1000.0)),
     "limits.max_height_queries": (1_000_000, _int("Most points in one get_heights request", 1, 100_000_000)),
     "limits.max_pose_jump_m": (50.0, _float("A kinematic pose further than this from the last is refused, m", 1e-3, 1e9)),
+    "limits.max_body_speed_mps": (30.0, _float("A kinematic pose implying a faster motion teleports the body "
+                                               "(no swept contact), m/s", 1e-3, 1e6)),
     "limits.max_charge_depth_m": (5.0, _float("Deepest accepted charge below the local ground, m", 0.0, 1e6)),
 }
 
@@ -132,4 +134,5 @@ def read_limits(node: Node) -> Limits:
                   max_explosions_per_s=float(v("limits.max_explosions_per_s")),
                   max_height_queries=int(v("limits.max_height_queries")),
                   max_pose_jump_m=float(v("limits.max_pose_jump_m")),
+                  max_body_speed_mps=float(v("limits.max_body_speed_mps")),
                   max_charge_depth_m=float(v("limits.max_charge_depth_m")))

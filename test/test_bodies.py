@@ -88,3 +88,23 @@ def test_rolling_sphere_moves_and_leaves_a_lasting_rut():
     assert abs(positions[-1][1] - positions[0][1]) < 0.05
     assert rut > 0.002
     assert not sim.free.any() or sim.free.sum() < 50  # the trail has gone back to the grid
+
+
+def test_a_pose_jump_teleports_and_dents_like_a_press_in_place():
+    """A first pose 14 m from the configured start, 5 cm into sand: no 850 m/s sweep through the
+    ground, the dent is the one a press made in place leaves (within 20 %)."""
+    def dent(start):
+        sim = TerrainSimulator(GridGeometry(600, 600, 0.02), material_preset("sand"), max_body_speed=30.0)
+        sim.add_body(SphereBody("probe", RADIUS, MASS, mode="kinematic", position=start))
+        report = None
+        for _ in range(30):
+            sim.set_body_pose("probe", (2.0, 2.0, RADIUS - 0.05))
+            report = report or sim.step()
+            sim.step()
+        return (sim.initial_heights - sim.surface).max(), report
+
+    jumped, first = dent((10.0, 10.0, 1.0))
+    in_place, _ = dent((2.0, 2.0, RADIUS - 0.05))
+    assert first.teleported == ["probe"]
+    assert jumped == pytest.approx(in_place, rel=0.2)
+    assert in_place == pytest.approx(0.05, rel=0.2)

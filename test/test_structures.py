@@ -178,8 +178,9 @@ def test_column_contact_matches_a_numpy_twin():
     # Node samples: each its own particle, at the particle's plan position.
     weight = np.zeros((n, 4))
     weight[:, 0] = 1.0
+    capacity = 200.0  # some samples reach it
     samples = ContactSamples(pos[:, :2].copy(), np.repeat(np.arange(n)[:, None], 4, axis=1), weight,
-                             np.full(n, k), np.zeros(n, dtype=np.int64))
+                             np.full(n, k), np.full(n, capacity), np.zeros(n, dtype=np.int64))
     body_contacts(pos, vel, mass, samples, centre[None], body_vel, omega, np.array([radius]),
                   np.array([45.0]), 0.3, mu, slip, part_force, force, torque, patch, touched)
     f_sum, t_sum = np.zeros(3), np.zeros(3)
@@ -197,7 +198,7 @@ def test_column_contact_matches_a_numpy_twin():
         v_rel = body_vel[0] + np.cross(omega[0], r) - vel[i]
         vn = v_rel @ normal
         m_eff = 45.0 * 0.1 / 45.1
-        fn = k * (pos[i, 2] - q[2]) * normal[2] - 2 * 0.3 * np.sqrt(k * m_eff) * vn
+        fn = min(k * (pos[i, 2] - q[2]) * half / radius - 2 * 0.3 * np.sqrt(k * m_eff) * vn, capacity)
         if fn <= 0:
             continue
         vt = v_rel - vn * normal

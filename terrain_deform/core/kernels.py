@@ -20,12 +20,14 @@ from numba import njit, prange
 class ContactSamples(NamedTuple):
     """Points of the ground bodies are tested against: plan position, the particles whose
     heights they blend (bilinear weights; a node sample is its own particle with weight 1), the
-    penalty stiffness (N/m) and the body whose broad phase found them."""
+    penalty stiffness (N/m), the most normal force it transmits (N) and the body whose broad
+    phase found them."""
 
     xy: np.ndarray  # (T, 2) m
     particle: np.ndarray  # (T, 4) int64
     weight: np.ndarray  # (T, 4)
     stiffness: np.ndarray  # (T,)
+    capacity: np.ndarray  # (T,) N, most normal force the ground there transmits
     body: np.ndarray  # (T,) int64
 
 
@@ -177,10 +179,11 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
     blend of the cell's four particles. A sample inside the sphere stands above the sphere's
     lower surface, z_b = c_z - sqrt(R^2 - rho^2). The penalty acts along the sphere's normal n
     there, with the penetration measured along n ((z - z_b) |n_z|), damped for the pair's reduced
-    mass, with regularised Coulomb friction bounded by mu times the normal force. The body feels
-    the whole force; the particles its vertical part when that presses down (shared by the blend
-    weights), which is what their columns can yield to; the horizontal part, and friction that
-    would lift a column, are carried by the ground under it. body_patch[b] accumulates
+    mass and bounded by the sample's capacity, with regularised Coulomb friction bounded by mu
+    times the normal force. The body feels the whole force; the particles its vertical part when
+    that presses down (shared by the blend weights), which is what their columns can yield to;
+    the horizontal part, and friction that would lift a column, are carried by the ground under
+    it. body_patch[b] accumulates
     (sum f_n q, sum f_n) for the contact centroid.
     """
     for t in range(samples.body.shape[0]):
@@ -210,8 +213,8 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
             vpz += w * vel[j, 2]
             m_ground += w * mass[j]
         half = math.sqrt(radius * radius - rho2)
-        z_bottom = cz - half
-        rise = z - z_bottom
+        qz = cz - half
+        rise = z - qz
         if rise <= 0.0 or z >= cz + half:
             continue
         # Inward normal at the contact point q (from the soil into the body).
@@ -219,7 +222,6 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
         ny = -ey / radius
         nz = half / radius
         delta = rise * nz
-        qz = z_bottom
         # Velocity of the body's surface point relative to the ground.
         rx = qx - cx
         ry = qy - cy
@@ -238,6 +240,10 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
         fn = k_c * delta - damping * vn
         if fn <= 0.0:
             continue
+        # Overloaded soil flows at a bounded rate instead of being shot away: a body driven
+        # into it faster than that meets its strength, not an ever stiffer spring.
+        if fn > samples.capacity[t]:
+            fn = samples.capacity[t]
         tx = vrx - vn * nx
         ty = vry - vn * ny
         tz = vrz - vn * nz
@@ -260,12 +266,12 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
         body_patch[ib, 1] += fn * qy
         body_patch[ib, 2] += fn * qz
         body_patch[ib, 3] += fn
+        # A column carries compression only: friction that would lift it goes into the ground.
+        push = -fz if fz > 0.0 else 0.0
         for k in range(4):
             j = samples.particle[t, k]
             w = samples.weight[t, k]
-            # A column carries compression only: friction that would lift it goes into the ground.
-            if fz > 0.0:
-                part_force[j, 2] -= w * fz
+            part_force[j, 2] += w * push
             if w > 0.0:
                 touched[j] = True
 

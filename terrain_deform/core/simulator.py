@@ -44,6 +44,9 @@ COMPACT_EVERY_STEPS = 10
 # every few steps rather than every step.
 ACTIVATION_SLACK = 2.0
 MAX_SUBSTEPS = 4000
+# A contact sample transmits at most this multiple of its column's bearing force: overloaded
+# soil flows at a bounded rate (as the blast load cap, BLAST_LOAD_CAP).
+CONTACT_LOAD_CAP = 4.0
 MAX_SAMPLES_PER_SIDE = 4  # contact samples per cell side where a body spans few columns
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
@@ -91,18 +94,23 @@ class StepReport:
     bodies: list[BodyReport] = field(default_factory=list)
     detonations: list[ActiveBlast] = field(default_factory=list)
     changed_box: tuple | None = None  # (row0, col0, row1, col1) of heights changed, inclusive
+    teleported: list[str] = field(default_factory=list)  # kinematic bodies moved without a sweep
 
 
 class TerrainSimulator:
     def __init__(self, geometry: GridGeometry, material: Material, heights: np.ndarray | None = None,
                  dt: float = 1.0 / 60.0, particle_mass: float | None = None, optimise: bool = True,
-                 blast_patches: bool = True):
+                 blast_patches: bool = True, max_body_speed: float = 30.0):
         if not (np.isfinite(dt) and 1e-5 <= dt <= 0.1):
             raise ValueError(f"dt must be in [1e-5, 0.1] s, got {dt}")
         self.geometry = geometry
         self.material = material
         self.dt = float(dt)
         self.optimise = optimise
+        # A kinematic pose that implies a faster motion is a teleport: no swept contact.
+        if not (np.isfinite(max_body_speed) and max_body_speed > 0.0):
+            raise ValueError("max_body_speed must be positive")
+        self.max_body_speed = float(max_body_speed)
         # Blasts on patches of their own (craters.py), or on this grid's particles (a patch).
         self.blast_patches = blast_patches
         self._explicit_particle_mass = particle_mass
@@ -442,6 +450,7 @@ class TerrainSimulator:
         res = g.resolution
         per_side = int(min(MAX_SAMPLES_PER_SIDE, max(1, math.ceil(3.0 * res / self.body_radius[body]))))
         k = self.contact_modulus * self.area / (per_side * per_side)
+        capacity = CONTACT_LOAD_CAP * self.yield_force / (per_side * per_side)
         if per_side == 1:
             part = self.node_particle[corners]
             rows, cols = np.divmod(corners, g.size_x)
@@ -449,7 +458,7 @@ class TerrainSimulator:
             weight = np.zeros((len(corners), 4))
             weight[:, 0] = 1.0
             return (xy, np.repeat(part[:, None], 4, axis=1), weight, np.full(len(corners), k),
-                    np.full(len(corners), body, dtype=np.int64))
+                    np.full(len(corners), capacity), np.full(len(corners), body, dtype=np.int64))
         rows, cols = np.divmod(cells, g.size_x - 1)
         n00 = rows * g.size_x + cols
         quad = self.node_particle[np.stack([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1], axis=1)]
@@ -460,7 +469,7 @@ class TerrainSimulator:
         xy = np.stack([np.repeat(self._node_x[cols], n_sub) + np.tile(tx, len(cells)) * res,
                        np.repeat(self._node_y[rows], n_sub) + np.tile(ty, len(cells)) * res], axis=1)
         return (xy, np.repeat(quad, n_sub, axis=0), np.tile(weight, (len(cells), 1)),
-                np.full(len(xy), k), np.full(len(xy), body, dtype=np.int64))
+                np.full(len(xy), k), np.full(len(xy), capacity), np.full(len(xy), body, dtype=np.int64))
 
     def step(self) -> StepReport:
         t_start = time.perf_counter()
@@ -472,6 +481,7 @@ class TerrainSimulator:
         if not self.blast_patches:
             self.blasts = [b for b in self.blasts if b.ends_at > self.time]
         blast_on = bool(self.blasts) and not self.blast_patches
+        teleported = self._teleport_fast_bodies()
         kin_start = self.body_pos.copy()
         kin_velocity = np.where(self.body_dynamic[:, None], 0.0, (self._kin_target - self.body_pos) / self.dt)
         self.timers.bookkeeping += time.perf_counter() - t_start
@@ -536,7 +546,7 @@ class TerrainSimulator:
 
         reports = self._body_reports(acc_force, acc_torque, acc_patch, impulses)
         return StepReport(self.time, n_sub, int(self.free.sum()), len(self.pos),
-                          self.timers.neighbour_builds, reports, detonations, changed)
+                          self.timers.neighbour_builds, reports, detonations, changed, teleported)
 
     # ---------------------------------------------------------- blast patches
     def _start_patch(self, active: ActiveBlast) -> None:
@@ -591,6 +601,20 @@ class TerrainSimulator:
                 self.pos[inside, 2] += dz
                 self.z_rest[inside] += dz
         self.bvh.mark_dirty_box(row0, col0, row0 + rows - 1, col0 + cols - 1)
+
+    def _teleport_fast_bodies(self) -> list[str]:
+        """Kinematic bodies whose next pose implies more than max_body_speed jump there: a
+        stack that repositions a body is not driving it through the ground at that speed."""
+        names = []
+        for i, body in enumerate(self.bodies):
+            if self.body_dynamic[i]:
+                continue
+            if np.linalg.norm(self._kin_target[i] - self.body_pos[i]) > self.max_body_speed * self.dt:
+                self.body_pos[i] = self._kin_target[i]
+                self.body_vel[i] = 0.0
+                self._activation_centre.pop(i, None)
+                names.append(body.name)
+        return names
 
     def _guard_finite(self) -> None:
         """Particles or bodies that went non-finite (never expected) go back to rest."""
@@ -673,7 +697,7 @@ class TerrainSimulator:
 
 def _no_samples() -> kernels.ContactSamples:
     return kernels.ContactSamples(np.zeros((0, 2)), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4)),
-                                  np.zeros(0), np.zeros(0, dtype=np.int64))
+                                  np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64))
 
 
 def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
