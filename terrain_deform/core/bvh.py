@@ -111,8 +111,9 @@ class TerrainBVH:
         # A node on a block border belongs to the blocks on both sides.
         for dr in (0, -1):
             for dc in (0, -1):
-                br = np.clip((rows + dr) // LEAF, 0, shape[0] - 1)
-                bc = np.clip((cols + dc) // LEAF, 0, shape[1] - 1)
+                # minimum/maximum, not clip: clip's dtype checks cost more than the marking.
+                br = np.minimum(np.maximum((rows + dr) // LEAF, 0), shape[0] - 1)
+                bc = np.minimum(np.maximum((cols + dc) // LEAF, 0), shape[1] - 1)
                 self._dirty[br, bc] = True
 
     def mark_dirty_box(self, row0: int, col0: int, row1: int, col1: int) -> None:

@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .explosion import Blast
 from .grid import GridGeometry, bilinear_heights
@@ -46,28 +46,40 @@ def patch_spacing(terrain_spacing: float, yield_radius: float) -> float:
     return max(terrain_spacing, 2.0 * yield_radius / CELLS_ACROSS_CRATER)
 
 
-@njit(cache=True)
-def _sample_patch(field, x0, y0, spacing, xs, ys, out):
-    """Bilinear samples of a patch field (node (r, c) at x0 + (c + 1/2) H, y0 + (r + 1/2) H) at the
-    terrain nodes xs (columns) by ys (rows); zero outside the patch's nodes."""
+@njit(cache=True, inline="always")
+def _bilinear(field, x0, y0, spacing, x, y):
+    """Bilinear sample of a patch field (node (r, c) at x0 + (c + 1/2) H, y0 + (r + 1/2) H);
+    zero outside the patch's nodes (on their hull for aligned patches)."""
     rows, cols = field.shape
-    for i in range(ys.shape[0]):
-        fy = (ys[i] - y0) / spacing - 0.5
-        r = int(math.floor(fy))
-        ty = fy - r
+    fy = (y - y0) / spacing - 0.5
+    fx = (x - x0) / spacing - 0.5
+    r = int(math.floor(fy))
+    c = int(math.floor(fx))
+    ty = fy - r
+    tx = fx - c
+    if r < 0 or c < 0 or r + 1 >= rows or c + 1 >= cols:
+        # On the last row or column of nodes (aligned patches) the sample is the node.
+        if 0 <= r < rows and 0 <= c < cols and ty < 1e-9 and tx < 1e-9:
+            return field[r, c]
+        return 0.0
+    return ((1.0 - ty) * ((1.0 - tx) * field[r, c] + tx * field[r, c + 1])
+            + ty * ((1.0 - tx) * field[r + 1, c] + tx * field[r + 1, c + 1]))
+
+
+@njit(cache=True, parallel=True)
+def add_sampled(field, x0, y0, spacing, xs, ys, heights, surface):
+    """heights[i, j] and surface[i, j] += the patch field at terrain node (xs[j], ys[i])."""
+    for i in prange(ys.shape[0]):
         for j in range(xs.shape[0]):
-            fx = (xs[j] - x0) / spacing - 0.5
-            c = int(math.floor(fx))
-            tx = fx - c
-            if r < 0 or c < 0 or r + 1 >= rows or c + 1 >= cols:
-                # On the last row or column of nodes (aligned patches) the sample is the node.
-                if 0 <= r < rows and 0 <= c < cols and ty < 1e-9 and tx < 1e-9:
-                    out[i, j] = field[r, c]
-                else:
-                    out[i, j] = 0.0
-                continue
-            out[i, j] = ((1.0 - ty) * ((1.0 - tx) * field[r, c] + tx * field[r, c + 1])
-                         + ty * ((1.0 - tx) * field[r + 1, c] + tx * field[r + 1, c + 1]))
+            dz = _bilinear(field, x0, y0, spacing, xs[j], ys[i])
+            heights[i, j] += dz
+            surface[i, j] += dz
+
+
+@njit(cache=True)
+def sample_at(field, x0, y0, spacing, px, py, out):
+    for k in range(px.shape[0]):
+        out[k] = _bilinear(field, x0, y0, spacing, px[k], py[k])
 
 
 @njit(cache=True)
@@ -156,15 +168,11 @@ class BlastPatch:
         self.rows = np.nonzero((tys >= origin[1]) & (tys <= origin[1] + size[1] * spacing))[0]
         self._xs = txs[self.cols]
         self._ys = tys[self.rows]
-        self.applied = np.zeros((len(self.rows), len(self.cols)))
+        self._handed_over = heights.copy()  # the patch surface the terrain has been given
         self.deposited = False
         self.crater_volume_m3 = 0.0  # at the end of the blast, before the ejecta went out
         self.ejecta_volume_m3 = 0.0
         self.finished = False
-
-    @property
-    def box(self) -> tuple[int, int, int, int]:
-        return (int(self.rows[0]), int(self.cols[0]), int(self.rows[-1]), int(self.cols[-1]))
 
     def overlaps(self, position: np.ndarray, reach: float) -> bool:
         g = self.geometry
@@ -178,8 +186,9 @@ class BlastPatch:
     def remaining_charges(self, time: float) -> list[Charge]:
         return [c for c in self.charges if c.ends_at > time]
 
-    def advance(self) -> np.ndarray:
-        """One step of the patch; the terrain-grid increment (rows x cols of the box)."""
+    def advance(self):
+        """One step of the patch. Returns its height change since the last call on the patch grid
+        and the terrain node box (row0, col0, row1, col1) that change reaches, or None."""
         if not self.deposited:
             self.sim.step()
             if not self.sim.blasts and not self.sim.free.any():
@@ -192,13 +201,23 @@ class BlastPatch:
                                  RELAX_TOLERANCE * g.resolution)
             self.sim.surface[:] = self.sim.heights
             self.finished = worst < RELAX_TOLERANCE * g.resolution
-        change = np.empty_like(self.applied)
+        # Bilinear interpolation is linear: the terrain's increment is the sample of the patch's.
+        delta = self.sim.surface - self._handed_over
+        self._handed_over = self.sim.surface.copy()
+        rows, cols = np.nonzero(delta)
+        if len(rows) == 0:
+            return delta, None
         g = self.geometry
-        _sample_patch(self.sim.surface - self.reference, g.origin_x, g.origin_y, g.resolution,
-                      self._xs, self._ys, change)
-        increment = change - self.applied
-        self.applied = change
-        return increment
+        # Terrain nodes within one patch cell of the changed patch nodes.
+        x_lo = g.origin_x + (cols.min() - 0.5) * g.resolution
+        x_hi = g.origin_x + (cols.max() + 1.5) * g.resolution
+        y_lo = g.origin_y + (rows.min() - 0.5) * g.resolution
+        y_hi = g.origin_y + (rows.max() + 1.5) * g.resolution
+        c0, c1 = np.searchsorted(self._xs, [x_lo, x_hi])
+        r0, r1 = np.searchsorted(self._ys, [y_lo, y_hi])
+        if c1 <= c0 or r1 <= r0:
+            return delta, None
+        return delta, (int(self.rows[r0]), int(self.cols[c0]), int(self.rows[r1 - 1]), int(self.cols[c1 - 1]))
 
     def _deposit_ejecta(self) -> None:
         """The crater's volume, less compaction, as a rim and blanket thinning as r^-3 from the

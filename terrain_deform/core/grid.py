@@ -196,8 +196,8 @@ def bilinear_heights(geometry: GridGeometry, heights: np.ndarray, x: np.ndarray,
     fy = (y - geometry.origin_y) / geometry.resolution - 0.5
     valid = np.isfinite(fx) & np.isfinite(fy)
     valid &= (fx >= -0.5) & (fx <= geometry.size_x - 0.5) & (fy >= -0.5) & (fy <= geometry.size_y - 0.5)
-    fxc = np.clip(np.where(valid, fx, 0.0), 0.0, geometry.size_x - 1.0)
-    fyc = np.clip(np.where(valid, fy, 0.0), 0.0, geometry.size_y - 1.0)
+    fxc = np.minimum(np.maximum(np.where(valid, fx, 0.0), 0.0), geometry.size_x - 1.0)
+    fyc = np.minimum(np.maximum(np.where(valid, fy, 0.0), 0.0), geometry.size_y - 1.0)
     c0 = np.minimum(fxc.astype(np.int64), geometry.size_x - 2)
     r0 = np.minimum(fyc.astype(np.int64), geometry.size_y - 2)
     tx = fxc - c0

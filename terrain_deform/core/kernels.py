@@ -286,7 +286,6 @@ def _clamp_speed(vel, i):
         vel[i, 2] *= scale
 
 
-@njit(parallel=True, cache=True)
 def _rk4_stage_state(pos, vel, kx, kv, a, pos_s, vel_s):
     for i in prange(pos.shape[0]):
         for d in range(3):
@@ -294,7 +293,6 @@ def _rk4_stage_state(pos, vel, kx, kv, a, pos_s, vel_s):
             vel_s[i, d] = vel[i, d] + a * kv[i, d]
 
 
-@njit(parallel=True, cache=True)
 def _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv):
     for i in prange(free.shape[0]):
         if free[i]:
@@ -308,7 +306,6 @@ def _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv):
                 kv[i, d] = 0.0
 
 
-@njit(parallel=True, cache=True)
 def _rk4_accumulate(sum_x, sum_v, kx, kv, b):
     for i in prange(sum_x.shape[0]):
         for d in range(3):
@@ -316,7 +313,6 @@ def _rk4_accumulate(sum_x, sum_v, kx, kv, b):
             sum_v[i, d] += b * kv[i, d]
 
 
-@njit(parallel=True, cache=True)
 def _rk4_combine(pos, vel, free, h, sum_x, sum_v):
     for i in prange(pos.shape[0]):
         if free[i]:
@@ -324,6 +320,48 @@ def _rk4_combine(pos, vel, free, h, sum_x, sum_v):
                 pos[i, d] += h * sum_x[i, d]
                 vel[i, d] += h * sum_v[i, d]
             _clamp_speed(vel, i)
+
+
+# Each RK4 helper threaded for large blasts and serial for a blast patch's few thousand
+# particles, where launching threads a dozen times a substep costs more than the loops.
+rk4_stage_state_threaded = njit(parallel=True, cache=True)(_rk4_stage_state)
+rk4_stage_state_serial = njit(cache=True)(_rk4_stage_state)
+rk4_derivative_threaded = njit(parallel=True, cache=True)(_rk4_derivative)
+rk4_derivative_serial = njit(cache=True)(_rk4_derivative)
+rk4_accumulate_threaded = njit(parallel=True, cache=True)(_rk4_accumulate)
+rk4_accumulate_serial = njit(cache=True)(_rk4_accumulate)
+rk4_combine_threaded = njit(parallel=True, cache=True)(_rk4_combine)
+rk4_combine_serial = njit(cache=True)(_rk4_combine)
+
+
+@njit(cache=True)
+def _rk4_step(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
+              yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area, blast_on,
+              charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping,
+              contact, h, kx, kv, sum_x, sum_v, pos_s, vel_s):
+    """Classic RK4 on (x, v) over one substep; the contact load is held constant over it."""
+    variant = 0 if pos.shape[0] >= PARALLEL_MIN_PARTICLES else 1
+    sum_x[:, :] = 0.0
+    sum_v[:, :] = 0.0
+    for stage in range(4):
+        if variant == 0:
+            rk4_stage_state_threaded(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
+        else:
+            rk4_stage_state_serial(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
+        _forces(pos_s, vel_s, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
+                support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
+                bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
+                blast_reach, p_cap, force, damping)
+        if variant == 0:
+            rk4_derivative_threaded(free, mass, vel_s, force, contact, damping, kx, kv)
+            rk4_accumulate_threaded(sum_x, sum_v, kx, kv, RK4_B[stage])
+        else:
+            rk4_derivative_serial(free, mass, vel_s, force, contact, damping, kx, kv)
+            rk4_accumulate_serial(sum_x, sum_v, kx, kv, RK4_B[stage])
+    if variant == 0:
+        rk4_combine_threaded(pos, vel, free, h, sum_x, sum_v)
+    else:
+        rk4_combine_serial(pos, vel, free, h, sum_x, sum_v)
 
 
 @njit(cache=True)
@@ -461,18 +499,10 @@ def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest,
                     force, damping)
             _euler_update(pos, vel, free, mass, force, contact, damping, h)
         else:
-            # Classic RK4 on (x, v); the contact load is held constant over the substep.
-            sum_x[:, :] = 0.0
-            sum_v[:, :] = 0.0
-            for stage in range(4):
-                _rk4_stage_state(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
-                _forces(pos_s, vel_s, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
-                        support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
-                        bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
-                        blast_reach, p_cap, force, damping)
-                _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv)
-                _rk4_accumulate(sum_x, sum_v, kx, kv, RK4_B[stage])
-            _rk4_combine(pos, vel, free, h, sum_x, sum_v)
+            _rk4_step(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
+                      yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,
+                      blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
+                      force, damping, contact, h, kx, kv, sum_x, sum_v, pos_s, vel_s)
         _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force)
         _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_mass,
                         body_inertia, body_dynamic, body_force, body_torque, kin_start,

@@ -80,13 +80,16 @@ class Material:
         return self.dissociation_energy * self.lj_m * self.lj_n / self.e0_reference_spacing ** 2
 
     def for_blast(self) -> "Material":
-        """The ground as a blast loads it: it yields at the blast strength, and its elastic
-        range (bearing capacity over modulus) is kept, so a pavement broken by the shock costs
-        no more substeps than a soil."""
+        """The ground as a blast loads it: it yields at the blast strength, and a pavement that
+        the shock breaks (blast strength below its bearing capacity) keeps its elastic range:
+        its support modulus and bond energy scale with the strength, so it costs no more
+        substeps than a soil."""
         if self.blast_strength == self.bearing_capacity:
             return self
-        modulus = self.support_modulus * min(1.0, self.blast_strength / self.bearing_capacity)
-        return replace(self, bearing_capacity=self.blast_strength, support_modulus=modulus)
+        weakening = min(1.0, self.blast_strength / self.bearing_capacity)
+        return replace(self, bearing_capacity=self.blast_strength,
+                       support_modulus=self.support_modulus * weakening,
+                       dissociation_energy=self.dissociation_energy * weakening)
 
     def with_overrides(self, **overrides) -> "Material":
         known = {f.name for f in fields(self)}

@@ -13,6 +13,7 @@ Nothing here imports ROS; the node converts messages to and from these calls.
 """
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -23,7 +24,7 @@ import numpy as np
 from . import kernels
 from .bodies import BodyReport, SphereBody
 from .bvh import TerrainBVH
-from .craters import PATCH_HALF_SIZE, BlastPatch, Charge
+from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, sample_at
 from .explosion import Blast
 from .grid import GridGeometry, bilinear_heights, flat_surface
 from .materials import Material
@@ -185,6 +186,8 @@ class TerrainSimulator:
     def add_body(self, body: SphereBody) -> int:
         if body.name in self._body_index:
             raise ValueError(f"body {body.name!r} already exists")
+        if not self.bodies:
+            self.bvh.mark_all_dirty()  # heights changed unmarked while no body needed the tree
         self.bodies.append(body)
         self._body_index[body.name] = len(self.bodies) - 1
         self.body_pos = np.vstack([self.body_pos, np.asarray(body.position, dtype=np.float64)])
@@ -462,14 +465,13 @@ class TerrainSimulator:
         rows, cols = np.divmod(cells, g.size_x - 1)
         n00 = rows * g.size_x + cols
         quad = self.node_particle[np.stack([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1], axis=1)]
-        offsets = (np.arange(per_side) + 0.5) / per_side
-        ty, tx = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing="ij"))
-        weight = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty], axis=1)
-        n_sub = len(tx)
-        xy = np.stack([np.repeat(self._node_x[cols], n_sub) + np.tile(tx, len(cells)) * res,
-                       np.repeat(self._node_y[rows], n_sub) + np.tile(ty, len(cells)) * res], axis=1)
+        offset, weight = _cell_sample_pattern(per_side)
+        n_sub = len(weight)
+        corner = np.stack([self._node_x[cols], self._node_y[rows]], axis=1)
+        xy = (corner[:, None, :] + res * offset[None, :, :]).reshape(-1, 2)
+        n = len(xy)
         return (xy, np.repeat(quad, n_sub, axis=0), np.tile(weight, (len(cells), 1)),
-                np.full(len(xy), k), np.full(len(xy), capacity), np.full(len(xy), body, dtype=np.int64))
+                np.full(n, k), np.full(n, capacity), np.full(n, body, dtype=np.int64))
 
     def step(self) -> StepReport:
         t_start = time.perf_counter()
@@ -576,10 +578,10 @@ class TerrainSimulator:
         """Step every patch and add its change to the terrain; finished patches end."""
         changed = None
         for patch in list(self.patches):
-            increment = patch.advance()
-            if np.any(increment != 0.0):
-                self._add_heights(patch.rows[0], patch.cols[0], increment)
-                changed = union_box(changed, patch.box)
+            delta, box = patch.advance()
+            if box is not None:
+                self._add_patch_change(patch, delta, box)
+                changed = union_box(changed, box)
             if patch.finished:
                 self.last_crater_volumes = (patch.crater_volume_m3, patch.ejecta_volume_m3)
                 self.patches.remove(patch)
@@ -588,19 +590,24 @@ class TerrainSimulator:
                         self.blasts.remove(active)
         return changed
 
-    def _add_heights(self, row0: int, col0: int, increment: np.ndarray) -> None:
-        """Raise (lower) the terrain over a box, particles and their rest heights with it."""
-        rows, cols = increment.shape
-        self.heights[row0:row0 + rows, col0:col0 + cols] += increment
-        self.surface[row0:row0 + rows, col0:col0 + cols] += increment
+    def _add_patch_change(self, patch: BlastPatch, delta: np.ndarray, box) -> None:
+        """Add a patch's height change over a terrain node box: heights, the visible surface and
+        every particle there with its rest height, so bodies and ruts ride along."""
+        row0, col0, row1, col1 = box
+        pg = patch.geometry
+        add_sampled(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[col0:col1 + 1],
+                    self._node_y[row0:row1 + 1], self.heights[row0:row1 + 1, col0:col1 + 1],
+                    self.surface[row0:row1 + 1, col0:col1 + 1])
         if len(self.home):
             r, c = np.divmod(self.home, self.geometry.size_x)
-            inside = (r >= row0) & (r < row0 + rows) & (c >= col0) & (c < col0 + cols)
-            if np.any(inside):
-                dz = increment[r[inside] - row0, c[inside] - col0]
+            inside = np.nonzero((r >= row0) & (r <= row1) & (c >= col0) & (c <= col1))[0]
+            if len(inside):
+                dz = np.empty(len(inside))
+                sample_at(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[c[inside]],
+                          self._node_y[r[inside]], dz)
                 self.pos[inside, 2] += dz
                 self.z_rest[inside] += dz
-        self.bvh.mark_dirty_box(row0, col0, row0 + rows - 1, col0 + cols - 1)
+        self.bvh.mark_dirty_box(row0, col0, row1, col1)
 
     def _teleport_fast_bodies(self) -> list[str]:
         """Kinematic bodies whose next pose implies more than max_body_speed jump there: a
@@ -615,6 +622,12 @@ class TerrainSimulator:
                 self._activation_centre.pop(i, None)
                 names.append(body.name)
         return names
+
+    def _mark_dirty(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        """Heights changed at these nodes. Only bodies query the BVH: without them (a blast
+        patch) it is refitted whole when the first body arrives."""
+        if self.bodies:
+            self.bvh.mark_dirty_nodes(rows, cols)
 
     def _guard_finite(self) -> None:
         """Particles or bodies that went non-finite (never expected) go back to rest."""
@@ -646,7 +659,7 @@ class TerrainSimulator:
         if not np.any(moved):
             return None
         self.surface[rows[moved], cols[moved]] = z[moved]
-        self.bvh.mark_dirty_nodes(rows[moved], cols[moved])
+        self._mark_dirty(rows[moved], cols[moved])
         return (int(rows[moved].min()), int(cols[moved].min()), int(rows[moved].max()), int(cols[moved].max()))
 
     def _retire(self, touched: np.ndarray, blast_on: bool):
@@ -670,7 +683,7 @@ class TerrainSimulator:
         self.vel[retire] = 0.0
         self.free[retire] = False
         self.rest_steps[retire] = 0
-        self.bvh.mark_dirty_nodes(rows, cols)
+        self._mark_dirty(rows, cols)
         return (int(rows.min()), int(cols.min()), int(rows.max()), int(cols.max()))
 
     def _body_reports(self, acc_force, acc_torque, acc_patch, impulses) -> list[BodyReport]:
@@ -693,6 +706,16 @@ class TerrainSimulator:
     # --------------------------------------------------------------- queries
     def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         return bilinear_heights(self.geometry, self.surface, x, y)
+
+
+@functools.lru_cache(maxsize=None)
+def _cell_sample_pattern(per_side: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample offsets inside a cell (fractions of the spacing) and their bilinear weights on the
+    cell's corners (r, c), (r, c+1), (r+1, c), (r+1, c+1)."""
+    t = (np.arange(per_side) + 0.5) / per_side
+    ty, tx = (a.ravel() for a in np.meshgrid(t, t, indexing="ij"))
+    weight = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty], axis=1)
+    return np.stack([tx, ty], axis=1), weight
 
 
 def _no_samples() -> kernels.ContactSamples:

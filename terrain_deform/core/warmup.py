@@ -8,9 +8,13 @@ from .simulator import TerrainSimulator
 
 
 def warm_up() -> None:
-    """A few steps of a tiny scene that takes every code path: contact, Euler and RK4."""
+    """A tiny scene that takes every code path: contact (node and cell samples), Euler, and a
+    blast patch through RK4, ejecta and slope relaxation."""
     sim = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
     sim.add_body(SphereBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
     sim.step()
     sim.explode((0.5, 0.5, 0.0), 0.01)
-    sim.step()
+    for _ in range(200):
+        sim.step()
+        if not sim.blasts:
+            break
