@@ -15,7 +15,7 @@ terrain_deform:
     material: sand                # mud | sand | wheat_field | asphalt (docs/MODEL.md)
     # material_constants:         # optional overrides of the preset, SI units
     #   bearing_capacity: 20000.0
-    optimise: true                # adaptive kd-tree rebuilds and lazy BVH refits
+    optimise: true                # bond lists rebuilt only when particles change, lazy BVH refits
     step_rate_hz: 60.0            # steps per second, each 1/step_rate_hz of sim time
     heightmap_rate_hz: 5.0        # most heightmap publications per second (only on change)
     mesh_rate_hz: 2.0             # most mesh publications per second (changed tiles only)

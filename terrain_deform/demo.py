@@ -118,8 +118,8 @@ def _render(out: pathlib.Path, data, timing: dict, summary: dict) -> None:
     parts = ["forces+integration+contact", "neighbour structure", "BVH", "write-back", "bookkeeping"]
     fig, ax = plt.subplots(figsize=(7, 3.8))
     x = np.arange(len(parts))
-    for k, (key, label) in enumerate((("unoptimised", "kd-tree and BVH rebuilt every step"),
-                                      ("optimised", "adaptive kd-tree, lazy BVH"))):
+    for k, (key, label) in enumerate((("unoptimised", "bond lists and BVH rebuilt every step"),
+                                      ("optimised", "bond lists on change, lazy BVH"))):
         ax.bar(x + (k - 0.5) * 0.38, [timing[key][p] for p in parts], 0.38, label=label)
     ax.set_xticks(x)
     ax.set_xticklabels([p.replace("+", "\n+").replace(" ", "\n", 1) if p != "BVH" else p for p in parts], fontsize=8)

@@ -41,7 +41,7 @@ STATIC_PARAMETERS = {
     "grid.height_scale": (1.0, _float("Metres per unit of an initial-surface file", 1e-9, 1e6, True)),
     "grid.hills_amplitude": (1.0, _float("Amplitude of the 'hills' surface, m", 0.0, 1e4, True)),
     "material": ("sand", _text("Material preset: mud, sand, wheat_field, asphalt", True)),
-    "optimise": (True, _text("Adaptive kd-tree rebuilds and lazy BVH refits (false: every step)", True)),
+    "optimise": (True, _text("Bond lists rebuilt only when particles change, lazy BVH refits (false: every step)", True)),
     "particle_mass": (0.0, _float("Mass per particle, kg; 0: areal density x cell area", 0.0, 1e9, True)),
     "bodies.names": (Parameter.Type.STRING_ARRAY, _text("Names of the rigid spheres, each configured under bodies.<name>", True)),
     "mesh.tile_cells": (32, _int("Decimated cells per mesh tile side", 2, 256, True)),

@@ -79,9 +79,9 @@ def picture(path: pathlib.Path) -> None:
     z = sim.surface[np.ix_(window, window)]
     ext = [xs[window][0], xs[window][-1], ys[window][0], ys[window][-1]]
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.6), gridspec_kw={"width_ratios": [1, 1.3]})
-    shade = LightSource(azdeg=300, altdeg=35).shade(z, cmap=plt.cm.copper, vert_exag=3.0, dx=g.resolution,
-                                                     dy=g.resolution, blend_mode="overlay")
-    ax0.imshow(shade, origin="lower", extent=ext)
+    # Shaded relief: grey hillshade lit from the north-west, no colour map.
+    shade = LightSource(azdeg=315, altdeg=40).hillshade(z, vert_exag=2.0, dx=g.resolution, dy=g.resolution)
+    ax0.imshow(shade, origin="lower", extent=ext, cmap="gray", vmin=0.0, vmax=1.0)
     ax0.set_title(f"1 t TNT on sand at {g.resolution * 100:.0f} cm ({width_cells:.0f} cells across W)")
     ax0.set_xlabel("x (m)")
     ax0.set_ylabel("y (m)")
@@ -95,9 +95,9 @@ def picture(path: pathlib.Path) -> None:
              label=f"reference: eq. 10 width {width:.2f} m, depth W/4")
     ax1.axhline(0.0, color="grey", lw=0.5)
     ax1.set_xlim(-0.8 * width, 0.8 * width)
-    ax1.set_aspect("equal")
+    ax1.set_aspect(1.5)  # heights exaggerated 1.5 times
     ax1.set_xlabel("distance from the charge (m)")
-    ax1.set_ylabel("height change (m)")
+    ax1.set_ylabel("height change (m, exaggerated 1.5x)")
     ax1.set_title(f"apparent width {size.width:.2f} m, depth {size.depth:.2f} m, rim {rim:.2f} m")
     ax1.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
