@@ -165,3 +165,31 @@ def test_a_resting_body_falls_into_a_new_crater_and_rests_on_its_floor():
     assert report.position[2] - 0.3 < -0.3  # it went down into the crater
     assert abs(report.velocity).max() < 0.05  # and came to rest
     assert report.position[2] - 0.3 == pytest.approx(floor[0], abs=0.05)  # on the floor
+
+
+def test_a_rut_crossing_a_crater_is_kept_outside_it():
+    """The crater changes the terrain near the charge only: a rut made before it keeps its depth
+    beyond the crater's reach, and the patch's change rides on the rut's own detail."""
+    spacing = 0.02
+    sim = TerrainSimulator(GridGeometry(400, 200, spacing), material_preset("sand"))
+    sim.add_body(SphereBody("wheel", 0.3, 45.0, mode="kinematic", position=(0.5, 2.0, 0.31)))
+    for k in range(1, 80):  # a kinematic wheel pressed 3 cm in, driven along y = 2 m
+        sim.set_body_pose("wheel", (0.5 + 0.1 * k, 2.0, 0.27))
+        sim.step()
+    sim.set_body_pose("wheel", (7.5, 2.0, 3.0))
+    for _ in range(60):
+        sim.step()
+    before = sim.surface.copy()
+    centre = np.array([4.0, 2.0, 0.0])
+    width = reference_width(50.0, "sand")
+    sim.explode(centre, 50.0)
+    while sim.blasts:
+        sim.step()
+    xs, ys = sim.geometry.node_xy()
+    gx, gy = np.meshgrid(xs, ys)
+    far = np.hypot(gx - centre[0], gy - centre[1]) > 0.75 * width
+    row = int(2.0 / spacing)
+    rut = far[row] & (xs > 1.0) & (xs < 7.0)
+    assert (sim.initial_heights - before)[row, rut].min() > 0.01  # the rut was there
+    np.testing.assert_allclose(sim.surface[row, rut], before[row, rut], atol=0.01 * width)
+    assert np.abs(sim.surface - before)[far].max() <= 0.01 * width

@@ -20,11 +20,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .explosion import Blast
+from .explosion import Blast, crater_width
 from .grid import GridGeometry, bilinear_heights
 from .materials import Material
 
-CELLS_ACROSS_CRATER = 48  # patch spacing: eq. 10's width over this, or the terrain's spacing
+CELLS_ACROSS_CRATER = 48  # patch spacing: the crater's width over this, or the terrain's spacing
+# ... and never finer than eq. 10's width (the sand crater of the charge) over this: a strong
+# material's small, fast crater would otherwise cost more a step than sand's.
+CELLS_ACROSS_EQ10 = 64
 PATCH_HALF_SIZE = 1.8  # patch half-width in yield radii: the blast's reach and the blanket fit
 BLANKET_OUTER = 1.3  # the ejecta blanket ends at this many crater radii
 RELAX_SWEEPS_PER_STEP = 40
@@ -42,8 +45,9 @@ class Charge:
     radius: float  # m, the apparent crater radius predicted against the ground it went off over
 
 
-def patch_spacing(terrain_spacing: float, yield_radius: float) -> float:
-    return max(terrain_spacing, 2.0 * yield_radius / CELLS_ACROSS_CRATER)
+def patch_spacing(terrain_spacing: float, yield_radius: float, tnt_kg: float) -> float:
+    return max(terrain_spacing, 2.0 * yield_radius / CELLS_ACROSS_CRATER,
+               float(crater_width(tnt_kg / 1000.0)) / CELLS_ACROSS_EQ10)
 
 
 @njit(cache=True, inline="always")
@@ -127,7 +131,8 @@ class BlastPatch:
         self.carried_volume = carried_volume  # crater volume of patches merged into this one
         blasts = [Blast(c.tnt_mass_kg, material.for_blast()) for c in charges]
         radii = [b.yield_radius_m for b in blasts]
-        spacing = patch_spacing(terrain.resolution, max(radii))
+        largest = int(np.argmax(radii))
+        spacing = patch_spacing(terrain.resolution, radii[largest], charges[largest].tnt_mass_kg)
         self.aligned = spacing == terrain.resolution
         lo = np.min([c.position[:2] - PATCH_HALF_SIZE * x for c, x in zip(charges, radii)], axis=0)
         hi = np.max([c.position[:2] + PATCH_HALF_SIZE * x for c, x in zip(charges, radii)], axis=0)

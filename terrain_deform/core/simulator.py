@@ -55,7 +55,7 @@ BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surfa
 # The ground load of a blast is capped at this multiple of the bearing capacity: stress beyond
 # the soil's strength goes into ejecta, which a surface model does not carry. The cap leaves the
 # yield surface (where the load equals the bearing capacity) and so the crater unchanged.
-BLAST_LOAD_CAP = 4.0
+BLAST_LOAD_CAP = 2.0
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
 
 
@@ -390,7 +390,9 @@ class TerrainSimulator:
         omega = math.sqrt((self.support_k + k_bond + k_contact) / m)
         limit = (RK4_LIMIT if blast_on else 2.0) * SAFETY / omega
         # Global damping is implicit in Euler steps; the neighbours' viscous damping is not.
-        damping = 8.0 * self.bond_damping + (self.gamma if blast_on else 0.0)
+        # In a blast patch every free particle is the blast's and feels its damping, not gamma.
+        blast_only = blast_on and not self.bodies
+        damping = 8.0 * self.bond_damping + (self.gamma if blast_on and not blast_only else 0.0)
         if blast_on:
             gamma_blast = min(self._blast_damping(b) for b in self.blasts)
             damping = max(damping, max(self._blast_damping(b) for b in self.blasts) + 8.0 * self.bond_damping)
