@@ -305,3 +305,18 @@ def test_console_script_refuses_out_of_range_parameters_with_a_clear_message():
     assert result.returncode == 2
     assert "refusing to start" in result.stderr and "grid.resolution" in result.stderr
     assert "Traceback" not in result.stderr + result.stdout
+
+
+def test_a_pose_that_implies_more_than_the_speed_limit_teleports_and_is_counted(harness):
+    node = harness.node
+    poses = harness.publisher(PoseStamped, "bodies/press/pose")
+    jump = PoseStamped()
+    jump.header.frame_id = "map"
+    jump.pose.orientation.w = 1.0
+    jump.pose.position.x, jump.pose.position.y, jump.pose.position.z = 12.0, 12.0, 0.45  # 11 m away
+    poses.publish(jump)
+    index = node.sim.body_index("press")
+    assert harness.spin_until(lambda: node.teleported["press"] >= 1, 5.0)
+    assert tuple(node.sim.body_pos[index]) == (12.0, 12.0, 0.45)
+    assert _diagnostic(harness, "teleported.press") == "1"
+    assert node.guard.rejected["pose_jump"] == 0  # within limits.max_pose_jump_m: not refused
