@@ -1,9 +1,11 @@
 """TerrainSimulator: owns the height grid, the surface particles, the bodies and the blasts.
 
 One call of step() advances the world by dt (default 1/60 s):
-  1. detonate queued charges: free the particles the blast can move, kick exposed bodies;
+  1. detonate queued charges: kick exposed bodies and start (or join) a blast patch, a
+     simulator of its own at the crater's level of detail (craters.py); step every patch and
+     add its height change to the terrain (a patch frees the particles its blast moves);
   2. broad phase: query the BVH with each body's swept box, free the particles under it and
-     collect the candidate nodes (soil columns) for contact;
+     collect the contact samples (soil columns) under it;
   3. keep a ring of pinned particles around the free ones (the static terrain they bond to) and
      rebuild the bond lists (the grid stencil) if the particle set changed;
   4. substeps inside compiled code (kernels.run_substeps);
@@ -46,7 +48,7 @@ COMPACT_EVERY_STEPS = 10
 ACTIVATION_SLACK = 2.0
 MAX_SUBSTEPS = 4000
 # A contact sample transmits at most this multiple of its column's bearing force: overloaded
-# soil flows at a bounded rate (as the blast load cap, BLAST_LOAD_CAP).
+# soil flows at a bounded rate instead of being shot away.
 CONTACT_LOAD_CAP = 4.0
 MAX_SAMPLES_PER_SIDE = 4  # contact samples per cell side where a body spans few columns
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
