@@ -240,33 +240,45 @@ def _run_node_shell(steps, queue):
         })
 
 
-def _run_node_blast(queue):
-    """terrain_node on 1024 x 1024 at 2 cm with a 1 t charge from the explosions topic: the
-    real-time factor and overruns from detonation until the blast has settled."""
+NODE_BLAST_CASES = {
+    "node_blast_1t_1024": [(10.24, 10.24, 1000.0, 0.0)],
+    # Ten 50 kg charges 1 m apart, one every 0.2 s (limits.max_explosions_per_s raised to 10).
+    "node_salvo_10x50kg_1024": [(5.74 + k, 10.24, 50.0, 0.2 * k) for k in range(10)],
+}
+
+
+def _run_node_blast(name, queue):
+    """terrain_node on 1024 x 1024 at 2 cm with charges from the explosions topic: the
+    real-time factor and overruns from the first detonation until the blasts have settled."""
     from rclpy.parameter import Parameter
     from terrain_deform_msgs.msg import Explosion
     from .testing import TerrainHarness
     params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
               Parameter("grid.resolution", value=0.02), Parameter("heightmap_rate_hz", value=5.0),
-              Parameter("mesh_rate_hz", value=1.0)]
+              Parameter("mesh_rate_hz", value=1.0), Parameter("limits.max_explosions_per_s", value=10.0)]
+    charges = NODE_BLAST_CASES[name]
     with TerrainHarness(parameter_overrides=params) as h:
         node = h.node
         pub = h.probe.create_publisher(Explosion, "explosions", 10)
         h.spin_for(0.5)
-        msg = Explosion()
-        msg.header.frame_id = "map"
-        msg.position.x, msg.position.y, msg.position.z = 10.24, 10.24, 0.0
-        msg.tnt_mass_kg = 1000.0
         overruns0 = node._overruns
-        pub.publish(msg)
-        assert h.spin_until(lambda: bool(node.sim.blasts), 5.0)
-        sim_t0, wall_t0 = node.sim.time, time.monotonic()
+        accepted0 = node.explosions_accepted
         node._step_ms.clear()
+        sim_t0, wall_t0 = node.sim.time, time.monotonic()
+        for x, y, kg, at in charges:
+            h.spin_until(lambda: time.monotonic() - wall_t0 >= at, at + 1.0)
+            msg = Explosion()
+            msg.header.frame_id = "map"
+            msg.position.x, msg.position.y, msg.position.z = x, y, 0.0
+            msg.tnt_mass_kg = kg
+            pub.publish(msg)
+        h.spin_until(lambda: node.explosions_accepted - accepted0 >= len(charges) and bool(node.sim.blasts), 5.0)
         h.spin_until(lambda: not node.sim.blasts, 60.0)
         wall = time.monotonic() - wall_t0
         core = np.asarray(node._step_ms)
         queue.put({
-            "case": "node_blast_1t_1024", "optimised": True, "steps": int(len(core)),
+            "case": name, "optimised": True, "steps": int(len(core)), "charges": len(charges),
+            "accepted": node.explosions_accepted - accepted0,
             "real_time_factor": float((node.sim.time - sim_t0) / wall), "overruns": node._overruns - overruns0,
             "core_ms_mean": float(core.mean()), "core_ms_max": float(core.max()),
         })
@@ -287,7 +299,7 @@ def _table(records):
              f"{'subst':>6} {'builds':>6} {'forces':>7} {'int+con':>7} {'nbrs':>6} {'bvh':>6} {'wback':>6} "
              f"{'rk4/sub':>8} {'RSS MB':>7} {'sim MB':>6}"]
     for r in records:
-        if r["case"] in ("node_shell_1024", "node_blast_1t_1024") or r["case"] in BLAST_CASES:
+        if r["case"] == "node_shell_1024" or r["case"] in NODE_BLAST_CASES or r["case"] in BLAST_CASES:
             continue
         p = r["phases_ms_per_step"]
         rk4 = f"{r['rk4_ms_per_substep']:.2f}" if r["rk4_ms_per_substep"] else "-"
@@ -307,11 +319,12 @@ def _table(records):
                          f"{r['wall_over_simulated']:>8.3f} {r['patch_particles_max']:>15} "
                          f"{r['terrain_particles_max']:>17}")
     for r in records:
-        if r["case"] == "node_blast_1t_1024":
+        if r["case"] in NODE_BLAST_CASES:
             lines.append("")
-            lines.append(f"terrain_node, 1 t charge from the explosions topic on 1024 x 1024 at 2 cm: "
-                         f"{r['steps']} steps, core {r['core_ms_mean']:.2f} ms mean (max {r['core_ms_max']:.1f}), "
-                         f"real-time factor {r['real_time_factor']:.3f}, overruns {r['overruns']}")
+            lines.append(f"terrain_node, {r['case']}: {r['accepted']} of {r['charges']} charges from the explosions "
+                         f"topic accepted on 1024 x 1024 at 2 cm; {r['steps']} steps, core "
+                         f"{r['core_ms_mean']:.2f} ms mean (max {r['core_ms_max']:.1f}), real-time factor "
+                         f"{r['real_time_factor']:.3f}, overruns {r['overruns']}")
     for r in records:
         if r["case"] == "node_shell_1024":
             lines.append("")
@@ -332,15 +345,15 @@ CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150}
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
-    parser.add_argument("--cases", nargs="*", default=list(CASES) + list(BLAST_CASES) + ["node_shell_1024", "node_blast_1t_1024"])
+    parser.add_argument("--cases", nargs="*", default=list(CASES) + list(BLAST_CASES) + ["node_shell_1024"] + list(NODE_BLAST_CASES))
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
     for name in args.cases:
         if name == "node_shell_1024":
             records.append(_in_process(_run_node_shell, 60 if args.quick else 300))
-        elif name == "node_blast_1t_1024":
-            records.append(_in_process(_run_node_blast))
+        elif name in NODE_BLAST_CASES:
+            records.append(_in_process(_run_node_blast, name))
         elif name in BLAST_CASES:
             variants = (True,) if args.quick else (True, False)
             records.extend(_in_process(_run_blast_case, name, optimise) for optimise in variants)
