@@ -16,6 +16,7 @@ import multiprocessing as mp
 import os
 import pathlib
 import platform
+import queue as queue_module
 import resource
 import time
 
@@ -289,7 +290,17 @@ def _in_process(target, *args):
     queue = ctx.Queue()
     proc = ctx.Process(target=target, args=(*args, queue))
     proc.start()
-    result = queue.get(timeout=900)
+    deadline = time.monotonic() + 900
+    while True:
+        try:
+            result = queue.get(timeout=2.0)
+            break
+        except queue_module.Empty:
+            # A case that dies before reporting ends the benchmark at once, not after the deadline.
+            if not proc.is_alive() or time.monotonic() > deadline:
+                proc.kill()
+                raise RuntimeError(f"benchmark case {args[0] if args else target.__name__} ended without "
+                                   f"a result (exit code {proc.exitcode})")
     proc.join(timeout=60)
     return result
 
