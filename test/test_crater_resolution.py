@@ -6,29 +6,16 @@ import numpy as np
 import pytest
 
 from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
-from terrain_deform.core.explosion import crater_width
-from terrain_deform.core.materials import CRATER_RADIUS_COEFFICIENTS
-from terrain_deform.core.measure import apparent_crater
+from terrain_deform.core.measure import apparent_crater, crater_scene, reference_crater_width
 
 MATERIALS = ("mud", "sand", "wheat_field", "asphalt")
 CHARGES_KG = (1.0, 1000.0, 1.0e5, 5.0e6)
 
 
-def reference_width(tnt_kg, material):
-    """Eq. 10 for sand; the cratering tables' coefficient ratio for the others."""
-    ratio = CRATER_RADIUS_COEFFICIENTS[material] / CRATER_RADIUS_COEFFICIENTS["sand"]
-    return crater_width(tnt_kg / 1000.0) * ratio
-
-
-def settle(tnt_kg, material, cells_across, span=2.2, max_steps=3000):
+def settle(tnt_kg, material, cells_across, max_steps=3000):
     """Detonate at the centre of a grid with `cells_across` cells over the reference width, and
     step until the blast has ended and its soil has settled."""
-    width = reference_width(tnt_kg, material)
-    spacing = width / cells_across
-    n = int(math.ceil(span * cells_across))
-    sim = TerrainSimulator(GridGeometry(n, n, spacing), material_preset(material))
-    centre = np.array([n * spacing / 2, n * spacing / 2, 0.0])
-    sim.explode(centre, tnt_kg)
+    sim, centre, width = crater_scene(tnt_kg, material, cells_across)
     for _ in range(max_steps):
         sim.step()
         if not sim.blasts:
@@ -181,7 +168,7 @@ def test_a_rut_crossing_a_crater_is_kept_outside_it():
         sim.step()
     before = sim.surface.copy()
     centre = np.array([4.0, 2.0, 0.0])
-    width = reference_width(50.0, "sand")
+    width = reference_crater_width(50.0, "sand")
     sim.explode(centre, 50.0)
     while sim.blasts:
         sim.step()

@@ -12,10 +12,8 @@ import time
 
 import numpy as np
 
-from terrain_deform.core import GridGeometry, TerrainSimulator, material_preset
-from terrain_deform.core.explosion import crater_width
-from terrain_deform.core.materials import CRATER_RADIUS_COEFFICIENTS
-from terrain_deform.core.measure import apparent_crater
+from terrain_deform.core import material_preset
+from terrain_deform.core.measure import apparent_crater, crater_scene, reference_crater_width
 from terrain_deform.core.warmup import warm_up
 
 SWEEP = [(1.0, "sand", 16), (1.0, "sand", 400), (1000.0, "sand", 16), (1000.0, "sand", 48),
@@ -23,18 +21,8 @@ SWEEP = [(1.0, "sand", 16), (1.0, "sand", 400), (1000.0, "sand", 16), (1000.0, "
          (1000.0, "asphalt", 100), (1.0e5, "sand", 400), (5.0e6, "sand", 32), (5.0e6, "asphalt", 400)]
 
 
-def reference_width(tnt_kg: float, material: str) -> float:
-    ratio = CRATER_RADIUS_COEFFICIENTS[material] / CRATER_RADIUS_COEFFICIENTS["sand"]
-    return float(crater_width(tnt_kg / 1000.0)) * ratio
-
-
-def run(tnt_kg: float, material: str, cells_across: float, span: float = 2.2):
-    width = reference_width(tnt_kg, material)
-    spacing = width / cells_across
-    n = int(math.ceil(span * cells_across))
-    sim = TerrainSimulator(GridGeometry(n, n, spacing), material_preset(material))
-    centre = np.array([n * spacing / 2, n * spacing / 2, 0.0])
-    sim.explode(centre, tnt_kg)
+def run(tnt_kg: float, material: str, cells_across: float):
+    sim, centre, width = crater_scene(tnt_kg, material, cells_across)
     times = []
     while True:
         t0 = time.perf_counter()
@@ -71,7 +59,7 @@ def picture(path: pathlib.Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LightSource
-    sim, centre, width, _ = run(1000.0, "sand", width_cells := reference_width(1000.0, "sand") / 0.02)
+    sim, centre, width, _ = run(1000.0, "sand", width_cells := reference_crater_width(1000.0, "sand") / 0.02)
     g = sim.geometry
     size, rim, _ = figures(sim, width)
     xs, ys = g.node_xy()

@@ -133,14 +133,13 @@ class BlastPatch:
         radii = [b.yield_radius_m for b in blasts]
         largest = int(np.argmax(radii))
         spacing = patch_spacing(terrain.resolution, radii[largest], charges[largest].tnt_mass_kg)
-        self.aligned = spacing == terrain.resolution
         lo = np.min([c.position[:2] - PATCH_HALF_SIZE * x for c, x in zip(charges, radii)], axis=0)
         hi = np.max([c.position[:2] + PATCH_HALF_SIZE * x for c, x in zip(charges, radii)], axis=0)
         t_lo = np.array([terrain.origin_x, terrain.origin_y])
         t_hi = t_lo + [terrain.extent_x, terrain.extent_y]
         lo = np.maximum(lo, t_lo)
         hi = np.minimum(hi, t_hi)
-        if self.aligned:
+        if spacing == terrain.resolution:
             # Patch nodes are terrain nodes: the hand-over is exact.
             h = terrain.resolution
             c0, r0 = np.floor((lo - t_lo) / h).astype(int)
@@ -187,9 +186,6 @@ class BlastPatch:
     def crater_volume(self) -> float:
         deficit = np.maximum(self.reference - self.sim.surface, 0.0)
         return float(deficit.sum()) * self.geometry.resolution ** 2 + self.carried_volume
-
-    def remaining_charges(self, time: float) -> list[Charge]:
-        return [c for c in self.charges if c.ends_at > time]
 
     def advance(self):
         """One step of the patch. Returns its height change since the last call on the patch grid

@@ -116,12 +116,6 @@ class Blast:
         coupled = self.material.blast_coupling * self.energy_j
         return (3.0 * coupled / (4.0 * math.pi * sigma)) ** (1.0 / 3.0)
 
-    def ground_pressure_at(self, distance_m):
-        """The ground's load (Pa) at this (depth-scaled) distance: eq. 13 without the cap."""
-        x = np.maximum(np.asarray(distance_m, dtype=np.float64), 1e-9)
-        ratio = self.epicentre_radius_m / x
-        return self.total_pressure_pa * ratio * ratio * ratio
-
     def pressure_at(self, distance_m):
         return pressure_at_distance(self.total_pressure_pa, distance_m, self.epicentre_radius_m)
 

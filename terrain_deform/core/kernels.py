@@ -293,24 +293,20 @@ def _rk4_stage_state(pos, vel, kx, kv, a, pos_s, vel_s):
             vel_s[i, d] = vel[i, d] + a * kv[i, d]
 
 
-def _rk4_derivative(free, mass, vel_s, force, contact, damping, kx, kv):
+def _rk4_derivative(free, mass, vel_s, force, contact, damping, b, kx, kv, sum_x, sum_v):
+    """The stage's derivative (kx, kv), added with its tableau weight b to the step's sums."""
     for i in prange(free.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
             for d in range(3):
                 kx[i, d] = vel_s[i, d]
                 kv[i, d] = (force[i, d] + contact[i, d] - damping[i] * vel_s[i, d]) * inv_m
+                sum_x[i, d] += b * kx[i, d]
+                sum_v[i, d] += b * kv[i, d]
         else:
             for d in range(3):
                 kx[i, d] = 0.0
                 kv[i, d] = 0.0
-
-
-def _rk4_accumulate(sum_x, sum_v, kx, kv, b):
-    for i in prange(sum_x.shape[0]):
-        for d in range(3):
-            sum_x[i, d] += b * kx[i, d]
-            sum_v[i, d] += b * kv[i, d]
 
 
 def _rk4_combine(pos, vel, free, h, sum_x, sum_v):
@@ -323,13 +319,11 @@ def _rk4_combine(pos, vel, free, h, sum_x, sum_v):
 
 
 # Each RK4 helper threaded for large blasts and serial for a blast patch's few thousand
-# particles, where launching threads a dozen times a substep costs more than the loops.
+# particles, where launching threads nine times a substep costs more than the loops.
 rk4_stage_state_threaded = njit(parallel=True, cache=True)(_rk4_stage_state)
 rk4_stage_state_serial = njit(cache=True)(_rk4_stage_state)
 rk4_derivative_threaded = njit(parallel=True, cache=True)(_rk4_derivative)
 rk4_derivative_serial = njit(cache=True)(_rk4_derivative)
-rk4_accumulate_threaded = njit(parallel=True, cache=True)(_rk4_accumulate)
-rk4_accumulate_serial = njit(cache=True)(_rk4_accumulate)
 rk4_combine_threaded = njit(parallel=True, cache=True)(_rk4_combine)
 rk4_combine_serial = njit(cache=True)(_rk4_combine)
 
@@ -340,11 +334,11 @@ def _rk4_step(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity
               charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping,
               contact, h, kx, kv, sum_x, sum_v, pos_s, vel_s):
     """Classic RK4 on (x, v) over one substep; the contact load is held constant over it."""
-    variant = 0 if pos.shape[0] >= PARALLEL_MIN_PARTICLES else 1
+    threaded = pos.shape[0] >= PARALLEL_MIN_PARTICLES
     sum_x[:, :] = 0.0
     sum_v[:, :] = 0.0
     for stage in range(4):
-        if variant == 0:
+        if threaded:
             rk4_stage_state_threaded(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
         else:
             rk4_stage_state_serial(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
@@ -352,13 +346,13 @@ def _rk4_step(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity
                 support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
                 bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
                 blast_reach, p_cap, force, damping)
-        if variant == 0:
-            rk4_derivative_threaded(free, mass, vel_s, force, contact, damping, kx, kv)
-            rk4_accumulate_threaded(sum_x, sum_v, kx, kv, RK4_B[stage])
+        if threaded:
+            rk4_derivative_threaded(free, mass, vel_s, force, contact, damping, RK4_B[stage], kx, kv,
+                                    sum_x, sum_v)
         else:
-            rk4_derivative_serial(free, mass, vel_s, force, contact, damping, kx, kv)
-            rk4_accumulate_serial(sum_x, sum_v, kx, kv, RK4_B[stage])
-    if variant == 0:
+            rk4_derivative_serial(free, mass, vel_s, force, contact, damping, RK4_B[stage], kx, kv,
+                                  sum_x, sum_v)
+    if threaded:
         rk4_combine_threaded(pos, vel, free, h, sum_x, sum_v)
     else:
         rk4_combine_serial(pos, vel, free, h, sum_x, sum_v)

@@ -65,9 +65,6 @@ class BondList:
         self.start, self.index = stencil_bonds(home, node_particle, size_x, size_y, STENCIL)
         self.builds += 1
 
-    def pair_count(self) -> int:
-        return len(self.index) // 2
-
     def pairs(self) -> set[tuple[int, int]]:
         """All bonds (i < j), for tests."""
         out = set()
