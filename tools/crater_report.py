@@ -1,7 +1,10 @@
 """The README's crater figures: a 1 t crater in sand at 2 cm in shaded relief with its profile
 against the material's reference, and the resolution sweep table (markdown).
 
-    .venv/bin/python tools/crater_report.py [--picture docs/images/crater_1t_sand.png]
+    .venv/bin/python tools/crater_report.py [--picture docs/images/crater_1t_sand.png] [--bands]
+
+--bands adds the full grid: 1 kg, 1 t, 100 t and 5000 t in every soil preset at 20, 100 and 400
+cells across W, each row checked against the bands of docs/MODEL.md.
 """
 from __future__ import annotations
 
@@ -54,6 +57,26 @@ def sweep_table() -> str:
     return "\n".join(lines)
 
 
+def band_sweep() -> int:
+    """Every charge and soil preset at 20, 100 and 400 cells; returns the rows out of band."""
+    failures = 0
+    for tnt_kg in (1.0, 1000.0, 1.0e5, 5.0e6):
+        for material in ("mud", "sand", "wheat_field", "asphalt"):
+            cells_out = []
+            for cells in (20, 100, 400):
+                sim, _, width, ms = run(tnt_kg, material, cells)
+                size, rim, slope = figures(sim, width)
+                ok = (abs(size.width / width - 1.0) <= 0.15 and 0.15 <= size.depth / size.width <= 0.4
+                      and rim <= 0.35 * size.depth
+                      and slope <= material_preset(material).angle_of_repose_deg + 0.5)
+                failures += not ok
+                cells_out.append(f"{cells}: W {size.width / width:.3f}, D/W {size.depth / size.width:.3f}, "
+                                 f"rim/D {rim / size.depth:.2f}, {slope:.1f}°, {ms:.1f} ms{'' if ok else ' OUT'}")
+            print(f"{tnt_kg:>9g} kg {material:<12} " + " | ".join(cells_out), flush=True)
+    print(f"rows out of band: {failures}")
+    return failures
+
+
 def picture(path: pathlib.Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -98,11 +121,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--picture", default="docs/images/crater_1t_sand.png")
     parser.add_argument("--no-table", action="store_true")
+    parser.add_argument("--bands", action="store_true", help="also the full charge x material grid")
     args = parser.parse_args()
     warm_up()
     picture(pathlib.Path(args.picture))
     if not args.no_table:
         print(sweep_table())
+    if args.bands:
+        band_sweep()
 
 
 if __name__ == "__main__":
