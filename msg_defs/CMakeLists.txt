@@ -15,6 +15,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/BodyContact.msg"
   "srv/Explode.srv"
   "srv/GetHeights.srv"
+  "srv/LoadMap.srv"
+  "srv/SaveMap.srv"
   DEPENDENCIES builtin_interfaces geometry_msgs nav_msgs std_msgs
 )
 

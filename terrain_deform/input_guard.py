@@ -27,6 +27,7 @@ class Limits:
     max_pose_jump_m: float = 50.0  # a kinematic pose further than this from the last is refused
     max_body_speed_mps: float = 30.0  # a kinematic pose implying more teleports the body
     max_charge_depth_m: float = 5.0  # below the local ground
+    max_future_stamp_s: float = 1.0  # a stamp further ahead of the node clock is refused
     max_charge_height_m: float = 1000.0  # above the local ground
     charge_margin_m: float = 10.0  # how far outside the grid a charge may sit
 
@@ -105,6 +106,19 @@ class InputGuard:
                 return self.reject("too_high", f"charge {p[2] - ground_z:.1f} m above ground (limit {lim.max_charge_height_m} m)")
         if rate_limited and not self.explosion_rate.allow():
             return self.reject("explosion_rate", f"more than {lim.max_explosions_per_s} explosions per second")
+        return None
+
+    def check_stamp(self, stamp_s: float, now_s: float, last_s: float | None, what: str) -> str | None:
+        """A zero stamp means 'now' (unstamped publishers) and passes; others may not lie ahead
+        of the node clock beyond the limit, nor before the last accepted stamp of the source."""
+        if stamp_s == 0.0:
+            return None
+        ahead = stamp_s - now_s
+        if ahead > self.limits.max_future_stamp_s:
+            return self.reject("future_stamp", f"{what} stamped {ahead:.3f} s ahead of the node clock "
+                                               f"(limit {self.limits.max_future_stamp_s} s)")
+        if last_s is not None and stamp_s < last_s:
+            return self.reject("out_of_order", f"{what} stamped {last_s - stamp_s:.3f} s before the last one accepted")
         return None
 
     def check_pose(self, frame_id: str, position, orientation, current) -> str | None:

@@ -22,14 +22,16 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
-from terrain_deform_msgs.srv import Explode, GetHeights
+from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, SaveMap
 from visualization_msgs.msg import MarkerArray
 
 from . import convert
-from .core import TerrainSimulator, load_surface
-from .core.simulator import union_box
+from .core import TerrainSimulator
+from .core.persistence import MapError, load_initial_surface
+from .core.grid import union_box
 from .core.warmup import warm_up
 from .input_guard import InputGuard
+from .map_store import MapStore
 from .params import declare_all, read_limits
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -68,7 +70,7 @@ class TerrainNode(Node):
         logging.getLogger("terrain_deform").addHandler(self._bridge)
         logging.getLogger("terrain_deform").setLevel(logging.INFO)
 
-        heights = load_surface(cfg.geometry, cfg.initial_surface, cfg.height_scale, cfg.hills_amplitude)
+        heights = load_initial_surface(cfg.geometry, cfg.initial_surface, cfg.height_scale, cfg.hills_amplitude)
         t0 = time.perf_counter()
         warm_up()
         self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s")
@@ -82,6 +84,8 @@ class TerrainNode(Node):
         span = float(heights.max() - heights.min())
         self._z_range = (float(heights.min()) - max(1.0, 0.5 * span), float(heights.max()) + 0.1 * max(span, 1.0))
         self.tiler = convert.MeshTiler(cfg.geometry, cfg.tile_cells, cfg.max_cells)
+        self.maps = MapStore(self._param("persistence.directory"), cfg.geometry, cfg.frame_id, cfg.material.name,
+                             self.sim.surface, self._param("persistence.autosave_name"))
 
         # Publishers, subscriptions and services, all with relative names.
         self.heightmap_pub = self.create_publisher(HeightMap, "terrain/heightmap", LATCHED)
@@ -91,6 +95,7 @@ class TerrainNode(Node):
         self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)
         self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
         self._pending_pose: dict[str, tuple] = {}
+        self._last_pose_stamp: dict[str, float] = {}
         self.explosions_accepted = 0
         for body in cfg.bodies:
             n = body.name
@@ -105,6 +110,8 @@ class TerrainNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Explode, "~/explode", self._on_explode)
         self.create_service(GetHeights, "~/get_heights", self._on_get_heights)
+        self.create_service(SaveMap, "~/save", self._on_save)
+        self.create_service(LoadMap, "~/load", self._on_load)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         # State of the publication schedule.
@@ -125,6 +132,8 @@ class TerrainNode(Node):
 
         self._step_timer = self.create_timer(1.0 / self._param("step_rate_hz"), self._on_step)
         self._diag_timer = self.create_timer(1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
+        self._autosave_timer = None
+        self._schedule_autosave()
         self._publish_heightmap(force=True)
         self.get_logger().info(
             f"terrain {cfg.geometry.size_x} x {cfg.geometry.size_y} at {cfg.geometry.resolution} m, "
@@ -137,11 +146,15 @@ class TerrainNode(Node):
     def _stamp(self):
         return self.get_clock().now().to_msg()
 
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _ground_at(self, x: float, y: float) -> float:
         z, valid = self.sim.heights_at(np.array([x]), np.array([y]))
         return float(z[0]) if valid[0] else math.nan
 
     def destroy_node(self):
+        self.maps.close()
         logging.getLogger("terrain_deform").removeHandler(self._bridge)
         return super().destroy_node()
 
@@ -155,10 +168,27 @@ class TerrainNode(Node):
         if any(p.name == "diagnostics_rate_hz" for p in params):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
+        if any(p.name == "persistence.autosave_period_s" for p in params):
+            self._schedule_autosave()
+
+    def _schedule_autosave(self) -> None:
+        if self._autosave_timer is not None:
+            self.destroy_timer(self._autosave_timer)
+            self._autosave_timer = None
+        period = float(self._param("persistence.autosave_period_s"))
+        if period > 0.0:
+            self._autosave_timer = self.create_timer(period, self._on_autosave)
+
+    def _on_autosave(self) -> None:
+        try:
+            self.maps.autosave(self.sim.surface, self.sim.time)
+        except OSError as error:  # e.g. the directory cannot be created; the next period retries
+            self.maps.autosave_failures += 1
+            self.get_logger().error(f"autosave failed: {error}", throttle_duration_sec=10.0)
 
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
-        self._accept_pose(name, msg.header.frame_id, (p.x, p.y, p.z), (q.w, q.x, q.y, q.z))
+        self._accept_pose(name, msg.header, (p.x, p.y, p.z), (q.w, q.x, q.y, q.z))
 
     def _on_transform(self, msg: TransformStamped) -> None:
         """bodies/transforms: any body's pose, named by child_frame_id (as tf carries it)."""
@@ -167,22 +197,29 @@ class TerrainNode(Node):
             self.guard.reject("unknown_body", f"transform for body {name!r}; bodies are {sorted(self.config_body_names)}")
             return
         t, q = msg.transform.translation, msg.transform.rotation
-        self._accept_pose(name, msg.header.frame_id, (t.x, t.y, t.z), (q.w, q.x, q.y, q.z))
+        self._accept_pose(name, msg.header, (t.x, t.y, t.z), (q.w, q.x, q.y, q.z))
 
-    def _accept_pose(self, name: str, frame_id: str, position, orientation) -> None:
+    def _accept_pose(self, name: str, header, position, orientation) -> None:
         index = self.sim.body_index(name)
         if self.sim.bodies[index].mode != "kinematic":
             self.guard.reject("dynamic_body", f"pose for {name!r}, which is dynamic (its pose is integrated)")
             return
-        if self.guard.check_pose(frame_id, position, orientation, self.sim.body_pos[index]):
+        if self.guard.check_pose(header.frame_id, position, orientation, self.sim.body_pos[index]):
             return
+        stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
+        if self.guard.check_stamp(stamp, self._now_s(), self._last_pose_stamp.get(name), f"pose of {name!r}"):
+            return
+        if stamp != 0.0:
+            self._last_pose_stamp[name] = stamp
         # Latest wins: a flood of poses costs nothing but the conversion.
         self._pending_pose[name] = (position, orientation)
 
     def _accept_explosion(self, header, position, tnt_mass_kg: float) -> tuple[bool, str, float]:
         pos = (position.x, position.y, position.z)
         ground = self._ground_at(pos[0], pos[1]) if all(map(math.isfinite, pos)) else math.nan
-        reason = self.guard.check_explosion(header.frame_id, pos, tnt_mass_kg, ground)
+        stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
+        reason = self.guard.check_stamp(stamp, self._now_s(), None, "explosion") or \
+            self.guard.check_explosion(header.frame_id, pos, tnt_mass_kg, ground)
         if reason:
             return False, reason, 0.0
         width, _ = self.sim.explode(pos, tnt_mass_kg)
@@ -213,12 +250,50 @@ class TerrainNode(Node):
 
     def _on_reset(self, request, response):
         self.sim.reset()
-        self._pending_pose.clear()
-        self._restart_clock()
-        self._dirty_tiles = set(range(self.tiler.tile_count))
-        self._publish_heightmap(force=True)
+        self._terrain_replaced()
         response.success, response.message = True, "terrain and bodies back to their initial state"
         return response
+
+    def _on_save(self, request: SaveMap.Request, response: SaveMap.Response):
+        try:
+            written = self.maps.save(request.name, self.sim.surface, self.sim.time)
+        except MapError as error:
+            response.success, response.message = False, self.guard.reject("path", str(error)) + f": {error}"
+            return response
+        except OSError as error:
+            response.success, response.message = False, f"write failed: {error}"
+            self.get_logger().error(f"saving map {request.name!r} failed: {error}")
+            return response
+        self.get_logger().info(f"terrain saved to {written}")
+        response.success, response.message, response.path = True, "", str(written)
+        return response
+
+    def _on_load(self, request: LoadMap.Request, response: LoadMap.Response):
+        try:
+            self.maps.path(request.name)
+        except MapError as error:
+            response.success, response.message = False, self.guard.reject("path", str(error)) + f": {error}"
+            return response
+        try:
+            terrain = self.maps.load(request.name)
+        except MapError as error:
+            response.success, response.message = False, self.guard.reject("bad_map", str(error)) + f": {error}"
+            return response
+        self.sim.replace_terrain(terrain.heights)
+        self._terrain_replaced()
+        self.get_logger().info(f"terrain loaded from map {request.name!r} (saved at sim time {terrain.sim_time_s:.2f} s)")
+        response.success = True
+        return response
+
+    def _terrain_replaced(self) -> None:
+        """After a reset or a load: nothing pending, the clock restarted, everything republished."""
+        self._pending_pose.clear()
+        self._restart_clock()
+        self.maps.terrain_replaced(self.sim.surface)
+        g = self.config.geometry
+        self._dirty_box = (0, 0, g.size_y - 1, g.size_x - 1)
+        self._dirty_tiles = set(range(self.tiler.tile_count))
+        self._publish_heightmap(force=True)
 
     # ----------------------------------------------------------------- stepping
     def _restart_clock(self) -> None:
@@ -265,6 +340,7 @@ class TerrainNode(Node):
                 self.get_logger().info(f"body {name} teleported ({self.teleported[name]} so far): its pose "
                                        f"implied more than limits.max_body_speed_mps; no swept contact")
         if report.changed_box is not None:
+            self.maps.note_change(report.changed_box)
             self._dirty_box = union_box(self._dirty_box, report.changed_box)
             self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
             self._heightmap_due = True
@@ -331,6 +407,10 @@ class TerrainNode(Node):
             "overruns": str(self._overruns),
             "explosions_accepted": str(self.explosions_accepted),
             "rejected_total": str(sum(self.guard.rejected.values())),
+            "autosaves": str(self.maps.autosaves),
+            "autosave_failures": str(self.maps.autosave_failures),
+            "autosaves_skipped": str(self.maps.autosaves_skipped),
+            "autosave_snapshot_max_ms": f"{self.maps.max_snapshot_ms:.3f}",
         }
         for reason, count in sorted(self.guard.rejected.items()):
             values[f"rejected.{reason}"] = str(count)

@@ -47,6 +47,10 @@ STATIC_PARAMETERS = {
     "mesh.tile_cells": (32, _int("Decimated cells per mesh tile side", 2, 256, True)),
     "step_rate_hz": (60.0, _float("Simulation steps per second; each advances 1/step_rate_hz of sim time", 1.0, 1000.0, True)),
     "mesh.max_cells": (256, _int("The mesh is decimated to at most this many cells per side", 8, 4096, True)),
+    "persistence.directory": ("~/.ros/terrain_deform", _text("Maps are saved to and loaded from inside this "
+                                                           "directory only (~/save, ~/load, autosave)", True)),
+    "persistence.autosave_name": ("autosave", _text("Map directory the autosave writes, inside "
+                                                    "persistence.directory", True)),
 }
 
 DYNAMIC_PARAMETERS = {
@@ -60,6 +64,10 @@ DYNAMIC_PARAMETERS = {
     "limits.max_body_speed_mps": (30.0, _float("A kinematic pose implying a faster motion teleports the body "
                                                "(no swept contact), m/s", 1e-3, 1e6)),
     "limits.max_charge_depth_m": (5.0, _float("Deepest accepted charge below the local ground, m", 0.0, 1e6)),
+    "limits.max_future_stamp_s": (1.0, _float("A stamped pose or charge further ahead of the node clock than this "
+                                              "is refused, s", 0.0, 1e9)),
+    "persistence.autosave_period_s": (0.0, _float("Seconds between background saves of the terrain; 0: off",
+                                                  0.0, 1e6)),
 }
 
 BODY_PARAMETERS = {
@@ -135,4 +143,5 @@ def read_limits(node: Node) -> Limits:
                   max_height_queries=int(v("limits.max_height_queries")),
                   max_pose_jump_m=float(v("limits.max_pose_jump_m")),
                   max_body_speed_mps=float(v("limits.max_body_speed_mps")),
-                  max_charge_depth_m=float(v("limits.max_charge_depth_m")))
+                  max_charge_depth_m=float(v("limits.max_charge_depth_m")),
+                  max_future_stamp_s=float(v("limits.max_future_stamp_s")))

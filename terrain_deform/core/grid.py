@@ -208,3 +208,12 @@ def bilinear_heights(geometry: GridGeometry, heights: np.ndarray, x: np.ndarray,
     h11 = heights[r0 + 1, c0 + 1]
     z = (1 - ty) * ((1 - tx) * h00 + tx * h01) + ty * ((1 - tx) * h10 + tx * h11)
     return np.where(valid, z, np.nan), valid
+
+
+def union_box(a, b):
+    """Smallest (row0, col0, row1, col1) box holding both (either may be None)."""
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))

@@ -28,7 +28,7 @@ from .bodies import BodyReport, SphereBody
 from .bvh import TerrainBVH
 from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, sample_at
 from .explosion import Blast
-from .grid import GridGeometry, bilinear_heights, flat_surface
+from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
 from .materials import Material
 from .neighbors import BondList
 
@@ -184,6 +184,14 @@ class TerrainSimulator:
             self._kin_target[i] = body.position
         self._refresh_body_constants()
         self.timers = PhaseTimes()
+
+    def replace_terrain(self, heights: np.ndarray) -> None:
+        """Make heights the initial surface and reset onto it (bodies to their initial states)."""
+        heights = np.array(heights, dtype=np.float64)
+        if heights.shape != self.initial_heights.shape or not np.all(np.isfinite(heights)):
+            raise ValueError("heights must be a finite (size_y, size_x) array")
+        self.initial_heights = heights
+        self.reset()
 
     def add_body(self, body: SphereBody) -> int:
         if body.name in self._body_index:
@@ -733,11 +741,3 @@ def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
     n00 = r * g.size_x + c
     return np.unique(np.concatenate([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1]))
 
-
-def union_box(a, b):
-    """Smallest (row0, col0, row1, col1) box holding both (either may be None)."""
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
