@@ -13,7 +13,7 @@ PKG_SOURCES := setup.py setup.cfg package.xml resource/terrain_deform $(wildcard
 export AMENT_PREFIX_PATH := $(VENV)
 export CMAKE_PREFIX_PATH := $(VENV)
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo bench soak clean
 .DEFAULT_GOAL := setup
 
 setup: $(VENV)/.pkg.stamp
@@ -51,6 +51,10 @@ demo: setup
 
 bench: setup
 	$(PY) -m terrain_deform.bench
+
+# 30 minutes of mixed load on terrain_node as a process (not part of `make test`).
+soak: setup
+	$(PY) -m terrain_deform.soak --duration-s 1800 --out out/soak
 
 clean:
 	rm -rf $(BUILD) install log out

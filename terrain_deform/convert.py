@@ -16,6 +16,7 @@ from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.bodies import BodyReport
+from .cdr import triangle_list_markers
 from .core.grid import GridGeometry
 
 
@@ -155,12 +156,27 @@ class MeshTiler:
         tc = range(max((c0 - 1) // n, 0), min(c1 // n, self.tiles_x - 1) + 1)
         return [r * self.tiles_x + c for r in tr for c in tc]
 
-    def marker(self, tile: int, surface: np.ndarray, frame_id: str, stamp: Time,
-               z_range: tuple[float, float]) -> Marker:
+    def tile_triangles(self, tile: int, surface: np.ndarray, z_range: tuple[float, float]):
+        """(points (N, 3) float64, colours (N, 4) float32) of a tile's triangle list."""
         g, s = self.geometry, self.stride
         tr, tc = divmod(tile, self.tiles_x)
         rows = np.arange(tr * self.tile_nodes, min((tr + 1) * self.tile_nodes, g.size_y - 1) + 1, s)
         cols = np.arange(tc * self.tile_nodes, min((tc + 1) * self.tile_nodes, g.size_x - 1) + 1, s)
+        if len(rows) < 2 or len(cols) < 2:
+            return np.zeros((0, 3)), np.zeros((0, 4), dtype=np.float32)
+        z = surface[np.ix_(rows, cols)]
+        gx, gy = np.meshgrid(self._xs[cols], self._ys[rows])
+        # Two counter-clockwise triangles per (decimated) cell, the core's diagonal.
+        idx = np.arange(len(rows) * len(cols)).reshape(len(rows), len(cols))
+        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+        c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+        order = np.stack([a, b, c, a, c, d], axis=1).ravel()
+        points = np.column_stack([gx.ravel()[order], gy.ravel()[order], z.ravel()[order]])
+        return points, _height_colours(points[:, 2], *z_range).astype(np.float32)
+
+    def marker(self, tile: int, surface: np.ndarray, frame_id: str, stamp: Time,
+               z_range: tuple[float, float]) -> Marker:
+        """One tile as a message object (what serialized_markers writes as bytes)."""
         m = Marker()
         m.header = header(frame_id, stamp)
         m.ns = "terrain"
@@ -170,20 +186,15 @@ class MeshTiler:
         m.pose.orientation.w = 1.0
         m.scale.x = m.scale.y = m.scale.z = 1.0
         m.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
-        if len(rows) < 2 or len(cols) < 2:
-            return m
-        z = surface[np.ix_(rows, cols)]
-        gx, gy = np.meshgrid(self._xs[cols], self._ys[rows])
-        # Two counter-clockwise triangles per (decimated) cell, the core's diagonal.
-        idx = np.arange(len(rows) * len(cols)).reshape(len(rows), len(cols))
-        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-        c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-        order = np.stack([a, b, c, a, c, d], axis=1).ravel()
-        px, py, pz = gx.ravel()[order], gy.ravel()[order], z.ravel()[order]
-        m.points = [Point(x=x, y=y, z=zz) for x, y, zz in zip(px.tolist(), py.tolist(), pz.tolist())]
-        rgba = _height_colours(pz, *z_range)
-        m.colors = [ColorRGBA(r=r, g=gg, b=bb, a=aa) for r, gg, bb, aa in rgba.tolist()]
+        points, colours = self.tile_triangles(tile, surface, z_range)
+        m.points = [Point(x=x, y=y, z=z) for x, y, z in points.tolist()]
+        m.colors = [ColorRGBA(r=r, g=g, b=b, a=a) for r, g, b, a in colours.tolist()]
         return m
 
     def markers(self, tiles, surface, frame_id, stamp, z_range) -> MarkerArray:
         return MarkerArray(markers=[self.marker(t, surface, frame_id, stamp, z_range) for t in tiles])
+
+    def serialized_markers(self, tiles, surface, frame_id: str, stamp: Time, z_range) -> bytes:
+        """The MarkerArray of markers() as serialized bytes for Publisher.publish, ~50x faster."""
+        data = [(int(t), *self.tile_triangles(t, surface, z_range)) for t in tiles]
+        return triangle_list_markers(data, frame_id, stamp.sec, stamp.nanosec)

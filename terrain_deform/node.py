@@ -381,8 +381,8 @@ class TerrainNode(Node):
         if rate <= 0.0 or not self._dirty_tiles or now - self._last_mesh < 1.0 / rate or subscribers == 0:
             return
         tiles = sorted(self._dirty_tiles)
-        self.mesh_pub.publish(self.tiler.markers(tiles, self.sim.surface, self.config.frame_id,
-                                                 self._stamp(), self._z_range))
+        self.mesh_pub.publish(self.tiler.serialized_markers(tiles, self.sim.surface, self.config.frame_id,
+                                                            self._stamp(), self._z_range))
         self._dirty_tiles.clear()
         self._last_mesh = now
 

@@ -1,6 +1,8 @@
 """The interface package: every message and service imports and round-trips through CDR."""
 import array
 
+import pytest
+
 from rclpy.serialization import deserialize_message, serialize_message
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
 from terrain_deform_msgs.srv import Explode, GetHeights
@@ -71,3 +73,24 @@ def test_heightmap_update_applied_to_the_full_map_reproduces_the_surface():
     assert (update.x, update.y, update.width, update.height) == (2, 1, 4, 3)
     apply_update(full, update)
     np.testing.assert_array_equal(full, after.astype(np.float32))
+
+
+@pytest.mark.parametrize("size_x, size_y, tile_cells, max_cells", [(37, 40, 32, 256), (130, 65, 8, 32), (2, 2, 4, 8)])
+def test_serialized_mesh_is_the_message_rclpy_would_serialize(size_x, size_y, tile_cells, max_cells):
+    from builtin_interfaces.msg import Time
+    from visualization_msgs.msg import MarkerArray
+
+    from terrain_deform.convert import MeshTiler
+    from terrain_deform.core.grid import GridGeometry, hills_surface
+
+    geometry = GridGeometry(size_x, size_y, 0.1, origin_x=-3.0, origin_y=1.5)
+    surface = hills_surface(geometry, 0.5)
+    tiler = MeshTiler(geometry, tile_cells, max_cells)
+    stamp = Time(sec=1_700_000_000, nanosec=123_456_789)
+    for tiles in (list(range(tiler.tile_count)), [tiler.tile_count - 1], []):
+        reference = tiler.markers(tiles, surface, "terrain", stamp, (-0.5, 0.5))
+        fast = tiler.serialized_markers(tiles, surface, "terrain", stamp, (-0.5, 0.5))
+        # Same length (same alignment) and the same message field by field; padding bytes are
+        # not compared (rclpy leaves them uninitialised).
+        assert len(fast) == len(serialize_message(reference))
+        assert deserialize_message(fast, MarkerArray) == reference

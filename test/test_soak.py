@@ -1,0 +1,26 @@
+"""A one-minute soak of terrain_node as a process: alive, finite, bounded memory (no timing)."""
+import os
+import sys
+
+import pytest
+
+from terrain_deform import soak
+
+pytestmark = pytest.mark.skipif(not os.path.exists(os.path.join(os.path.dirname(sys.executable), "terrain_node")),
+                                reason="terrain_node is not installed (run make setup)")
+
+
+def test_a_minute_of_mixed_load_leaves_the_node_alive_finite_and_bounded(tmp_path):
+    report = soak.run(60.0, tmp_path, warm_up_s=15.0, progress=lambda _: None)
+    assert report["node_alive_at_end"], (tmp_path / "node.log").read_text()[-4000:]
+    assert report["duration_s"] >= 59.0
+    assert not report["non_finite_messages"], report
+    assert report["messages_checked"].get("wrench", 0) > 1000
+    assert report["messages_checked"].get("heightmap", 0) > 0
+    assert report["explosions_accepted"] >= 8  # a charge every 5 s and a salvo
+    rejected = report["rejections"]
+    for reason in ("not_finite", "wrong_frame", "unknown_body", "mass_above_limit", "future_stamp"):
+        assert rejected.get(reason, 0) > 0, (reason, rejected)
+    assert report["autosaves"] >= 3 and report["autosave_failures"] == 0
+    # Bounded: what a minute adds after warm-up stays well below the node's footprint.
+    assert report["rss_end_mb"] < 1.25 * report["rss_after_warm_up_mb"], report
