@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             f"terrain_node = {package_name}.node:main",
+            f"terrain_lifecycle_node = {package_name}.lifecycle_node:main",
             f"terrain_demo = {package_name}.demo:main",
         ],
     },

@@ -60,59 +60,78 @@ class _LogBridge(logging.Handler):
             self._ros.info(text)
 
 
-class TerrainNode(Node):
-    def __init__(self, **kwargs):
-        kwargs.setdefault("node_name", "terrain_deform")
-        super().__init__(kwargs.pop("node_name"), **kwargs)
+class TerrainShell:
+    """Everything terrain_node does, over an rclpy node (a mixin of Node or LifecycleNode).
+
+    Its life has four stages, which the plain node runs back to back and the managed node maps
+    onto lifecycle transitions: _declare (parameters, at construction), _build (terrain, kernels,
+    simulator, publishers, subscriptions, services: configure), _start / _stop (timers: activate,
+    deactivate) and _teardown (cleanup, shutdown).
+    """
+
+    sim: TerrainSimulator | None = None
+    active = False
+
+    def _declare(self) -> None:
         self.config = declare_all(self)
-        cfg = self.config
         self._bridge = _LogBridge(self.get_logger())
         logging.getLogger("terrain_deform").addHandler(self._bridge)
         logging.getLogger("terrain_deform").setLevel(logging.INFO)
+        self._terrain_timers: dict[str, object] = {}
+        self._terrain_entities: list = []  # subscriptions and services made by _build
+        self.add_post_set_parameters_callback(self._on_parameters_set)
 
+    def _publisher(self, msg_type, topic: str, qos):
+        return self.create_publisher(msg_type, topic, qos)
+
+    def _build(self) -> None:
+        cfg = self.config
         heights = load_initial_surface(cfg.geometry, cfg.initial_surface, cfg.height_scale, cfg.hills_amplitude)
         t0 = time.perf_counter()
         warm_up()
         self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s")
-        self.sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / self._param("step_rate_hz"),
-                                    particle_mass=cfg.particle_mass, optimise=cfg.optimise,
-                                    max_body_speed=float(self._param("limits.max_body_speed_mps")))
+        sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / self._param("step_rate_hz"),
+                               particle_mass=cfg.particle_mass, optimise=cfg.optimise,
+                               max_body_speed=float(self._param("limits.max_body_speed_mps")))
         for body in cfg.bodies:
-            self.sim.add_body(body)
+            sim.add_body(body)
+        self.maps = MapStore(self._param("persistence.directory"), cfg.geometry, cfg.frame_id, cfg.material.name,
+                             sim.surface, self._param("persistence.autosave_name"))
+        self.sim = sim
         self.guard = InputGuard(cfg.geometry, cfg.frame_id, read_limits(self),
                                 warn=self.get_logger().warning)
         span = float(heights.max() - heights.min())
         self._z_range = (float(heights.min()) - max(1.0, 0.5 * span), float(heights.max()) + 0.1 * max(span, 1.0))
         self.tiler = convert.MeshTiler(cfg.geometry, cfg.tile_cells, cfg.max_cells)
-        self.maps = MapStore(self._param("persistence.directory"), cfg.geometry, cfg.frame_id, cfg.material.name,
-                             self.sim.surface, self._param("persistence.autosave_name"))
 
         # Publishers, subscriptions and services, all with relative names.
-        self.heightmap_pub = self.create_publisher(HeightMap, "terrain/heightmap", LATCHED)
-        self.update_pub = self.create_publisher(HeightMapUpdate, "terrain/heightmap_updates", STREAM)
-        self.mesh_pub = self.create_publisher(MarkerArray, "terrain/mesh", STREAM)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM)
-        self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)
+        self.heightmap_pub = self._publisher(HeightMap, "terrain/heightmap", LATCHED)
+        self.update_pub = self._publisher(HeightMapUpdate, "terrain/heightmap_updates", STREAM)
+        self.mesh_pub = self._publisher(MarkerArray, "terrain/mesh", STREAM)
+        self.diag_pub = self._publisher(DiagnosticArray, "/diagnostics", STREAM)
         self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
         self._pending_pose: dict[str, tuple] = {}
         self._last_pose_stamp: dict[str, float] = {}
         self.explosions_accepted = 0
+        entities = [self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)]
         for body in cfg.bodies:
             n = body.name
-            self.wrench_pubs[n] = self.create_publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
-            self.contact_pubs[n] = self.create_publisher(BodyContact, f"bodies/{n}/contact", STREAM)
+            self.wrench_pubs[n] = self._publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
+            self.contact_pubs[n] = self._publisher(BodyContact, f"bodies/{n}/contact", STREAM)
             if body.mode == "dynamic":
-                self.odom_pubs[n] = self.create_publisher(Odometry, f"bodies/{n}/odom", STREAM)
-            self.create_subscription(PoseStamped, f"bodies/{n}/pose",
-                                     lambda msg, name=n: self._on_pose(name, msg), STREAM)
+                self.odom_pubs[n] = self._publisher(Odometry, f"bodies/{n}/odom", STREAM)
+            entities.append(self.create_subscription(PoseStamped, f"bodies/{n}/pose",
+                                                     lambda msg, name=n: self._on_pose(name, msg), STREAM))
         self.config_body_names = {b.name for b in cfg.bodies}
-        self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM)
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(Explode, "~/explode", self._on_explode)
-        self.create_service(GetHeights, "~/get_heights", self._on_get_heights)
-        self.create_service(SaveMap, "~/save", self._on_save)
-        self.create_service(LoadMap, "~/load", self._on_load)
-        self.add_post_set_parameters_callback(self._on_parameters_set)
+        entities += [
+            self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM),
+            self.create_service(Trigger, "~/reset", self._on_reset),
+            self.create_service(Explode, "~/explode", self._on_explode),
+            self.create_service(GetHeights, "~/get_heights", self._on_get_heights),
+            self.create_service(SaveMap, "~/save", self._on_save),
+            self.create_service(LoadMap, "~/load", self._on_load),
+        ]
+        self._terrain_entities = entities
 
         # State of the publication schedule.
         self._dirty_box = None
@@ -129,15 +148,62 @@ class TerrainNode(Node):
         self._rtf_window = deque(maxlen=RTF_WINDOW_STEPS)
         self._restart_clock()
         self._last_report = None
-
-        self._step_timer = self.create_timer(1.0 / self._param("step_rate_hz"), self._on_step)
-        self._diag_timer = self.create_timer(1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
-        self._autosave_timer = None
-        self._schedule_autosave()
-        self._publish_heightmap(force=True)
         self.get_logger().info(
             f"terrain {cfg.geometry.size_x} x {cfg.geometry.size_y} at {cfg.geometry.resolution} m, "
             f"material {cfg.material.name}, {len(cfg.bodies)} bodies, frame {cfg.frame_id!r}")
+
+    def _start(self) -> None:
+        """Step and publish; the clock restarts, so a pause is not caught up afterwards."""
+        self._restart_clock()
+        self.active = True
+        self._set_timer("step", 1.0 / self._param("step_rate_hz"), self._on_step)
+        self._set_timer("diagnostics", 1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
+        self._schedule_autosave()
+        self._publish_heightmap(force=True)
+
+    def _stop(self) -> None:
+        self.active = False
+        for name in list(self._terrain_timers):
+            self._set_timer(name, 0.0, None)
+
+    def _teardown(self) -> None:
+        """Release everything _build made; a running autosave finishes first."""
+        if self.sim is None:
+            return
+        self._stop()
+        self.maps.close()
+        for entity in self._terrain_entities:
+            if hasattr(entity, "srv_type"):
+                self.destroy_service(entity)
+            else:
+                self.destroy_subscription(entity)
+        self._terrain_entities = []
+        for pub in [self.heightmap_pub, self.update_pub, self.mesh_pub, self.diag_pub,
+                    *self.wrench_pubs.values(), *self.contact_pubs.values(), *self.odom_pubs.values()]:
+            self.destroy_publisher(pub)
+        self.sim = None
+
+    def _set_timer(self, name: str, period_s: float, callback) -> None:
+        """(Re)create timer `name`; a zero period or no callback removes it."""
+        old = self._terrain_timers.pop(name, None)
+        if old is not None:
+            self.destroy_timer(old)
+        if period_s > 0.0 and callback is not None:
+            self._terrain_timers[name] = self.create_timer(period_s, callback)
+
+    def stats(self) -> dict:
+        """The figures /diagnostics reports, as numbers."""
+        steps = np.asarray(self._step_ms) if self._step_ms else np.zeros(1)
+        ros = np.asarray(self._ros_ms) if self._ros_ms else np.zeros(1)
+        if len(self._rtf_window) >= 2:
+            (w0, s0), (w1, s1) = self._rtf_window[0], self._rtf_window[-1]
+            rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+        else:
+            rtf = 0.0
+        return {"step_time_median_ms": float(np.median(steps)), "step_time_p90_ms": float(np.percentile(steps, 90)),
+                "ros_overhead_median_ms": float(np.median(ros)), "real_time_factor": rtf,
+                "overruns": self._overruns}
+
 
     # ------------------------------------------------------------------ helpers
     def _param(self, name):
@@ -153,31 +219,24 @@ class TerrainNode(Node):
         z, valid = self.sim.heights_at(np.array([x]), np.array([y]))
         return float(z[0]) if valid[0] else math.nan
 
-    def destroy_node(self):
-        self.maps.close()
-        logging.getLogger("terrain_deform").removeHandler(self._bridge)
-        return super().destroy_node()
-
     # ---------------------------------------------------------------- callbacks
     def _on_parameters_set(self, params) -> None:
         """Runs after a successful change (ranges are checked by the descriptors first)."""
+        if self.sim is None:  # not configured yet: _build reads them
+            return
         if any(p.name.startswith("limits.") for p in params):
             self.guard.set_limits(read_limits(self))
             self.sim.max_body_speed = self.guard.limits.max_body_speed_mps
             self.get_logger().info(f"limits now {self.guard.limits}")
+        if not self.active:  # _start creates the timers from the current values
+            return
         if any(p.name == "diagnostics_rate_hz" for p in params):
-            self.destroy_timer(self._diag_timer)
-            self._diag_timer = self.create_timer(1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
+            self._set_timer("diagnostics", 1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
         if any(p.name == "persistence.autosave_period_s" for p in params):
             self._schedule_autosave()
 
     def _schedule_autosave(self) -> None:
-        if self._autosave_timer is not None:
-            self.destroy_timer(self._autosave_timer)
-            self._autosave_timer = None
-        period = float(self._param("persistence.autosave_period_s"))
-        if period > 0.0:
-            self._autosave_timer = self.create_timer(period, self._on_autosave)
+        self._set_timer("autosave", float(self._param("persistence.autosave_period_s")), self._on_autosave)
 
     def _on_autosave(self) -> None:
         try:
@@ -215,6 +274,8 @@ class TerrainNode(Node):
         self._pending_pose[name] = (position, orientation)
 
     def _accept_explosion(self, header, position, tnt_mass_kg: float) -> tuple[bool, str, float]:
+        if not self.active:
+            return False, self.guard.reject("inactive", "explosion while the node is inactive (not stepping)"), 0.0
         pos = (position.x, position.y, position.z)
         ground = self._ground_at(pos[0], pos[1]) if all(map(math.isfinite, pos)) else math.nan
         stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
@@ -387,19 +448,14 @@ class TerrainNode(Node):
         self._last_mesh = now
 
     def _publish_diagnostics(self) -> None:
-        steps = np.asarray(self._step_ms) if self._step_ms else np.zeros(1)
-        ros = np.asarray(self._ros_ms) if self._ros_ms else np.zeros(1)
-        if len(self._rtf_window) >= 2:
-            (w0, s0), (w1, s1) = self._rtf_window[0], self._rtf_window[-1]
-            rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
-        else:
-            rtf = 0.0
+        stats = self.stats()
+        rtf = stats["real_time_factor"]
         report = self._last_report
         values = {
             "sim_time_s": f"{self.sim.time:.3f}",
-            "step_time_median_ms": f"{np.median(steps):.3f}",
-            "step_time_p90_ms": f"{np.percentile(steps, 90):.3f}",
-            "ros_overhead_median_ms": f"{np.median(ros):.3f}",
+            "step_time_median_ms": f"{stats['step_time_median_ms']:.3f}",
+            "step_time_p90_ms": f"{stats['step_time_p90_ms']:.3f}",
+            "ros_overhead_median_ms": f"{stats['ros_overhead_median_ms']:.3f}",
             "real_time_factor": f"{rtf:.3f}",
             "free_particles": str(report.free_particles if report else 0),
             "total_particles": str(report.total_particles if report else 0),
@@ -423,19 +479,36 @@ class TerrainNode(Node):
         self.diag_pub.publish(DiagnosticArray(header=convert.header("", self._stamp()), status=[status]))
 
 
-def main(args=None) -> int:
+class TerrainNode(TerrainShell, Node):
+    """terrain_node: configured, built and running from construction."""
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("node_name", "terrain_deform")
+        super().__init__(kwargs.pop("node_name"), **kwargs)
+        self._declare()
+        self._build()
+        self._start()
+
+    def destroy_node(self):
+        self._teardown()
+        logging.getLogger("terrain_deform").removeHandler(self._bridge)
+        return super().destroy_node()
+
+
+def run(node_class, program: str, args=None) -> int:
+    """Spin one node of node_class until SIGINT or shutdown; 2 when its parameters are refused."""
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()
     code = 0
     try:
-        node = TerrainNode()
+        node = node_class()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, rclpy.exceptions.ParameterException) as error:
-        print(f"terrain_node: refusing to start: {error}", file=sys.stderr)
+        print(f"{program}: refusing to start: {error}", file=sys.stderr)
         code = 2
     finally:
         # The executor goes first: its signal guard must not outlive the context.
@@ -444,6 +517,10 @@ def main(args=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def main(args=None) -> int:
+    return run(TerrainNode, "terrain_node", args)
 
 
 if __name__ == "__main__":

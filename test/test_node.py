@@ -261,7 +261,9 @@ def test_out_of_range_parameters_are_refused(harness):
     assert result[0].successful and harness.node.guard.limits.max_tnt_mass_kg == 5.0
     result = harness.node.set_parameters([Parameter("diagnostics_rate_hz", value=20.0)])
     assert result[0].successful
-    assert harness.node._diag_timer.timer_period_ns == 50_000_000
+    diagnostics = harness.collect(DiagnosticArray, "/diagnostics")
+    harness.spin_for(1.0)
+    assert len(diagnostics) >= 8  # 20 Hz now; at the default 1 Hz at most 2 would come
     with pytest.raises(Exception):
         TerrainHarness(parameter_overrides=[Parameter("grid.resolution", value=-1.0)])
     with pytest.raises(ValueError):
