@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .core.bodies import unit_quaternion
 from .core.grid import GridGeometry
 
 log = logging.getLogger(__name__)
@@ -129,9 +130,12 @@ class InputGuard:
         bad_frame = self.check_frame(frame_id, "pose")
         if bad_frame:
             return bad_frame
-        if np.linalg.norm(q) < 1e-6:
-            return self.reject("bad_quaternion", "pose orientation is a zero quaternion")
-        jump = float(np.linalg.norm(p - np.asarray(current)))
+        try:
+            unit_quaternion(q)
+        except ValueError as error:
+            return self.reject("bad_quaternion", f"pose orientation: {error}")
+        with np.errstate(over="ignore", invalid="ignore"):  # a jump that overflows is inf: refused
+            jump = float(np.linalg.norm(p - np.asarray(current)))
         if jump > self.limits.max_pose_jump_m:
             return self.reject("pose_jump", f"pose jumps {jump:.1f} m (limit {self.limits.max_pose_jump_m} m)")
         return None

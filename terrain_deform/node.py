@@ -113,6 +113,7 @@ class TerrainShell:
         self._pending_pose: dict[str, tuple] = {}
         self._last_pose_stamp: dict[str, float] = {}
         self.explosions_accepted = 0
+        self.received: Counter = Counter()  # messages per subscribed topic kind, good or bad
         entities = [self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)]
         for body in cfg.bodies:
             n = body.name
@@ -143,6 +144,7 @@ class TerrainShell:
         self._step_ms = deque(maxlen=STEP_HISTORY)
         self._ros_ms = deque(maxlen=STEP_HISTORY)
         self._overruns = 0
+        self.step_errors = 0
         self.teleported: Counter = Counter()  # per body: poses that teleported it
         self._teleport_logged: dict[str, float] = {}
         self._rtf_window = deque(maxlen=RTF_WINDOW_STEPS)
@@ -246,11 +248,13 @@ class TerrainShell:
             self.get_logger().error(f"autosave failed: {error}", throttle_duration_sec=10.0)
 
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
+        self.received["pose"] += 1
         p, q = msg.pose.position, msg.pose.orientation
         self._accept_pose(name, msg.header, (p.x, p.y, p.z), (q.w, q.x, q.y, q.z))
 
     def _on_transform(self, msg: TransformStamped) -> None:
         """bodies/transforms: any body's pose, named by child_frame_id (as tf carries it)."""
+        self.received["transform"] += 1
         name = msg.child_frame_id
         if name not in self.config_body_names:
             self.guard.reject("unknown_body", f"transform for body {name!r}; bodies are {sorted(self.config_body_names)}")
@@ -290,6 +294,7 @@ class TerrainShell:
         return True, "", float(width)
 
     def _on_explosion(self, msg: Explosion) -> None:
+        self.received["explosion"] += 1
         self._accept_explosion(msg.header, msg.position, msg.tnt_mass_kg)
 
     def _on_explode(self, request: Explode.Request, response: Explode.Response):
@@ -323,7 +328,7 @@ class TerrainShell:
             return response
         except OSError as error:
             response.success, response.message = False, f"write failed: {error}"
-            self.get_logger().error(f"saving map {request.name!r} failed: {error}")
+            self.get_logger().error(f"saving map {request.name[:80]!r} failed: {error}", throttle_duration_sec=2.0)
             return response
         self.get_logger().info(f"terrain saved to {written}")
         response.success, response.message, response.path = True, "", str(written)
@@ -390,7 +395,13 @@ class TerrainShell:
             self.sim.set_body_pose(name, position, orientation)
         self._pending_pose.clear()
         t_core = time.perf_counter()
-        report = self.sim.step()
+        try:
+            report = self.sim.step()
+        except Exception as error:  # a defect in the core must not take the node and its terrain down
+            self.step_errors += 1
+            self.get_logger().error(f"step failed ({self.step_errors} so far): {error!r}; the terrain is kept "
+                                    f"and ~/save still answers", throttle_duration_sec=5.0)
+            return
         core_ms = (time.perf_counter() - t_core) * 1e3
         self._last_report = report
         for name in report.teleported:
@@ -461,6 +472,7 @@ class TerrainShell:
             "total_particles": str(report.total_particles if report else 0),
             "substeps_per_step": str(report.substeps if report else 0),
             "overruns": str(self._overruns),
+            "step_errors": str(self.step_errors),
             "explosions_accepted": str(self.explosions_accepted),
             "rejected_total": str(sum(self.guard.rejected.values())),
             "autosaves": str(self.maps.autosaves),
@@ -470,11 +482,17 @@ class TerrainShell:
         }
         for reason, count in sorted(self.guard.rejected.items()):
             values[f"rejected.{reason}"] = str(count)
+        for kind, count in sorted(self.received.items()):
+            values[f"received.{kind}"] = str(count)
         for name, count in sorted(self.teleported.items()):
             values[f"teleported.{name}"] = str(count)
         status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id=self.get_fully_qualified_name())
-        status.level = DiagnosticStatus.OK if self._overruns == 0 or rtf >= 0.95 else DiagnosticStatus.WARN
-        status.message = "running" if status.level == DiagnosticStatus.OK else "behind real time"
+        if self.step_errors:
+            status.level, status.message = DiagnosticStatus.ERROR, "steps failed (see the log)"
+        elif self._overruns and rtf < 0.95:
+            status.level, status.message = DiagnosticStatus.WARN, "behind real time"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "running"
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=convert.header("", self._stamp()), status=[status]))
 

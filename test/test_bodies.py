@@ -108,3 +108,23 @@ def test_a_pose_jump_teleports_and_dents_like_a_press_in_place():
     assert first.teleported == ["probe"]
     assert jumped == pytest.approx(in_place, rel=0.2)
     assert in_place == pytest.approx(0.05, rel=0.2)
+
+
+def test_quaternions_normalise_without_overflow_or_underflow_and_zero_is_refused():
+    from terrain_deform.core.bodies import unit_quaternion
+    np.testing.assert_allclose(unit_quaternion([1e200, 1e200, 0.0, 0.0]), [0.5 ** 0.5, 0.5 ** 0.5, 0.0, 0.0])
+    np.testing.assert_allclose(unit_quaternion([1.7e308, 0.0, -1.7e308, 0.0]), [0.5 ** 0.5, 0.0, -(0.5 ** 0.5), 0.0])
+    for bad in ([0.0, 0.0, 0.0, 0.0], [5e-324, 0.0, 0.0, 0.0], [np.nan, 1.0, 0.0, 0.0], [np.inf, 0.0, 0.0, 0.0]):
+        with pytest.raises(ValueError):
+            unit_quaternion(bad)
+
+
+def test_a_kinematic_pose_with_a_huge_quaternion_steps_normally():
+    # Found by the interface fuzzing: |q| overflowed to inf, q / |q| became the zero quaternion
+    # and every later step divided by zero.
+    sim = TerrainSimulator(GridGeometry(32, 32, 0.25), material_preset("sand"))
+    sim.add_body(SphereBody(name="press", radius=0.5, mass=45.0, mode="kinematic", position=(4.0, 4.0, 3.0)))
+    sim.set_body_pose("press", (4.0, 4.0, 3.0), (1e200, 1e200, 0.0, 0.0))
+    for _ in range(3):
+        sim.step()
+    np.testing.assert_allclose(np.linalg.norm(sim.body_quat[0]), 1.0)

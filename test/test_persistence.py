@@ -85,7 +85,7 @@ def test_map_names_are_confined_to_the_persistence_directory(tmp_path):
     outside = tmp_path / "elsewhere"
     outside.mkdir()
     (root / "link").symlink_to(outside)
-    for name in ["", "..", "../elsewhere", "a/../../elsewhere", str(outside), "/etc", "link", "link/x", "."]:
+    for name in ["", "..", "../elsewhere", "a/../../elsewhere", str(outside), "/etc", "link", "link/x", ".", "n" * 256]:
         with pytest.raises(MapError):
             confined_path(root, name)
 

@@ -65,3 +65,24 @@ class BodyReport:
     sinkage: float  # m, lowest point below the undisturbed local surface (>= 0)
     in_contact: bool
     blast_impulse: np.ndarray = field(default_factory=lambda: np.zeros(3))  # N s this step
+
+
+MIN_QUATERNION_NORM = 1e-6  # shorter than this, a quaternion is taken for an unset (zero) one
+
+
+def unit_quaternion(q) -> np.ndarray:
+    """q (w, x, y, z) scaled to unit length; ValueError when it is not finite or about zero.
+
+    The norm is taken of q / max|q_i|, so components near 1e308 do not overflow it to inf (which
+    would normalise to the zero quaternion) and denormals do not underflow it to 0."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise ValueError("orientation must be four finite numbers (w, x, y, z)")
+    scale = float(np.max(np.abs(q)))
+    if scale == 0.0:
+        raise ValueError("orientation is the zero quaternion")
+    unit = q / scale
+    length = float(np.linalg.norm(unit))  # in [1, 2]
+    if scale * length < MIN_QUATERNION_NORM:  # the product may be inf: that is long enough
+        raise ValueError(f"orientation quaternion has length {scale * length:.3g}, about zero")
+    return unit / length

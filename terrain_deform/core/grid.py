@@ -192,8 +192,9 @@ def bilinear_heights(geometry: GridGeometry, heights: np.ndarray, x: np.ndarray,
     """Heights at query points (bilinear between nodes). Returns (z, valid)."""
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
-    fx = (x - geometry.origin_x) / geometry.resolution - 0.5
-    fy = (y - geometry.origin_y) / geometry.resolution - 0.5
+    with np.errstate(over="ignore", invalid="ignore"):  # huge or non-finite queries: invalid below
+        fx = (x - geometry.origin_x) / geometry.resolution - 0.5
+        fy = (y - geometry.origin_y) / geometry.resolution - 0.5
     valid = np.isfinite(fx) & np.isfinite(fy)
     valid &= (fx >= -0.5) & (fx <= geometry.size_x - 0.5) & (fy >= -0.5) & (fy <= geometry.size_y - 0.5)
     fxc = np.minimum(np.maximum(np.where(valid, fx, 0.0), 0.0), geometry.size_x - 1.0)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernels
-from .bodies import BodyReport, SphereBody
+from .bodies import BodyReport, SphereBody, unit_quaternion
 from .bvh import TerrainBVH
 from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, sample_at
 from .explosion import Blast
@@ -230,11 +230,7 @@ class TerrainSimulator:
             raise ValueError("position must be three finite numbers")
         self._kin_target[i] = p
         if orientation is not None:
-            q = np.asarray(orientation, dtype=np.float64)
-            norm = np.linalg.norm(q)
-            if q.shape != (4,) or not np.all(np.isfinite(q)) or norm < 1e-9:
-                raise ValueError("orientation must be a finite non-zero quaternion (w, x, y, z)")
-            self.body_quat[i] = q / norm
+            self.body_quat[i] = unit_quaternion(orientation)
 
     def place_body(self, name: str, position, velocity=(0.0, 0.0, 0.0)) -> None:
         """Teleport a body (either mode) and set its velocity."""
