@@ -40,3 +40,8 @@ terrain_deform:
       max_pose_jump_m: 50.0
       max_body_speed_mps: 30.0 # a pose implying more teleports the body: no swept contact
       max_charge_depth_m: 5.0
+      max_future_stamp_s: 1.0     # stamped inputs further ahead of the node clock are refused
+    persistence:
+      directory: ~/.ros/terrain_deform  # ~/save, ~/load and the autosave stay inside it
+      autosave_name: autosave     # map directory the autosave writes
+      autosave_period_s: 0.0      # seconds between background saves; 0: off

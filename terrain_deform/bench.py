@@ -62,7 +62,7 @@ def _kernel_split(sim, reps=20):
 
 def _run_case(name, optimise, steps, queue):
     from .core import GridGeometry, SphereBody, TerrainSimulator, material_preset
-    from .core.scenes import FallingBomb, paper_simulator, PAPER_TNT_KG, BOMB_START, BOMB_RADIUS
+    from .core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb, paper_simulator
     from .core.warmup import warm_up
     warm_up()
     base_mb = _current_rss_mb()  # interpreter, numpy, scipy, numba and the compiled kernels
@@ -72,7 +72,7 @@ def _run_case(name, optimise, steps, queue):
         sim = paper_simulator(optimise)
         if name == "paper_scene_fine":
             # The same scene at twice the resolution: about a thousand particles in the blast.
-            from .core.scenes import PAPER_MATERIAL, PAPER_GRID
+            from .core.scenes import PAPER_GRID, PAPER_MATERIAL
             g = GridGeometry(2 * PAPER_GRID.size_x - 1, 2 * PAPER_GRID.size_y - 1, PAPER_GRID.resolution / 2)
             sim = TerrainSimulator(g, PAPER_MATERIAL.with_overrides(e0_reference_spacing=g.resolution),
                                    dt=sim.dt, particle_mass=1.0, optimise=optimise)
@@ -181,17 +181,26 @@ def _run_blast_case(name, optimise, queue):
     })
 
 
-def _run_node_shell(steps, queue):
+NODE_SHELL_CASES = {"node_shell_1024": 0.0, "node_shell_autosave_1024": 1.0}  # autosave period, s
+
+
+def _run_node_shell(name, steps, queue):
     """The ROS shell on a 1024 x 1024 grid: heightmap build + publish, and a 60 Hz loop with four
-    kinematic bodies, ROS overhead per step beside the core's."""
-    from rclpy.parameter import Parameter
+    kinematic bodies, ROS overhead per step beside the core's; with or without the background
+    autosave (its snapshot is the only part the step waits for)."""
+    import tempfile
+
     from geometry_msgs.msg import PoseStamped
+    from rclpy.parameter import Parameter
+
     from . import convert
     from .testing import TerrainHarness
     names = [f"wheel{i}" for i in range(4)]
     params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
               Parameter("grid.resolution", value=0.02), Parameter("bodies.names", value=names),
-              Parameter("heightmap_rate_hz", value=5.0), Parameter("mesh_rate_hz", value=1.0)]
+              Parameter("heightmap_rate_hz", value=5.0), Parameter("mesh_rate_hz", value=1.0),
+              Parameter("persistence.directory", value=tempfile.mkdtemp(prefix="terrain_bench_")),
+              Parameter("persistence.autosave_period_s", value=NODE_SHELL_CASES[name])]
     for i, n in enumerate(names):
         params += [Parameter(f"bodies.{n}.mode", value="kinematic"),
                    Parameter(f"bodies.{n}.initial_position", value=[2.0, 3.0 + 4.0 * i, 0.29])]
@@ -231,7 +240,8 @@ def _run_node_shell(steps, queue):
         core = np.asarray(node._step_ms)
         ros = np.asarray(node._ros_ms)
         queue.put({
-            "case": "node_shell_1024", "optimised": True, "steps": int(len(core)),
+            "case": name, "optimised": True, "steps": int(len(core)),
+            "autosaves": node.maps.autosaves, "autosave_snapshot_max_ms": node.maps.max_snapshot_ms,
             "heightmap_build_ms_median": float(np.median(build) * 1e3),
             "heightmap_publish_ms_median": float(np.median(publish) * 1e3),
             "core_ms_median": float(np.median(core)), "core_ms_p90": float(np.percentile(core, 90)),
@@ -253,6 +263,7 @@ def _run_node_blast(name, queue):
     real-time factor and overruns from the first detonation until the blasts have settled."""
     from rclpy.parameter import Parameter
     from terrain_deform_msgs.msg import Explosion
+
     from .testing import TerrainHarness
     params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
               Parameter("grid.resolution", value=0.02), Parameter("heightmap_rate_hz", value=5.0),
@@ -310,7 +321,7 @@ def _table(records):
              f"{'subst':>6} {'builds':>6} {'forces':>7} {'int+con':>7} {'nbrs':>6} {'bvh':>6} {'wback':>6} "
              f"{'rk4/sub':>8} {'RSS MB':>7} {'sim MB':>6}"]
     for r in records:
-        if r["case"] == "node_shell_1024" or r["case"] in NODE_BLAST_CASES or r["case"] in BLAST_CASES:
+        if r["case"] in NODE_SHELL_CASES or r["case"] in NODE_BLAST_CASES or r["case"] in BLAST_CASES:
             continue
         p = r["phases_ms_per_step"]
         rk4 = f"{r['rk4_ms_per_substep']:.2f}" if r["rk4_ms_per_substep"] else "-"
@@ -337,13 +348,15 @@ def _table(records):
                          f"{r['core_ms_mean']:.2f} ms mean (max {r['core_ms_max']:.1f}), real-time factor "
                          f"{r['real_time_factor']:.3f}, overruns {r['overruns']}")
     for r in records:
-        if r["case"] == "node_shell_1024":
+        if r["case"] in NODE_SHELL_CASES:
+            saves = (f"; {r['autosaves']} autosaves, snapshot at most {r['autosave_snapshot_max_ms']:.2f} ms"
+                     if r["autosaves"] else "")
             lines.append("")
-            lines.append(f"node shell on 1024 x 1024, four kinematic bodies at 60 Hz: heightmap build "
+            lines.append(f"{r['case']}, four kinematic bodies at 60 Hz: heightmap build "
                          f"{r['heightmap_build_ms_median']:.2f} ms + publish {r['heightmap_publish_ms_median']:.2f} ms; "
                          f"core {r['core_ms_median']:.2f} ms (p90 {r['core_ms_p90']:.2f}), ROS overhead "
                          f"{r['ros_overhead_ms_median']:.2f} ms (p90 {r['ros_overhead_ms_p90']:.2f}); "
-                         f"real-time factor {r['real_time_factor']:.2f}; overruns {r['overruns']}")
+                         f"real-time factor {r['real_time_factor']:.2f}; overruns {r['overruns']}{saves}")
     return "\n".join(lines)
 
 
@@ -356,13 +369,13 @@ CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150}
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
-    parser.add_argument("--cases", nargs="*", default=list(CASES) + list(BLAST_CASES) + ["node_shell_1024"] + list(NODE_BLAST_CASES))
+    parser.add_argument("--cases", nargs="*", default=list(CASES) + list(BLAST_CASES) + list(NODE_SHELL_CASES) + list(NODE_BLAST_CASES))
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
     for name in args.cases:
-        if name == "node_shell_1024":
-            records.append(_in_process(_run_node_shell, 60 if args.quick else 300))
+        if name in NODE_SHELL_CASES:
+            records.append(_in_process(_run_node_shell, name, 60 if args.quick else 300))
         elif name in NODE_BLAST_CASES:
             records.append(_in_process(_run_node_blast, name))
         elif name in BLAST_CASES:

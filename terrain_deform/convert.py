@@ -15,8 +15,8 @@ from std_msgs.msg import ColorRGBA, Header
 from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .core.bodies import BodyReport
 from .cdr import triangle_list_markers
+from .core.bodies import BodyReport
 from .core.grid import GridGeometry
 
 

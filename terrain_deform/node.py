@@ -27,8 +27,8 @@ from visualization_msgs.msg import MarkerArray
 
 from . import convert
 from .core import TerrainSimulator
-from .core.persistence import MapError, load_initial_surface
 from .core.grid import union_box
+from .core.persistence import MapError, load_initial_surface
 from .core.warmup import warm_up
 from .input_guard import InputGuard
 from .map_store import MapStore

@@ -195,6 +195,8 @@ def _pose_message(spec, msg_type):
 
 @FUZZ
 @given(batch=st.lists(pose_fields, min_size=BATCH, max_size=BATCH))
+# Once failed: |q| overflowed to inf, q / |q| was the zero quaternion, every later step raised.
+@example(batch=[("map", (0, 0), (4.0, 4.0, 4.0), (1e200, 1e200, 0.0, 0.0))] * BATCH)
 @example(batch=[("map", (0, 0), (4.0, 4.0, 4.0), (5e-324, 0.0, 0.0, 0.0))] * BATCH)  # denormal quaternion
 @example(batch=[("map", (2**31 - 1, 2**32 - 1), (4.0, 4.0, 4.0), (1.0, 0.0, 0.0, 0.0))] * BATCH)  # stamp year 2038
 def _fuzz_poses(harness, batch):
@@ -337,6 +339,9 @@ names = st.one_of(text, st.just(".."), st.just("../x"), st.just("/etc"), st.just
 
 @FUZZ
 @given(batch=st.lists(st.tuples(st.booleans(), names), min_size=BATCH, max_size=BATCH))
+# Once failed: a 300-character name reached the file system ("File name too long") and was
+# logged as a write error on every call instead of being refused as a path.
+@example(batch=[(True, "n" * 300)] * BATCH)
 def _fuzz_maps(harness, batch):
     watch_surface = harness.node.sim.surface.copy()
     saves = [SaveMap.Request(name=n) for is_save, n in batch if is_save]

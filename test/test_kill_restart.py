@@ -134,6 +134,7 @@ def test_a_killed_node_restarts_on_its_autosave_with_crater_and_rut(tmp_path):
         proc.send_signal(signal.SIGINT)
         proc.wait(10)
         client.close()
+    print(f"after kill -9 and restart: largest height difference {np.max(np.abs(after - before)):.2e} m")
     np.testing.assert_allclose(after, before, atol=1e-3)
 
 

@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+
 class ContactSamples(NamedTuple):
     """Points of the ground bodies are tested against: plan position, the particles whose
     heights they blend (bilinear weights; a node sample is its own particle with weight 1), the
