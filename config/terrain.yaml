@@ -1,47 +1,48 @@
-# terrain_node parameters. Run: ros2 run terrain_deform terrain_node --ros-args --params-file config/terrain.yaml
-# Units are SI; positions are in the terrain frame (ENU).
+# terrain_node parameters, every one with its default; written by `python -m terrain_deform.settings`
+# from terrain_deform/settings.py (edit there). Units are SI; positions are in the terrain frame (ENU).
+# Run: ros2 run terrain_deform terrain_node --ros-args --params-file config/terrain.yaml
+# Parameters marked (run time) may be set while the node runs; the others are read at start.
 terrain_deform:
   ros__parameters:
-    frame_id: map                 # terrain frame; messages in any other frame are rejected
+    frame_id: map  # Terrain frame (ENU, metres): frame of every message in and out
+    material: sand  # Material preset: mud, sand, wheat_field, asphalt, paper; material_constants.<name> overrides one constant of it
+    optimise: true  # Bond lists rebuilt only when particles change, lazy BVH refits (false: both every step)
+    particle_mass: 0.0  # Mass per particle, kg; 0: areal density x cell area [0, 1e+09]
+    step_rate_hz: 60.0  # Simulation steps per second; each advances 1/step_rate_hz of sim time [1, 1000]
+    heightmap_rate_hz: 5.0  # Most heightmap publications per second (only when changed) [0, 100] (run time)
+    mesh_rate_hz: 2.0  # Most mesh publications per second (changed tiles only) [0, 100] (run time)
+    diagnostics_rate_hz: 1.0  # Diagnostics publications per second [0.1, 100] (run time)
     grid:
-      size_x: 256                 # columns (nodes along +x)
-      size_y: 256                 # rows (nodes along +y)
-      resolution: 0.05            # m between nodes; 256 x 0.05 = a 12.8 m square
-      origin_x: 0.0               # corner of cell (0, 0), m
-      origin_y: 0.0
-      initial_surface: flat       # flat | hills | path to .npy or 16-bit .png
-      height_scale: 1.0           # m per unit of a height file
-      hills_amplitude: 0.3        # m, for 'hills'
-    material: sand                # mud | sand | wheat_field | asphalt (docs/MODEL.md)
-    # material_constants:         # optional overrides of the preset, SI units
-    #   bearing_capacity: 20000.0
-    optimise: true                # bond lists rebuilt only when particles change, lazy BVH refits
-    step_rate_hz: 60.0            # steps per second, each 1/step_rate_hz of sim time
-    heightmap_rate_hz: 5.0        # most heightmap publications per second (only on change)
-    mesh_rate_hz: 2.0             # most mesh publications per second (changed tiles only)
-    diagnostics_rate_hz: 1.0
+      size_x: 256  # Grid columns (nodes along +x) [2, 8192]
+      size_y: 256  # Grid rows (nodes along +y) [2, 8192]
+      resolution: 0.05  # Grid spacing, m [0.001, 1000]
+      origin_x: 0.0  # x of the corner of cell (0, 0), m [-1e+12, 1e+12]
+      origin_y: 0.0  # y of the corner of cell (0, 0), m [-1e+12, 1e+12]
+      initial_surface: flat  # 'flat', 'hills', a saved map directory (or its map.yaml), or a .npy / 16-bit greyscale .png height file
+      height_scale: 1.0  # Metres per unit of an initial-surface file [1e-09, 1e+06]
+      hills_amplitude: 1.0  # Amplitude of the 'hills' surface, m [0, 10000]
     mesh:
-      tile_cells: 32              # decimated cells per marker tile side
-      max_cells: 256              # mesh decimated to at most this many cells per side
-    bodies:
-      names: [wheel]
-      wheel:
-        mode: dynamic             # dynamic: integrated here; kinematic: follows bodies/wheel/pose
-        radius: 0.3               # m
-        mass: 45.0                # kg
-        initial_position: [2.0, 6.4, 0.3]
-        initial_velocity: [1.0, 0.0, 0.0]
-        restitution: 0.3
-        blast_exposure: 1.0       # share of a blast impulse the body feels
+      tile_cells: 32  # Decimated cells per mesh tile side [2, 256]
+      max_cells: 256  # The mesh is decimated to at most this many cells per side [8, 4096]
     limits:
-      max_tnt_mass_kg: 10000000.0 # 10 kt
-      max_explosions_per_s: 2.0
-      max_height_queries: 1000000
-      max_pose_jump_m: 50.0
-      max_body_speed_mps: 30.0 # a pose implying more teleports the body: no swept contact
-      max_charge_depth_m: 5.0
-      max_future_stamp_s: 1.0     # stamped inputs further ahead of the node clock are refused
+      max_tnt_mass_kg: 10000000.0  # Largest accepted charge, kg TNT [1e-06, 1e+12] (run time)
+      max_explosions_per_s: 2.0  # Accepted explosions per second (token bucket) [0.01, 1000] (run time)
+      max_height_queries: 1000000  # Most points in one get_heights request [1, 1e+08] (run time)
+      max_pose_jump_m: 50.0  # A kinematic pose further than this from the last is refused, m [0.001, 1e+09] (run time)
+      max_body_speed_mps: 30.0  # A kinematic pose implying a faster motion teleports the body (no swept contact, counted as teleported.<name>), m/s [0.001, 1e+06] (run time)
+      max_charge_depth_m: 5.0  # Deepest accepted charge below the local ground, m [0, 1e+06] (run time)
+      max_future_stamp_s: 1.0  # A stamped pose or charge further ahead of the node clock than this is refused (as is a pose stamped before the last one; 0 stamps mean now), s [0, 1e+09] (run time)
     persistence:
-      directory: ~/.ros/terrain_deform  # ~/save, ~/load and the autosave stay inside it
-      autosave_name: autosave     # map directory the autosave writes
-      autosave_period_s: 0.0      # seconds between background saves; 0: off
+      directory: "~/.ros/terrain_deform"  # Maps are saved to and loaded from inside this directory only (~/save, ~/load, autosave)
+      autosave_name: autosave  # Map directory the autosave writes, inside persistence.directory
+      autosave_period_s: 0.0  # Seconds between background saves of the terrain; 0: off [0, 1e+06] (run time)
+    bodies:
+      names: [wheel]  # Names of the rigid spheres, each configured under bodies.<name>
+      wheel:
+        radius: 0.3  # Sphere radius, m [0.001, 10000]
+        mass: 45.0  # Mass, kg [1e-06, 1e+12]
+        mode: dynamic  # 'kinematic' (pose from bodies/<name>/pose) or 'dynamic' (integrated)
+        initial_position: [2.0, 6.4, 0.3]  # Initial position [x, y, z], m, terrain frame
+        initial_velocity: [1.0, 0.0, 0.0]  # Initial velocity [vx, vy, vz], m/s
+        restitution: 0.3  # Restitution of the contact (sets its damping) [0.01, 1]
+        blast_exposure: 1.0  # Share of the blast impulse the body receives [0, 1]

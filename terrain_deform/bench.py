@@ -278,7 +278,7 @@ def _run_node_blast(name, queue):
         node._step_ms.clear()
         sim_t0, wall_t0 = node.sim.time, time.monotonic()
         for x, y, kg, at in charges:
-            h.spin_until(lambda: time.monotonic() - wall_t0 >= at, at + 1.0)
+            h.spin_until(lambda at=at: time.monotonic() - wall_t0 >= at, at + 1.0)
             msg = Explosion()
             msg.header.frame_id = "map"
             msg.position.x, msg.position.y, msg.position.z = x, y, 0.0
@@ -311,7 +311,7 @@ def _in_process(target, *args):
             if not proc.is_alive() or time.monotonic() > deadline:
                 proc.kill()
                 raise RuntimeError(f"benchmark case {args[0] if args else target.__name__} ended without "
-                                   f"a result (exit code {proc.exitcode})")
+                                   f"a result (exit code {proc.exitcode})") from None
     proc.join(timeout=60)
     return result
 
@@ -353,7 +353,8 @@ def _table(records):
                      if r["autosaves"] else "")
             lines.append("")
             lines.append(f"{r['case']}, four kinematic bodies at 60 Hz: heightmap build "
-                         f"{r['heightmap_build_ms_median']:.2f} ms + publish {r['heightmap_publish_ms_median']:.2f} ms; "
+                         f"{r['heightmap_build_ms_median']:.2f} ms + publish "
+                         f"{r['heightmap_publish_ms_median']:.2f} ms; "
                          f"core {r['core_ms_median']:.2f} ms (p90 {r['core_ms_p90']:.2f}), ROS overhead "
                          f"{r['ros_overhead_ms_median']:.2f} ms (p90 {r['ros_overhead_ms_p90']:.2f}); "
                          f"real-time factor {r['real_time_factor']:.2f}; overruns {r['overruns']}{saves}")
@@ -369,7 +370,8 @@ CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150}
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
-    parser.add_argument("--cases", nargs="*", default=list(CASES) + list(BLAST_CASES) + list(NODE_SHELL_CASES) + list(NODE_BLAST_CASES))
+    parser.add_argument("--cases", nargs="*",
+                        default=list(CASES) + list(BLAST_CASES) + list(NODE_SHELL_CASES) + list(NODE_BLAST_CASES))
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
@@ -387,7 +389,7 @@ def main(argv=None) -> int:
             variants = (True,) if args.quick else (True, False)
             # Timings on shared machines drift by tens of percent: run the variants alternately,
             # REPEATS times, and keep each one's fastest run.
-            best = {}
+            best: dict[bool, dict] = {}
             for _ in range(1 if args.quick or name.startswith("explosion") else REPEATS):
                 for optimise in variants:
                     record = _in_process(_run_case, name, optimise, steps)
@@ -398,7 +400,8 @@ def main(argv=None) -> int:
     table = _table(records)
     print("\n" + table)
     meta = {"machine": platform.machine(), "cpus": os.cpu_count(), "python": platform.python_version(),
-            "targets_ms": TARGETS_MS, "rk4_target_ms": RK4_TARGET_MS, "blast_targets_ms": BLAST_TARGETS_MS, "memory_target_mb": MEMORY_TARGET_MB}
+            "targets_ms": TARGETS_MS, "rk4_target_ms": RK4_TARGET_MS, "blast_targets_ms": BLAST_TARGETS_MS,
+            "memory_target_mb": MEMORY_TARGET_MB}
     (OUT / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=2))
     (OUT / "table.txt").write_text(table + "\n")
     print(f"\nwrote {OUT / 'results.json'}")

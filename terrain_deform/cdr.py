@@ -19,7 +19,7 @@ ADD = 0
 
 
 class CdrWriter:
-    def __init__(self):
+    def __init__(self) -> None:
         self._chunks: list[bytes] = [ENCAPSULATION_CDR_LE]
         self._size = 0  # bytes after the encapsulation header (the alignment origin)
 

@@ -47,7 +47,7 @@ def _timing_figure1(seconds: float = 1.0) -> dict:
     results = {}
     for optimise in (True, False):
         # Run up to just before the detonation, reset the timers, then time one simulated second.
-        marks = {}
+        marks: dict[str, float] = {}
 
         def on_step(sim, report, bomb, marks=marks):
             if bomb.exploded and "start" not in marks:
@@ -93,7 +93,8 @@ def _render(out: pathlib.Path, data, timing: dict, summary: dict) -> None:
         ax.set_yticks([])
     if n:
         fig.colorbar(im, ax=axes[0, :].tolist(), shrink=0.8, label="height (m)")
-    fig.suptitle("Paper scene through terrain_node: 45 kg sphere, 5000 t TNT (heights from terrain/heightmap)", fontsize=10)
+    fig.suptitle("Paper scene through terrain_node: 45 kg sphere, 5000 t TNT (heights from terrain/heightmap)",
+                 fontsize=10)
     fig.savefig(out / "frames.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
 
@@ -204,8 +205,10 @@ def main(argv=None) -> int:
     print(f"{'crater width (m)':<28} {width:>14.1f}   eq. 10: {w_eq10:.1f}")
     print(f"{'crater depth (m)':<28} {depth:>14.1f}")
     print(f"{'heading change (deg)':<28} {heading_change:>14.1f}")
-    print(f"{'step time median/p90 (ms)':<28} {summary['step_time_median_ms']:>7.2f} /{summary['step_time_p90_ms']:>5.2f}")
-    print(f"{'real-time factor':<28} {summary['real_time_factor']:>14.2f}   capacity {summary['real_time_capacity']:.0f}x")
+    print(f"{'step time median/p90 (ms)':<28} {summary['step_time_median_ms']:>7.2f} "
+          f"/{summary['step_time_p90_ms']:>5.2f}")
+    print(f"{'real-time factor':<28} {summary['real_time_factor']:>14.2f}   "
+          f"capacity {summary['real_time_capacity']:.0f}x")
     print(f"{'rejected inputs':<28} {summary['rejected_total']:>14d}")
     print(f"{'recorded messages':<28} {sum(info['recorded_messages'].values()):>14d}")
     print(f"wrote {out}/frames.png trajectory.png timing.png demo.mcap summary.json in {summary['wall_s']:.0f} s")

@@ -8,6 +8,7 @@ the ground. Simulated time is counted in the node's steps (one odometry message 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pathlib
 import sys
@@ -53,7 +54,7 @@ class DemoClient(Node):
         self.diagnostics: dict[str, str] = {}
         for topic, (msg_type, qos) in RECORDED.items():
             recorder.add_topic(topic, msg_type)
-            self.create_subscription(msg_type, topic, lambda data, t=topic: self._record(t, data), qos, raw=True)
+            self.create_subscription(msg_type, topic, functools.partial(self._record, topic), qos, raw=True)
         self.explosion_pub = self.create_publisher(Explosion, "/explosions", STREAM)
         self.reset_client = self.create_client(Trigger, f"/{NODE}/reset")
 
@@ -71,6 +72,7 @@ class DemoClient(Node):
                 self.diagnostics.update({kv.key: kv.value for kv in status.values})
 
     def ground_at(self, x: float, y: float) -> float:
+        assert self.heightmap is not None, "no heightmap received yet"
         info = self.heightmap.info
         g = GridGeometry(info.width, info.height, info.resolution, info.origin.position.x, info.origin.position.y)
         z, valid = bilinear_heights(g, heightmap_array(self.heightmap).astype(np.float64), np.array([x]), np.array([y]))
@@ -93,13 +95,14 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
     executor.add_node(client)
     steps = int(round(seconds * step_rate))
     dt = 1.0 / step_rate
-    result = {"steps_per_run": steps, "dt": dt}
+    result: dict[str, object] = {"steps_per_run": steps, "dt": dt}
     try:
-        if not _spin_until(executor, lambda: client.heightmap is not None and client.reset_client.service_is_ready(), 60.0):
+        ready = lambda: client.heightmap is not None and client.reset_client.service_is_ready()  # noqa: E731
+        if not _spin_until(executor, ready, 60.0):
             print("demo client: terrain_node did not come up", file=sys.stderr)
             return 1
-        runs = {}
-        snapshots = []
+        runs: dict[str, dict] = {}
+        snapshots: list[dict] = []
         for label in ("without_bomb", "with_bomb"):
             future = client.reset_client.call_async(Trigger.Request())
             _spin_until(executor, future.done, 10.0)
@@ -109,7 +112,7 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
             wanted = {1, int(1.5 * step_rate), steps}  # panels: start, bomb falling, end
             wall0 = time.monotonic()
             while done < steps:
-                if not _spin_until(executor, lambda: len(client.odometry) > done, 10.0):
+                if not _spin_until(executor, lambda done=done: len(client.odometry) > done, 10.0):
                     print("demo client: odometry stopped", file=sys.stderr)
                     return 1
                 while done < len(client.odometry) and done < steps:
@@ -132,18 +135,22 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
                                           "bomb": None if bomb.exploded else bomb.position.copy()})
                     if done % int(step_rate) == 0:
                         d = client.diagnostics
-                        print(f"  [{label}] sim {done * dt:5.1f} s   real-time factor {d.get('real_time_factor', '?'):>5}"
-                              f"   particles {d.get('free_particles', '?'):>4}   step {d.get('step_time_median_ms', '?')} ms",
+                        print(f"  [{label}] sim {done * dt:5.1f} s   "
+                              f"real-time factor {d.get('real_time_factor', '?'):>5}   "
+                              f"particles {d.get('free_particles', '?'):>4}   "
+                              f"step {d.get('step_time_median_ms', '?')} ms",
                               flush=True)
             runs[label] = {"path": np.array(client.odometry[:steps]), "bomb": np.array(bomb_path),
                            "detonated_at": detonated_at, "wall_s": time.monotonic() - wall0}
         _spin_until(executor, lambda: False, 1.2)  # one more diagnostics message
+        assert client.heightmap is not None
         final = heightmap_array(client.heightmap).copy()
         info = client.heightmap.info
         np.savez_compressed(
             out / "run.npz", path_without=runs["without_bomb"]["path"], path_with=runs["with_bomb"]["path"],
             bomb_path=runs["with_bomb"]["bomb"], final_grid=final,
-            grid_info=np.array([info.width, info.height, info.resolution, info.origin.position.x, info.origin.position.y]),
+            grid_info=np.array([info.width, info.height, info.resolution,
+                                info.origin.position.x, info.origin.position.y]),
             snapshot_t=np.array([s["t"] for s in snapshots]), snapshot_grids=np.array([s["grid"] for s in snapshots]),
             snapshot_sphere=np.array([s["sphere"] for s in snapshots]),
             snapshot_bomb=np.array([s["bomb"] if s["bomb"] is not None else [np.nan] * 3 for s in snapshots]))

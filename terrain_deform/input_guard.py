@@ -10,27 +10,14 @@ import logging
 import math
 import time
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 
 from .core.bodies import unit_quaternion
 from .core.grid import GridGeometry
+from .settings import Limits
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Limits:
-    max_tnt_mass_kg: float = 1.0e7  # 10 kt
-    max_explosions_per_s: float = 2.0
-    max_height_queries: int = 1_000_000
-    max_pose_jump_m: float = 50.0  # a kinematic pose further than this from the last is refused
-    max_body_speed_mps: float = 30.0  # a kinematic pose implying more teleports the body
-    max_charge_depth_m: float = 5.0  # below the local ground
-    max_future_stamp_s: float = 1.0  # a stamp further ahead of the node clock is refused
-    max_charge_height_m: float = 1000.0  # above the local ground
-    charge_margin_m: float = 10.0  # how far outside the grid a charge may sit
 
 
 class TokenBucket:
@@ -97,14 +84,17 @@ class InputGuard:
         if tnt_mass_kg <= 0.0:
             return self.reject("nonpositive_mass", f"tnt_mass_kg = {tnt_mass_kg} must be > 0")
         if tnt_mass_kg > lim.max_tnt_mass_kg:
-            return self.reject("mass_above_limit", f"tnt_mass_kg = {tnt_mass_kg} above limits.max_tnt_mass_kg = {lim.max_tnt_mass_kg}")
+            return self.reject("mass_above_limit",
+                               f"tnt_mass_kg = {tnt_mass_kg} above limits.max_tnt_mass_kg = {lim.max_tnt_mass_kg}")
         if not self.geometry.contains_xy(p[0], p[1], lim.charge_margin_m):
             return self.reject("outside_terrain", f"charge at ({p[0]:.1f}, {p[1]:.1f}) is outside the terrain")
         if math.isfinite(ground_z):
             if p[2] < ground_z - lim.max_charge_depth_m:
-                return self.reject("too_deep", f"charge {ground_z - p[2]:.1f} m below ground (limit {lim.max_charge_depth_m} m)")
+                return self.reject("too_deep", f"charge {ground_z - p[2]:.1f} m below ground "
+                                               f"(limit {lim.max_charge_depth_m} m)")
             if p[2] > ground_z + lim.max_charge_height_m:
-                return self.reject("too_high", f"charge {p[2] - ground_z:.1f} m above ground (limit {lim.max_charge_height_m} m)")
+                return self.reject("too_high", f"charge {p[2] - ground_z:.1f} m above ground "
+                                               f"(limit {lim.max_charge_height_m} m)")
         if rate_limited and not self.explosion_rate.allow():
             return self.reject("explosion_rate", f"more than {lim.max_explosions_per_s} explosions per second")
         return None
@@ -144,5 +134,6 @@ class InputGuard:
         if len(x) != len(y):
             return self.reject("length_mismatch", f"get_heights with {len(x)} x and {len(y)} y values")
         if len(x) > self.limits.max_height_queries:
-            return self.reject("too_many_points", f"get_heights with {len(x)} points (limit {self.limits.max_height_queries})")
+            return self.reject("too_many_points",
+                               f"get_heights with {len(x)} points (limit {self.limits.max_height_queries})")
         return None

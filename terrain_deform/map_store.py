@@ -37,7 +37,7 @@ class MapStore:
         self.autosave_failures = 0
         self.autosaves_skipped = 0  # due while the previous one was still writing
         self.max_snapshot_ms = 0.0  # the longest a snapshot held the step
-        self.last_autosave_wall = None
+        self.last_autosave_wall: float | None = None
 
     def path(self, name: str) -> pathlib.Path:
         """The map directory for name; MapError when the name would leave the directory."""

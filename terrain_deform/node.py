@@ -6,6 +6,7 @@ Everything that arrives is validated by InputGuard before it can touch the simul
 """
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import sys
@@ -20,13 +21,16 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from std_srvs.srv import Trigger
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
 from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, SaveMap
 from visualization_msgs.msg import MarkerArray
 
 from . import convert
-from .core import TerrainSimulator
+from .core import StepReport, TerrainSimulator
 from .core.grid import union_box
 from .core.persistence import MapError, load_initial_surface
 from .core.warmup import warm_up
@@ -60,7 +64,7 @@ class _LogBridge(logging.Handler):
             self._ros.info(text)
 
 
-class TerrainShell:
+class TerrainShell(Node):
     """Everything terrain_node does, over an rclpy node (a mixin of Node or LifecycleNode).
 
     Its life has four stages, which the plain node runs back to back and the managed node maps
@@ -69,7 +73,8 @@ class TerrainShell:
     deactivate) and _teardown (cleanup, shutdown).
     """
 
-    sim: TerrainSimulator | None = None
+    # None only while unconfigured (the managed node before configure and after cleanup).
+    sim: TerrainSimulator = None  # type: ignore[assignment]
     active = False
 
     def _declare(self) -> None:
@@ -77,7 +82,7 @@ class TerrainShell:
         self._bridge = _LogBridge(self.get_logger())
         logging.getLogger("terrain_deform").addHandler(self._bridge)
         logging.getLogger("terrain_deform").setLevel(logging.INFO)
-        self._terrain_timers: dict[str, object] = {}
+        self._terrain_timers: dict[str, Timer] = {}
         self._terrain_entities: list = []  # subscriptions and services made by _build
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
@@ -86,23 +91,24 @@ class TerrainShell:
 
     def _build(self) -> None:
         cfg = self.config
-        heights = load_initial_surface(cfg.geometry, cfg.initial_surface, cfg.height_scale, cfg.hills_amplitude)
+        grid = cfg.grid
+        heights = load_initial_surface(cfg.geometry, grid.initial_surface, grid.height_scale, grid.hills_amplitude)
         t0 = time.perf_counter()
         warm_up()
         self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s")
-        sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / self._param("step_rate_hz"),
-                               particle_mass=cfg.particle_mass, optimise=cfg.optimise,
-                               max_body_speed=float(self._param("limits.max_body_speed_mps")))
+        sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / cfg.node.step_rate_hz,
+                               particle_mass=cfg.particle_mass, optimise=cfg.node.optimise,
+                               max_body_speed=read_limits(self).max_body_speed_mps)
         for body in cfg.bodies:
             sim.add_body(body)
-        self.maps = MapStore(self._param("persistence.directory"), cfg.geometry, cfg.frame_id, cfg.material.name,
-                             sim.surface, self._param("persistence.autosave_name"))
+        self.maps = MapStore(cfg.persistence.directory, cfg.geometry, cfg.frame_id, cfg.material.name,
+                             sim.surface, cfg.persistence.autosave_name)
         self.sim = sim
         self.guard = InputGuard(cfg.geometry, cfg.frame_id, read_limits(self),
                                 warn=self.get_logger().warning)
         span = float(heights.max() - heights.min())
         self._z_range = (float(heights.min()) - max(1.0, 0.5 * span), float(heights.max()) + 0.1 * max(span, 1.0))
-        self.tiler = convert.MeshTiler(cfg.geometry, cfg.tile_cells, cfg.max_cells)
+        self.tiler = convert.MeshTiler(cfg.geometry, cfg.mesh.tile_cells, cfg.mesh.max_cells)
 
         # Publishers, subscriptions and services, all with relative names.
         self.heightmap_pub = self._publisher(HeightMap, "terrain/heightmap", LATCHED)
@@ -114,7 +120,8 @@ class TerrainShell:
         self._last_pose_stamp: dict[str, float] = {}
         self.explosions_accepted = 0
         self.received: Counter = Counter()  # messages per subscribed topic kind, good or bad
-        entities = [self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)]
+        entities: list[Subscription | Service] = [
+            self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)]
         for body in cfg.bodies:
             n = body.name
             self.wrench_pubs[n] = self._publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
@@ -122,7 +129,7 @@ class TerrainShell:
             if body.mode == "dynamic":
                 self.odom_pubs[n] = self._publisher(Odometry, f"bodies/{n}/odom", STREAM)
             entities.append(self.create_subscription(PoseStamped, f"bodies/{n}/pose",
-                                                     lambda msg, name=n: self._on_pose(name, msg), STREAM))
+                                                     functools.partial(self._on_pose, n), STREAM))
         self.config_body_names = {b.name for b in cfg.bodies}
         entities += [
             self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM),
@@ -135,21 +142,21 @@ class TerrainShell:
         self._terrain_entities = entities
 
         # State of the publication schedule.
-        self._dirty_box = None
+        self._dirty_box: tuple[int, int, int, int] | None = None
         self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
         self._heightmap_due = True
         self._last_heightmap = -math.inf
         self._last_mesh = -math.inf
         self._mesh_subscribers = 0
-        self._step_ms = deque(maxlen=STEP_HISTORY)
-        self._ros_ms = deque(maxlen=STEP_HISTORY)
+        self._step_ms: deque[float] = deque(maxlen=STEP_HISTORY)
+        self._ros_ms: deque[float] = deque(maxlen=STEP_HISTORY)
         self._overruns = 0
         self.step_errors = 0
         self.teleported: Counter = Counter()  # per body: poses that teleported it
         self._teleport_logged: dict[str, float] = {}
-        self._rtf_window = deque(maxlen=RTF_WINDOW_STEPS)
+        self._rtf_window: deque[tuple[float, float]] = deque(maxlen=RTF_WINDOW_STEPS)
         self._restart_clock()
-        self._last_report = None
+        self._last_report: StepReport | None = None
         self.get_logger().info(
             f"terrain {cfg.geometry.size_x} x {cfg.geometry.size_y} at {cfg.geometry.resolution} m, "
             f"material {cfg.material.name}, {len(cfg.bodies)} bodies, frame {cfg.frame_id!r}")
@@ -183,7 +190,7 @@ class TerrainShell:
         for pub in [self.heightmap_pub, self.update_pub, self.mesh_pub, self.diag_pub,
                     *self.wrench_pubs.values(), *self.contact_pubs.values(), *self.odom_pubs.values()]:
             self.destroy_publisher(pub)
-        self.sim = None
+        self.sim = None  # type: ignore[assignment]
 
     def _set_timer(self, name: str, period_s: float, callback) -> None:
         """(Re)create timer `name`; a zero period or no callback removes it."""
@@ -257,7 +264,8 @@ class TerrainShell:
         self.received["transform"] += 1
         name = msg.child_frame_id
         if name not in self.config_body_names:
-            self.guard.reject("unknown_body", f"transform for body {name!r}; bodies are {sorted(self.config_body_names)}")
+            self.guard.reject("unknown_body",
+                              f"transform for body {name[:80]!r}; bodies are {sorted(self.config_body_names)}")
             return
         t, q = msg.transform.translation, msg.transform.rotation
         self._accept_pose(name, msg.header, (t.x, t.y, t.z), (q.w, q.x, q.y, q.z))
@@ -347,7 +355,8 @@ class TerrainShell:
             return response
         self.sim.replace_terrain(terrain.heights)
         self._terrain_replaced()
-        self.get_logger().info(f"terrain loaded from map {request.name!r} (saved at sim time {terrain.sim_time_s:.2f} s)")
+        self.get_logger().info(f"terrain loaded from map {request.name!r} "
+                               f"(saved at sim time {terrain.sim_time_s:.2f} s)")
         response.success = True
         return response
 
@@ -363,7 +372,7 @@ class TerrainShell:
 
     # ----------------------------------------------------------------- stepping
     def _restart_clock(self) -> None:
-        self._clock_origin = None
+        self._clock_origin: float | None = None
         self._steps_since_origin = 0
         self._rtf_window.clear()
 
@@ -497,7 +506,7 @@ class TerrainShell:
         self.diag_pub.publish(DiagnosticArray(header=convert.header("", self._stamp()), status=[status]))
 
 
-class TerrainNode(TerrainShell, Node):
+class TerrainNode(TerrainShell):
     """terrain_node: configured, built and running from construction."""
 
     def __init__(self, **kwargs):

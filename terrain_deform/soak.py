@@ -92,7 +92,7 @@ class SoakDriver(Node):
         for n in BODY_NAMES:
             self.create_subscription(WrenchStamped, f"/bodies/{n}/wrench", self._on_wrench, STREAM)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STREAM)
-        self._heavy = []
+        self._heavy: list = []
 
     # ------------------------------------------------------------ checks
     def _on_wrench(self, msg: WrenchStamped) -> None:

@@ -13,6 +13,7 @@ executor; every wait is a bounded spin loop. Nothing here is a mock: it is real 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import rclpy
 from rclpy.context import Context
@@ -29,7 +30,7 @@ class TerrainHarness:
     def __init__(self, parameter_overrides=None, namespace: str = "", node_class=TerrainNode,
                  domain_id: int | None = None):
         self.context = Context()
-        init_kwargs = {"context": self.context}
+        init_kwargs: dict[str, Any] = {"context": self.context}
         if domain_id is not None:
             init_kwargs["domain_id"] = domain_id
         rclpy.init(**init_kwargs)
@@ -73,7 +74,7 @@ class TerrainHarness:
 
     def collect(self, msg_type, topic: str, qos: QoSProfile = STREAM) -> list:
         """Subscribe the probe to a topic; returns the list that received messages land in."""
-        received = []
+        received: list = []
         self.probe.create_subscription(msg_type, topic, received.append, qos)
         return received
 

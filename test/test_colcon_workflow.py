@@ -32,7 +32,7 @@ def test_colcon_builds_both_packages_and_the_installed_node_starts(tmp_path):
     script = f"""
 set -e
 source {tmp_path}/install/setup.bash
-python -c 'import terrain_deform_msgs, terrain_deform; print(terrain_deform_msgs.__file__); print(terrain_deform.__file__)'
+python -c 'import terrain_deform_msgs as m, terrain_deform as t; print(m.__file__); print(t.__file__)'
 exec {tmp_path}/install/terrain_deform/lib/terrain_deform/terrain_node --ros-args -p grid.size_x:=32 -p grid.size_y:=32
 """
     proc = subprocess.Popen(["bash", "-c", script], cwd=tmp_path, env=env, stdout=subprocess.PIPE,

@@ -121,7 +121,7 @@ def test_a_salvo_leaves_a_continuous_trench_as_deep_as_one_crater():
     single_depth = -(single.surface - single.initial_heights).min()
     sim = TerrainSimulator(GridGeometry(n_x, n_y, spacing), material_preset("sand"))
     xs = 5.5 + np.arange(10) * 1.0
-    for k, x in enumerate(xs):
+    for x in xs:
         sim.explode((x, line_y, 0.0), 50.0)
         for _ in range(12):  # 0.2 s apart
             sim.step()

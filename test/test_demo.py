@@ -31,7 +31,7 @@ def test_short_demo_writes_every_file_and_a_decodable_recording(tmp_path):
     topics = {}
     with open(tmp_path / "demo.mcap", "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages():
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
             topics.setdefault(channel.topic, decoded)
     for topic in ("/terrain/heightmap", "/bodies/sphere/odom", "/bodies/sphere/wrench", "/diagnostics"):
         assert topic in topics, sorted(topics)

@@ -60,7 +60,8 @@ def test_eq13_repaired_is_a_pressure_falling_with_the_cube_of_distance():
     # Units close: P_total * V_N / (4/3 pi x^3) is Pa * m^3 / m^3.
     volume = 4.0 / 3.0 * math.pi * r_epi ** 3
     x = 3.0
-    assert ex.pressure_at_distance(p_total, x, r_epi) == pytest.approx(p_total * volume / (4.0 / 3.0 * math.pi * x ** 3))
+    expected = p_total * volume / (4.0 / 3.0 * math.pi * x ** 3)
+    assert ex.pressure_at_distance(p_total, x, r_epi) == pytest.approx(expected)
 
 
 def test_eq14_force_is_pressure_times_area_share():

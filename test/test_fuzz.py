@@ -32,7 +32,7 @@ from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMap
 from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, SaveMap
 
 from terrain_deform.convert import heightmap_array
-from terrain_deform.params import DYNAMIC_PARAMETERS
+from terrain_deform.params import dynamic_parameters
 from terrain_deform.testing import LATCHED, STREAM, TerrainHarness
 
 MESSAGES = int(os.environ.get("TERRAIN_FUZZ_MESSAGES", "10000"))
@@ -48,6 +48,7 @@ GRID = [Parameter("grid.size_x", value=32), Parameter("grid.size_y", value=32),
         Parameter("step_rate_hz", value=500.0),  # a step follows every batch within milliseconds
         Parameter("bodies.names", value=["press"]), Parameter("bodies.press.mode", value="kinematic"),
         Parameter("bodies.press.radius", value=0.5), Parameter("bodies.press.initial_position", value=[4.0, 4.0, 5.0])]
+DYNAMIC = dynamic_parameters()
 CLEAR_OF_GROUND_M = 3.0  # accepted poses are lifted above this: a press would change the terrain
 
 nasty_floats = st.one_of(
@@ -338,18 +339,20 @@ names = st.one_of(text, st.just(".."), st.just("../x"), st.just("/etc"), st.just
 
 
 @FUZZ
-@given(batch=st.lists(st.tuples(st.booleans(), names), min_size=BATCH, max_size=BATCH))
+@given(batch=st.lists(names, min_size=BATCH, max_size=BATCH))
 # Once failed: a 300-character name reached the file system ("File name too long") and was
 # logged as a write error on every call instead of being refused as a path.
-@example(batch=[(True, "n" * 300)] * BATCH)
+@example(batch=["n" * 300] * BATCH)
 def _fuzz_maps(harness, batch):
+    """Each name is saved, then loaded: 10^4 requests to each of the two services."""
     watch_surface = harness.node.sim.surface.copy()
-    saves = [SaveMap.Request(name=n) for is_save, n in batch if is_save]
-    loads = [LoadMap.Request(name=n) for is_save, n in batch if not is_save]
-    for response in _call_all(harness, harness.clients[SaveMap], saves):
-        if response.success:
-            assert response.path.startswith(str(harness.map_directory.resolve()) + os.sep)
-    _call_all(harness, harness.clients[LoadMap], loads)
+    root = str(harness.map_directory.resolve()) + os.sep
+    saved = _call_all(harness, harness.clients[SaveMap], [SaveMap.Request(name=n) for n in batch])
+    for response in saved:
+        assert response.path.startswith(root) if response.success else response.message
+    loaded = _call_all(harness, harness.clients[LoadMap], [LoadMap.Request(name=n) for n in batch])
+    for name, save, load in zip(batch, saved, loaded):
+        assert load.success == save.success, (name, save.message, load.message)
     # Every map here holds the same (flat) terrain, so a successful load changes nothing.
     assert np.array_equal(harness.node.sim.surface, watch_surface)
     _check_outputs(harness)
@@ -369,7 +372,7 @@ def test_fuzzed_save_and_load_names_stay_inside_the_persistence_directory(harnes
     assert sorted(p.name for p in parent.iterdir()) == [harness.map_directory.name]
 
 
-parameter_names = st.one_of(st.sampled_from(sorted(DYNAMIC_PARAMETERS)), st.sampled_from(["grid.size_x", "material"]),
+parameter_names = st.one_of(st.sampled_from(sorted(DYNAMIC)), st.sampled_from(["grid.size_x", "material"]),
                             text, st.just("limits.max_tnt_mass_kg"))
 parameter_values = st.one_of(
     st.builds(lambda v: ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v), nasty_floats),
@@ -390,7 +393,7 @@ def _fuzz_parameters(harness, batch):
     for response in _call_all(harness, harness.clients[SetParameters], requests):
         assert len(response.results) == 1
     node = harness.node
-    for name, (default, descriptor) in DYNAMIC_PARAMETERS.items():
+    for name, (default, descriptor) in DYNAMIC.items():
         value = node.get_parameter(name).value
         assert type(value) is type(default), (name, value)
         if descriptor.floating_point_range:
@@ -408,7 +411,7 @@ def _fuzz_parameters(harness, batch):
 
 def test_fuzzed_parameter_sets_keep_every_parameter_in_range(harness):
     _fuzz_parameters(harness)
-    harness.node.set_parameters([Parameter(n, value=d) for n, (d, _) in DYNAMIC_PARAMETERS.items()])
+    harness.node.set_parameters([Parameter(n, value=d) for n, (d, _) in DYNAMIC.items()])
     assert harness.node.sim is not None and harness.node.stats()["real_time_factor"] >= 0.0
 
 
@@ -465,7 +468,8 @@ class _ProcessClient:
         client = self.clients[kind]
         for start in range(0, len(specs), BATCH):
             futures = [client.call_async(_replayed_message(kind, s)) for s in specs[start:start + BATCH]]
-            assert self.spin_until(lambda: all(f.done() for f in futures), 20.0), f"{kind} did not answer"
+            assert self.spin_until(lambda futures=futures: all(f.done() for f in futures), 20.0), \
+                f"{kind} did not answer"
 
 
 def _replayed_message(kind, spec):
@@ -500,8 +504,9 @@ def test_the_node_process_memory_stays_flat_through_the_replayed_fuzz(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     client = _ProcessClient()
     try:
-        assert client.spin_until(lambda: client.diagnostics and all(c.service_is_ready() for c in client.clients.values())
-                                 and all(p.get_subscription_count() for p in client.publishers.values()), 240.0)
+        up = lambda: client.diagnostics and all(c.service_is_ready() for c in client.clients.values()) \
+            and all(p.get_subscription_count() for p in client.publishers.values())  # noqa: E731
+        assert client.spin_until(up, 240.0), "the node did not come up"
         client.spin_until(lambda: False, 0.5)
         warm_up = {kind: specs[: len(specs) // 5] for kind, specs in RECORDED.items()}
         for kind, specs in warm_up.items():

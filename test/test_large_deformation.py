@@ -10,9 +10,9 @@ TERRAIN_SWEEP_EXAMPLES for a longer search.
 import os
 
 import numpy as np
-from hypothesis import HealthCheck, example, given, settings, strategies as st
-
 from deformation_cases import drag
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
 SPACINGS = (0.01, 0.02, 0.05, 0.10)
 MATERIALS = ("mud", "sand", "wheat_field", "asphalt")

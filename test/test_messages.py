@@ -2,7 +2,6 @@
 import array
 
 import pytest
-
 from rclpy.serialization import deserialize_message, serialize_message
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
 from terrain_deform_msgs.srv import Explode, GetHeights

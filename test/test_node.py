@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
@@ -226,7 +227,7 @@ def test_bad_input_is_rejected_counted_and_the_node_keeps_answering(harness):
     # Oversized and malformed height queries are refused, normal ones still answered.
     huge = GetHeights.Request(x=[0.0] * 10, y=[0.0] * 9)
     assert harness.call(GetHeights, "terrain_deform/get_heights", huge).reason == "length_mismatch"
-    node.guard.limits.max_height_queries = 1000
+    assert node.set_parameters([Parameter("limits.max_height_queries", value=1000)])[0].successful
     many = GetHeights.Request(x=[1.0] * 1001, y=[1.0] * 1001)
     assert harness.call(GetHeights, "terrain_deform/get_heights", many).reason == "too_many_points"
     ok = harness.call(GetHeights, "terrain_deform/get_heights",
@@ -264,7 +265,7 @@ def test_out_of_range_parameters_are_refused(harness):
     diagnostics = harness.collect(DiagnosticArray, "/diagnostics")
     harness.spin_for(1.0)
     assert len(diagnostics) >= 8  # 20 Hz now; at the default 1 Hz at most 2 would come
-    with pytest.raises(Exception):
+    with pytest.raises(rclpy.exceptions.ParameterException):
         TerrainHarness(parameter_overrides=[Parameter("grid.resolution", value=-1.0)])
     with pytest.raises(ValueError):
         TerrainHarness(parameter_overrides=SMALL + [Parameter("material", value="cheese")])

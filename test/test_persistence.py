@@ -5,10 +5,16 @@ import pathlib
 import numpy as np
 import pytest
 
-from terrain_deform.core.grid import GridGeometry
 from terrain_deform.core import persistence
-from terrain_deform.core.persistence import (MapError, SnapshotBuffers, confined_path, load_initial_surface,
-                                             load_map, save_map)
+from terrain_deform.core.grid import GridGeometry
+from terrain_deform.core.persistence import (
+    MapError,
+    SnapshotBuffers,
+    confined_path,
+    load_initial_surface,
+    load_map,
+    save_map,
+)
 
 GEOMETRY = GridGeometry(40, 30, 0.05, origin_x=-1.0, origin_y=2.0)
 

@@ -90,7 +90,8 @@ def test_bvh_query_equals_brute_force_and_refits_lazily():
     for _ in range(40):
         centre = rng.uniform([-3, 2, -2], [20, 20, 2])
         half = rng.uniform(0.1, 4.0, 3)
-        assert set(bvh.query_cells(centre - half, centre + half)) == _brute_cells(g, surface, centre - half, centre + half)
+        lo, hi = centre - half, centre + half
+        assert set(bvh.query_cells(lo, hi)) == _brute_cells(g, surface, lo, hi)
     # Dig a hole: the stale tree misses it until the leaf is marked; then it is found.
     refits = bvh.refits
     surface[10:13, 20:23] = -50.0

@@ -45,7 +45,8 @@ def figures(sim, width):
 
 
 def sweep_table() -> str:
-    lines = ["| charge | material | cells across W | width m (reference) | depth m | rim height m | max slope | ms per step |",
+    lines = ["| charge | material | cells across W | width m (reference) | depth m | rim height m | max slope "
+             "| ms per step |",
              "|---|---|---|---|---|---|---|---|"]
     for tnt_kg, material, cells in SWEEP:
         sim, _, width, ms = run(tnt_kg, material, cells)

@@ -91,8 +91,9 @@ class TerrainBVH:
         # One flat array per bound; zmin[level] / zmax[level] are views into it.
         self._zmin_flat = np.empty(self._offsets[-1])
         self._zmax_flat = np.empty(self._offsets[-1])
-        self.zmin = [self._zmin_flat[self._offsets[k]:self._offsets[k + 1]].reshape(shapes[k]) for k in range(len(shapes))]
-        self.zmax = [self._zmax_flat[self._offsets[k]:self._offsets[k + 1]].reshape(shapes[k]) for k in range(len(shapes))]
+        spans = [(self._offsets[k], self._offsets[k + 1], shapes[k]) for k in range(len(shapes))]
+        self.zmin = [self._zmin_flat[a:b].reshape(shape) for a, b, shape in spans]
+        self.zmax = [self._zmax_flat[a:b].reshape(shape) for a, b, shape in spans]
         self._dirty = np.ones(shapes[0], dtype=bool)
         self.refits = 0  # leaves refitted, for the benchmark
         self.nodes_visited = 0
@@ -136,7 +137,8 @@ class TerrainBVH:
         self.refits += len(leaf_r)
         self._dirty[:] = False
 
-    def query_cells(self, lo: np.ndarray, hi: np.ndarray, sphere_centre=None, sphere_radius: float = -1.0) -> np.ndarray:
+    def query_cells(self, lo: np.ndarray, hi: np.ndarray, sphere_centre=None,
+                    sphere_radius: float = -1.0) -> np.ndarray:
         """Flat indices (row * (size_x-1) + col) of grid cells whose box overlaps [lo, hi] and,
         when a sphere is given, lies within sphere_radius of its centre."""
         self.refit()

@@ -150,7 +150,8 @@ class BlastPatch:
             origin = t_lo + h * np.array([c0, r0])
             size = (c1 - c0 + 1, r1 - r0 + 1)
         else:
-            size = tuple(int(max(2, math.ceil(e / spacing))) for e in hi - lo)
+            nx, ny = (int(max(2, math.ceil(e / spacing))) for e in hi - lo)
+            size = (nx, ny)
             origin = lo
         self.geometry = GridGeometry(size[0], size[1], spacing, float(origin[0]), float(origin[1]))
         xs, ys = self.geometry.node_xy()

@@ -139,8 +139,8 @@ def _read_png16(path: pathlib.Path) -> np.ndarray:
         rows[r] = out
         prev = out
     if bpp == 2:
-        values = rows.reshape(height, width, 2).astype(np.uint16)
-        values = (values[:, :, 0] << 8) | values[:, :, 1]
+        pairs = rows.reshape(height, width, 2).astype(np.uint16)
+        values = (pairs[:, :, 0] << 8) | pairs[:, :, 1]
     else:
         values = rows
     # PNG rows run top to bottom; grid rows run along +y.

@@ -64,7 +64,8 @@ def confined_path(directory: str | os.PathLike, name: str) -> pathlib.Path:
     if not name or "\x00" in name:
         raise MapError("map name is empty or contains NUL")
     if len(name.encode()) > MAX_NAME_BYTES or any(len(part.encode()) > 255 for part in name.split("/")):
-        raise MapError(f"map name of {len(name.encode())} bytes is too long (255 per directory, {MAX_NAME_BYTES} in all)")
+        raise MapError(f"map name of {len(name.encode())} bytes is too long "
+                       f"(255 per directory, {MAX_NAME_BYTES} in all)")
     relative = pathlib.PurePosixPath(name)
     if relative.is_absolute() or any(part == ".." for part in relative.parts):
         raise MapError(f"map name {name!r} must be relative to the persistence directory, without '..'")

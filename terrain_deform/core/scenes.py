@@ -68,12 +68,12 @@ def paper_simulator(optimise: bool = True) -> TerrainSimulator:
 
 @dataclass
 class SceneRun:
+    sim: TerrainSimulator
     times: list = field(default_factory=list)
     sphere: list = field(default_factory=list)  # positions
     bomb: list = field(default_factory=list)
     detonated_at: float | None = None
     predicted_width: float = 0.0
-    sim: TerrainSimulator | None = None
 
     def heading_deg(self, start: int, stop: int) -> float:
         p = np.asarray(self.sphere)

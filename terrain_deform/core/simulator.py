@@ -526,7 +526,8 @@ class TerrainSimulator:
         touched[self.node_particle[self._held_nodes]] = True
         friction = self.material.friction
         damping_ratio = float(np.mean([b.contact_damping_ratio for b in self.bodies])) if self.bodies else 0.0
-        bond_model = kernels.BOND_MASS_SPRING if self.material.bond_model == "mass_spring" else kernels.BOND_LENNARD_JONES
+        mass_spring = self.material.bond_model == "mass_spring"
+        bond_model = kernels.BOND_MASS_SPRING if mass_spring else kernels.BOND_LENNARD_JONES
         t0 = time.perf_counter()
         kernels.run_substeps(
             n_sub, h, blast_on, self.pos, self.vel, self.mass, self.free, self.home_xy,
