@@ -100,7 +100,7 @@ def _run_case(name, optimise, steps, queue):
     for k in range(steps):
         before_step(k)
         t0 = time.perf_counter()
-        blast_on = bool(sim.blasts) or bool(sim._queued)
+        blast_on = bool(sim.blasts) or sim.charges_pending > 0
         sub_before = sim.timers.substeps
         report = sim.step()
         dt = time.perf_counter() - t0
@@ -218,8 +218,7 @@ def _run_node_shell(name, steps, queue):
             publish.append(t2 - t1)
         pubs = [h.probe.create_publisher(PoseStamped, f"bodies/{n}/pose", 10) for n in names]
         h.spin_for(0.5)
-        node._step_ms.clear()
-        node._ros_ms.clear()
+        node.reset_stats()
         sim_t0, wall_t0 = node.sim.time, time.monotonic()
         pose = PoseStamped()
         pose.header.frame_id = "map"
@@ -237,8 +236,8 @@ def _run_node_shell(name, steps, queue):
             h.executor.spin_once(timeout_sec=0.002)
         wall = time.monotonic() - wall_t0
         rtf = (node.sim.time - sim_t0) / wall
-        core = np.asarray(node._step_ms)
-        ros = np.asarray(node._ros_ms)
+        stats = node.stats()
+        core, ros = stats["core_ms"], stats["ros_ms"]
         queue.put({
             "case": name, "optimised": True, "steps": int(len(core)),
             "autosaves": node.maps.autosaves, "autosave_snapshot_max_ms": node.maps.max_snapshot_ms,
@@ -246,7 +245,7 @@ def _run_node_shell(name, steps, queue):
             "heightmap_publish_ms_median": float(np.median(publish) * 1e3),
             "core_ms_median": float(np.median(core)), "core_ms_p90": float(np.percentile(core, 90)),
             "ros_overhead_ms_median": float(np.median(ros)), "ros_overhead_ms_p90": float(np.percentile(ros, 90)),
-            "real_time_factor": float(rtf), "overruns": node._overruns,
+            "real_time_factor": float(rtf), "overruns": stats["overruns"],
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         })
 
@@ -273,9 +272,9 @@ def _run_node_blast(name, queue):
         node = h.node
         pub = h.probe.create_publisher(Explosion, "explosions", 10)
         h.spin_for(0.5)
-        overruns0 = node._overruns
+        overruns0 = node.stats()["overruns"]
         accepted0 = node.explosions_accepted
-        node._step_ms.clear()
+        node.reset_stats()
         sim_t0, wall_t0 = node.sim.time, time.monotonic()
         for x, y, kg, at in charges:
             h.spin_until(lambda at=at: time.monotonic() - wall_t0 >= at, at + 1.0)
@@ -287,11 +286,12 @@ def _run_node_blast(name, queue):
         h.spin_until(lambda: node.explosions_accepted - accepted0 >= len(charges) and bool(node.sim.blasts), 5.0)
         h.spin_until(lambda: not node.sim.blasts, 60.0)
         wall = time.monotonic() - wall_t0
-        core = np.asarray(node._step_ms)
+        stats = node.stats()
+        core = stats["core_ms"]
         queue.put({
             "case": name, "optimised": True, "steps": int(len(core)), "charges": len(charges),
             "accepted": node.explosions_accepted - accepted0,
-            "real_time_factor": float((node.sim.time - sim_t0) / wall), "overruns": node._overruns - overruns0,
+            "real_time_factor": float((node.sim.time - sim_t0) / wall), "overruns": stats["overruns"] - overruns0,
             "core_ms_mean": float(core.mean()), "core_ms_max": float(core.max()),
         })
 

@@ -6,6 +6,7 @@ Everything that arrives is validated by InputGuard before it can touch the simul
 """
 from __future__ import annotations
 
+import ctypes
 import functools
 import logging
 import math
@@ -45,6 +46,26 @@ STEP_HISTORY = 600  # steps kept for the step-time statistics
 RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
 TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
 MAX_CATCH_UP = 15  # most steps one timer callback takes to catch up with the clock (0.25 s at 60 Hz)
+HEAP_TRIM_PERIOD_S = 30.0
+MESH_TILES_PER_MESSAGE = 8  # about 2 MB at 32 x 32 cells a tile
+
+
+def _load_libc():
+    try:
+        return ctypes.CDLL("libc.so.6")
+    except OSError:  # not glibc: nothing to trim
+        return None
+
+
+_LIBC = _load_libc()
+
+
+def trim_heap() -> None:
+    """Hand freed heap pages back to the OS. glibc keeps what numpy frees below its mmap threshold
+    (blast patches, mesh and map buffers come and go), so without this a node's RSS only
+    ratchets up over hours. Well under a millisecond."""
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
 
 
 class _LogBridge(logging.Handler):
@@ -167,6 +188,7 @@ class TerrainShell(Node):
         self.active = True
         self._set_timer("step", 1.0 / self._param("step_rate_hz"), self._on_step)
         self._set_timer("diagnostics", 1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
+        self._set_timer("heap_trim", HEAP_TRIM_PERIOD_S, trim_heap)
         self._schedule_autosave()
         self._publish_heightmap(force=True)
 
@@ -201,9 +223,12 @@ class TerrainShell(Node):
             self._terrain_timers[name] = self.create_timer(period_s, callback)
 
     def stats(self) -> dict:
-        """The figures /diagnostics reports, as numbers."""
-        steps = np.asarray(self._step_ms) if self._step_ms else np.zeros(1)
-        ros = np.asarray(self._ros_ms) if self._ros_ms else np.zeros(1)
+        """The figures /diagnostics reports, as numbers, and the last STEP_HISTORY step times
+        (core and ROS shell, ms)."""
+        core = np.asarray(self._step_ms, dtype=np.float64)
+        shell = np.asarray(self._ros_ms, dtype=np.float64)
+        steps = core if len(core) else np.zeros(1)
+        ros = shell if len(shell) else np.zeros(1)
         if len(self._rtf_window) >= 2:
             (w0, s0), (w1, s1) = self._rtf_window[0], self._rtf_window[-1]
             rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
@@ -211,7 +236,12 @@ class TerrainShell(Node):
             rtf = 0.0
         return {"step_time_median_ms": float(np.median(steps)), "step_time_p90_ms": float(np.percentile(steps, 90)),
                 "ros_overhead_median_ms": float(np.median(ros)), "real_time_factor": rtf,
-                "overruns": self._overruns}
+                "overruns": self._overruns, "core_ms": core, "ros_ms": shell}
+
+    def reset_stats(self) -> None:
+        """Forget the step times so far (overruns are counted on)."""
+        self._step_ms.clear()
+        self._ros_ms.clear()
 
 
     # ------------------------------------------------------------------ helpers
@@ -462,8 +492,13 @@ class TerrainShell(Node):
         if rate <= 0.0 or not self._dirty_tiles or now - self._last_mesh < 1.0 / rate or subscribers == 0:
             return
         tiles = sorted(self._dirty_tiles)
-        self.mesh_pub.publish(self.tiler.serialized_markers(tiles, self.sim.surface, self.config.frame_id,
-                                                            self._stamp(), self._z_range))
+        stamp = self._stamp()
+        # In messages of at most MESH_TILES_PER_MESSAGE tiles: the middleware keeps a payload
+        # buffer per sample of the writer's history, as large as the largest sample it held.
+        for start in range(0, len(tiles), MESH_TILES_PER_MESSAGE):
+            chunk = tiles[start:start + MESH_TILES_PER_MESSAGE]
+            self.mesh_pub.publish(self.tiler.serialized_markers(chunk, self.sim.surface, self.config.frame_id,
+                                                                stamp, self._z_range))
         self._dirty_tiles.clear()
         self._last_mesh = now
 
@@ -537,6 +572,11 @@ def run(node_class, program: str, args=None) -> int:
     except (ValueError, rclpy.exceptions.ParameterException) as error:
         print(f"{program}: refusing to start: {error}", file=sys.stderr)
         code = 2
+    except Exception:
+        # SIGINT shuts the context down at once, also under a callback that is still publishing
+        # (RCLError "context is invalid"): that is a normal stop. Anything else is a defect.
+        if rclpy.ok():
+            raise
     finally:
         # The executor goes first: its signal guard must not outlive the context.
         executor.shutdown()

@@ -125,8 +125,7 @@ def _check_outputs(h):
 
 def _quiet(node) -> bool:
     """Nothing in motion: a rejected input must then leave the terrain bit for bit as it is."""
-    sim = node.sim
-    return not sim.patches and not sim.blasts and not sim.free.any() and not sim._queued
+    return node.sim.settled
 
 
 class Watch:

@@ -158,10 +158,11 @@ def test_late_subscribers_get_the_latest_heightmap_and_a_valid_mesh(harness):
     latest = harness.wait_for_message(HeightMap, "terrain/heightmap", LATCHED,
                                       predicate=lambda m: min(m.elevation) < -0.3)
     assert min(latest.elevation) == pytest.approx(float(harness.node.sim.surface.min()), abs=0.3)
-    mesh = harness.wait_for_message(MarkerArray, "terrain/mesh", timeout_s=10.0)
-    tiles = {m.id for m in mesh.markers}
-    assert len(tiles) == harness.node.tiler.tile_count  # a new subscriber gets every tile
-    for m in mesh.markers:
+    meshes = harness.collect(MarkerArray, "terrain/mesh")
+    every_tile = set(range(harness.node.tiler.tile_count))
+    # A new subscriber gets every tile (in messages of at most MESH_TILES_PER_MESSAGE tiles).
+    assert harness.spin_until(lambda: {m.id for msg in meshes for m in msg.markers} == every_tile, 10.0)
+    for m in (m for msg in meshes for m in msg.markers):
         _check_marker_is_valid_for_rviz(m)
 
 

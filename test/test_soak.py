@@ -13,6 +13,7 @@ pytestmark = pytest.mark.skipif(not os.path.exists(os.path.join(os.path.dirname(
 def test_a_minute_of_mixed_load_leaves_the_node_alive_finite_and_bounded(tmp_path):
     report = soak.run(60.0, tmp_path, warm_up_s=15.0, progress=lambda _: None)
     assert report["node_alive_at_end"], (tmp_path / "node.log").read_text()[-4000:]
+    assert report["node_exit_code"] == 0, (tmp_path / "node.log").read_text()[-4000:]  # a clean stop on SIGINT
     assert report["duration_s"] >= 59.0
     assert not report["non_finite_messages"], report
     assert report["messages_checked"].get("wrench", 0) > 1000

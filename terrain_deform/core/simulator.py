@@ -185,6 +185,16 @@ class TerrainSimulator:
         self._refresh_body_constants()
         self.timers = PhaseTimes()
 
+    @property
+    def charges_pending(self) -> int:
+        """Charges accepted and not detonated yet (they go off at the next step)."""
+        return len(self._queued)
+
+    @property
+    def settled(self) -> bool:
+        """Nothing in motion: no charge pending, no blast or patch running, no particle free."""
+        return not (self._queued or self.blasts or self.patches or np.any(self.free))
+
     def replace_terrain(self, heights: np.ndarray) -> None:
         """Make heights the initial surface and reset onto it (bodies to their initial states)."""
         heights = np.array(heights, dtype=np.float64)
