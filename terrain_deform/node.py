@@ -12,6 +12,7 @@ import logging
 import math
 import sys
 import time
+import traceback
 from collections import Counter, deque
 
 import numpy as np
@@ -255,6 +256,11 @@ class TerrainShell(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _ground_at(self, x: float, y: float) -> float:
+        """Ground height under (x, y), at the nearest edge of the grid when outside it (a charge
+        off the grid is still judged against the ground it would act on)."""
+        g = self.config.geometry
+        x = min(max(x, g.origin_x), g.origin_x + g.extent_x)
+        y = min(max(y, g.origin_y), g.origin_y + g.extent_y)
         z, valid = self.sim.heights_at(np.array([x]), np.array([y]))
         return float(z[0]) if valid[0] else math.nan
 
@@ -438,6 +444,8 @@ class TerrainShell(Node):
             report = self.sim.step()
         except Exception as error:  # a defect in the core must not take the node and its terrain down
             self.step_errors += 1
+            if self.step_errors == 1:
+                self.get_logger().error(f"first failed step:\n{traceback.format_exc()}")
             self.get_logger().error(f"step failed ({self.step_errors} so far): {error!r}; the terrain is kept "
                                     f"and ~/save still answers", throttle_duration_sec=5.0)
             return

@@ -149,6 +149,7 @@ class Watch:
             assert np.array_equal(node.sim.body_pos, self.bodies), "a rejected input moved a body"
             assert node.explosions_accepted == self.explosions
         assert np.all(np.isfinite(node.sim.surface)) and np.all(np.isfinite(node.sim.body_pos))
+        assert node.step_errors == 0, "a step failed (see the log for the first one)"
         _check_outputs(self.h)
 
 
@@ -256,6 +257,9 @@ def _fill_explosion(target, spec):
 
 @FUZZ
 @given(batch=st.lists(explosion_fields, min_size=BATCH, max_size=BATCH))
+# Once failed: a charge 2e280 m up, over a point just off the grid, passed the height check (no
+# ground there) and every later step divided by zero.
+@example(batch=[("map", (0, 0), (0.76, -3.94, 2.02e280), 16.4)] * BATCH)
 def _fuzz_explosions(harness, batch):
     RECORDED["explosion"].extend(batch)
     watch = Watch(harness)
