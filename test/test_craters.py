@@ -90,3 +90,17 @@ def test_blast_pushes_nearby_bodies_away():
     assert near.velocity[0] > 1.0  # away from the charge, along +x
     assert near.blast_impulse[0] > 0.0
     assert abs(shielded.velocity[0]) < 0.1
+
+
+def test_two_equal_charges_far_apart_both_end_without_a_failed_step():
+    # Found by the interface fuzzing: ending one of two blasts of the same mass compared their
+    # records field by field, position arrays included, and every later step raised.
+    from terrain_deform.core import GridGeometry, TerrainSimulator, material_preset
+    sim = TerrainSimulator(GridGeometry(64, 64, 0.25), material_preset("sand"))
+    sim.explode((3.0, 3.0, 0.0), 1.0)
+    sim.explode((13.0, 13.0, -0.5), 1.0)  # buried: its patch ends first
+    for _ in range(600):
+        sim.step()
+        if sim.settled:
+            break
+    assert sim.settled and not sim.blasts

@@ -149,6 +149,7 @@ class Watch:
             assert np.array_equal(node.sim.body_pos, self.bodies), "a rejected input moved a body"
             assert node.explosions_accepted == self.explosions
         assert np.all(np.isfinite(node.sim.surface)) and np.all(np.isfinite(node.sim.body_pos))
+        assert node.step_errors == 0, "a step failed (see the log for the first one)"
         _check_outputs(self.h)
 
 

@@ -61,7 +61,7 @@ BLAST_LOAD_CAP = 2.0
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
 
 
-@dataclass
+@dataclass(eq=False)  # one blast is itself only: its fields hold arrays
 class ActiveBlast:
     blast: Blast
     position: np.ndarray
