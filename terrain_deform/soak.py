@@ -20,6 +20,8 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import rclpy
@@ -195,7 +197,18 @@ class SoakDriver(Node):
         target.publish(pose)
 
 
-LOADS = ("charges", "bad_input", "subscribers")  # each can be left out to find what costs memory
+LOADS = ("charges", "bad_input", "subscribers")
+
+
+@dataclass
+class Periodic:
+    """Something the soak does every period_s, from due_s on (seconds since the start); load
+    names the load it belongs to, which --without can leave out."""
+
+    due_s: float
+    period_s: float
+    run: Callable[[float], object]
+    load: str | None = None  # each can be left out to find what costs memory
 
 
 def run(duration_s: float, out_dir: pathlib.Path, warm_up_s: float | None = None, seed: int = 1,
@@ -224,39 +237,34 @@ def run(duration_s: float, out_dir: pathlib.Path, warm_up_s: float | None = None
         if not driver.diagnostics:
             raise RuntimeError(f"terrain_node did not come up; see {out_dir / 'node.log'}")
         start = time.monotonic()
-        next_at = dict(pose=start, charge=start + 1.0, salvo=start + SALVO_PERIOD_S / 2, bad=start,
-                       subs=start, rss=start, progress=start + 60.0)
+
+        def sample_rss(t):
+            value = _rss_mb(proc.pid)
+            if value is not None:
+                rss.append((t, value))
+
+        def report_progress(t):
+            progress(f"soak: {t:.0f} / {duration_s:.0f} s, node RSS {rss[-1][1] if rss else float('nan'):.0f} MB, "
+                     f"real-time factor {driver.diagnostics.get('real_time_factor')}")
+
+        tasks = [
+            Periodic(0.0, 1.0 / POSE_RATE_HZ, driver.publish_poses),
+            Periodic(1.0, CHARGE_PERIOD_S, lambda t: driver.explode(), "charges"),
+            Periodic(SALVO_PERIOD_S / 2, SALVO_PERIOD_S, lambda t: driver.explode(SALVO_CHARGES), "charges"),
+            Periodic(0.0, BAD_INPUT_PERIOD_S, lambda t: driver.publish_bad_input(), "bad_input"),
+            Periodic(0.0, SUBSCRIBER_PERIOD_S, lambda t: driver.toggle_subscribers(), "subscribers"),
+            Periodic(0.0, RSS_PERIOD_S, sample_rss),
+            Periodic(60.0, 60.0, report_progress),
+        ]
+        tasks = [task for task in tasks if task.load not in without]
         while (now := time.monotonic()) - start < duration_s and proc.poll() is None:
             t = now - start
-            if now >= next_at["pose"]:
-                driver.publish_poses(t)
-                next_at["pose"] += 1.0 / POSE_RATE_HZ
-            if now >= next_at["charge"]:
-                if "charges" not in without:
-                    driver.explode()
-                next_at["charge"] += CHARGE_PERIOD_S
-            if now >= next_at["salvo"]:
-                if "charges" not in without:
-                    driver.explode(SALVO_CHARGES)
-                next_at["salvo"] += SALVO_PERIOD_S
-            if now >= next_at["bad"]:
-                if "bad_input" not in without:
-                    driver.publish_bad_input()
-                next_at["bad"] += BAD_INPUT_PERIOD_S
-            if now >= next_at["subs"]:
-                if "subscribers" not in without:
-                    driver.toggle_subscribers()
-                next_at["subs"] += SUBSCRIBER_PERIOD_S
-            if now >= next_at["rss"]:
-                value = _rss_mb(proc.pid)
-                if value is not None:
-                    rss.append((t, value))
-                next_at["rss"] += RSS_PERIOD_S
-            if now >= next_at["progress"]:
-                progress(f"soak: {t:.0f} / {duration_s:.0f} s, node RSS {rss[-1][1] if rss else float('nan'):.0f} MB, "
-                         f"real-time factor {driver.diagnostics.get('real_time_factor')}")
-                next_at["progress"] += 60.0
-            executor.spin_once(timeout_sec=max(0.0, min(next_at.values()) - time.monotonic()))
+            for task in tasks:
+                if t >= task.due_s:
+                    task.run(t)
+                    task.due_s += task.period_s
+            next_due = start + min(task.due_s for task in tasks)
+            executor.spin_once(timeout_sec=max(0.0, next_due - time.monotonic()))
         alive = proc.poll() is None
         elapsed = time.monotonic() - start
         # Quiet, then the diagnostics that count everything sent (published once a second).
