@@ -40,7 +40,7 @@ class MapStore:
         self.last_autosave_wall: float | None = None
 
     def path(self, name: str) -> pathlib.Path:
-        """The map directory for name; MapError when the name would leave the directory."""
+        """The map directory for name; PathError when the name would leave the directory."""
         self.directory.mkdir(parents=True, exist_ok=True)
         return confined_path(self.directory, name)
 

@@ -34,7 +34,7 @@ from visualization_msgs.msg import MarkerArray
 from . import convert
 from .core import StepReport, TerrainSimulator
 from .core.grid import union_box
-from .core.persistence import MapError, load_initial_surface
+from .core.persistence import MapError, PathError, load_initial_surface
 from .core.warmup import warm_up
 from .input_guard import InputGuard
 from .map_store import MapStore
@@ -367,10 +367,10 @@ class TerrainShell(Node):
     def _on_save(self, request: SaveMap.Request, response: SaveMap.Response):
         try:
             written = self.maps.save(request.name, self.sim.surface, self.sim.time)
-        except MapError as error:
+        except PathError as error:
             response.success, response.message = False, self.guard.reject("path", str(error)) + f": {error}"
             return response
-        except OSError as error:
+        except (MapError, OSError) as error:  # the disk, or heights that may not be saved
             response.success, response.message = False, f"write failed: {error}"
             self.get_logger().error(f"saving map {request.name[:80]!r} failed: {error}", throttle_duration_sec=2.0)
             return response
@@ -380,14 +380,10 @@ class TerrainShell(Node):
 
     def _on_load(self, request: LoadMap.Request, response: LoadMap.Response):
         try:
-            self.maps.path(request.name)
-        except MapError as error:
-            response.success, response.message = False, self.guard.reject("path", str(error)) + f": {error}"
-            return response
-        try:
             terrain = self.maps.load(request.name)
-        except MapError as error:
-            response.success, response.message = False, self.guard.reject("bad_map", str(error)) + f": {error}"
+        except MapError as error:  # a path refused, or a map unreadable, damaged or not fitting
+            reason = "path" if isinstance(error, PathError) else "bad_map"
+            response.success, response.message = False, self.guard.reject(reason, str(error)) + f": {error}"
             return response
         self.sim.replace_terrain(terrain.heights)
         self._terrain_replaced()

@@ -35,6 +35,10 @@ class MapError(ValueError):
     """A map that cannot be read, or a path that may not be used."""
 
 
+class PathError(MapError):
+    """A map name that would leave the persistence directory (or cannot name a directory)."""
+
+
 @dataclass(frozen=True)
 class TerrainMap:
     heights: np.ndarray  # (size_y, size_x) float32, row r along +y, as the grid
@@ -62,19 +66,19 @@ def confined_path(directory: str | os.PathLike, name: str) -> pathlib.Path:
     Refused: empty names, absolute paths, `..`, and anything whose resolved path (symlinks
     followed) is not inside the resolved directory."""
     if not name or "\x00" in name:
-        raise MapError("map name is empty or contains NUL")
+        raise PathError("map name is empty or contains NUL")
     if len(name.encode()) > MAX_NAME_BYTES or any(len(part.encode()) > 255 for part in name.split("/")):
-        raise MapError(f"map name of {len(name.encode())} bytes is too long "
+        raise PathError(f"map name of {len(name.encode())} bytes is too long "
                        f"(255 per directory, {MAX_NAME_BYTES} in all)")
     relative = pathlib.PurePosixPath(name)
     if relative.is_absolute() or any(part == ".." for part in relative.parts):
-        raise MapError(f"map name {name!r} must be relative to the persistence directory, without '..'")
+        raise PathError(f"map name {name!r} must be relative to the persistence directory, without '..'")
     root = pathlib.Path(directory).expanduser().resolve()
     target = (root / relative).resolve()
     if target != root and root not in target.parents:
-        raise MapError(f"map name {name!r} resolves outside the persistence directory")
+        raise PathError(f"map name {name!r} resolves outside the persistence directory")
     if target == root:
-        raise MapError("map name must name a directory inside the persistence directory")
+        raise PathError("map name must name a directory inside the persistence directory")
     return target
 
 
