@@ -40,22 +40,16 @@ def _percentiles(samples_s):
 
 
 def _kernel_split(sim, reps=20):
-    """Median seconds of one force evaluation and one contact pass on the current state."""
+    """Median seconds of one force evaluation on the current state."""
     from .core import kernels
-    from .core.simulator import GRAVITY
-    n = len(sim.pos)
-    force = np.zeros((n, 3))
-    NO_CHARGES, NONE = np.zeros((0, 3)), np.zeros(0)  # noqa: N806 (no blast acting)
-    m = sim.material
-    model = kernels.BOND_MASS_SPRING if m.bond_model == "mass_spring" else kernels.BOND_LENNARD_JONES
+    from .core.state import NO_BLAST
+    p = sim.particles
+    force = np.zeros((len(p.pos), 3))
+    damping = np.zeros(len(p.pos))
     t_f = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        kernels.particle_forces(sim.pos, sim.vel, sim.mass, sim.free, sim.home_xy, sim.z_rest,
-                                sim.neighbours.start, sim.neighbours.index, GRAVITY, sim.support_k,
-                                sim.yield_force, sim.gamma, sim.bond_damping, sim.e0_scale, m.lj_m, m.lj_n,
-                                model, sim.area, False, NO_CHARGES, NONE, NONE, 1.0, NONE, NONE,
-                                0.0, force, np.zeros(n))
+        kernels.particle_forces_serial(sim.model, p, p.pos, p.vel, sim.neighbours.bonds, NO_BLAST, force, damping)
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))
 
@@ -63,6 +57,7 @@ def _kernel_split(sim, reps=20):
 def _run_case(name, optimise, steps, queue):
     from .core import GridGeometry, SphereBody, TerrainSimulator, material_preset
     from .core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb, paper_simulator
+    from .core.simulator import STAGES
     from .core.warmup import warm_up
     warm_up()
     base_mb = _current_rss_mb()  # interpreter, numpy, scipy, numba and the compiled kernels
@@ -89,7 +84,7 @@ def _run_case(name, optimise, steps, queue):
     elif name == "rolling_1024":
         sim = TerrainSimulator(GridGeometry(1024, 1024, 0.02), material_preset("sand"), optimise=optimise)
         sim.add_body(SphereBody("ball", 0.3, 45.0, position=(2.0, 10.24, 0.3), velocity=(2.0, 0.0, 0.0)))
-        sim.body_omega[0] = (0.0, 2.0 / 0.3, 0.0)
+        sim.place_body("ball", (2.0, 10.24, 0.3), (2.0, 0.0, 0.0), angular_velocity=(0.0, 2.0 / 0.3, 0.0))
 
         def before_step(k):
             pass
@@ -101,16 +96,16 @@ def _run_case(name, optimise, steps, queue):
         before_step(k)
         t0 = time.perf_counter()
         blast_on = bool(sim.blasts) or sim.charges_pending > 0
-        sub_before = sim.timers.substeps
+        sub_before = sim.timers.seconds["substeps"]
         report = sim.step()
         dt = time.perf_counter() - t0
         step_times.append(dt)
         free_counts.append(report.free_particles)
         if blast_on:
             rk4_substeps += report.substeps
-            rk4_time += sim.timers.substeps - sub_before
+            rk4_time += sim.timers.seconds["substeps"] - sub_before
     phase_totals = sim.timers.as_dict()
-    forces_one = _kernel_split(sim) if len(sim.pos) else 0.0
+    forces_one = _kernel_split(sim) if len(sim.particles.pos) else 0.0
     n_steps = phase_totals["steps"]
     sub_per_step = phase_totals["substep_count"] / n_steps
     # RK4 evaluates the forces four times a substep, symplectic Euler once.
@@ -122,13 +117,11 @@ def _run_case(name, optimise, steps, queue):
         "case": name, "optimised": optimise, "steps": steps, "median_ms": median, "p90_ms": p90,
         "particles_median": int(np.median(free_counts)), "particles_max": int(np.max(free_counts)),
         "substeps_per_step": sub_per_step, "neighbour_builds": phase_totals["neighbour_builds"],
+        # The step's stages (simulator.STAGES), the substeps split into forces and the rest.
         "phases_ms_per_step": {
-            "forces": min(forces_ms, substeps_ms),
-            "integration_and_contact": max(substeps_ms - forces_ms, 0.0),
-            "neighbour_structure": phase_totals["neighbours"] / n_steps * 1e3,
-            "bvh": phase_totals["bvh"] / n_steps * 1e3,
-            "write_back": phase_totals["write_back"] / n_steps * 1e3,
-            "bookkeeping": phase_totals["bookkeeping"] / n_steps * 1e3,
+            **{stage: phase_totals[stage] / n_steps * 1e3 for stage in STAGES},
+            "substeps.forces": min(forces_ms, substeps_ms),
+            "substeps.contact_and_integration": max(substeps_ms - forces_ms, 0.0),
         },
         "rk4_ms_per_substep": (rk4_time / rk4_substeps * 1e3) if rk4_substeps else None,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
@@ -167,7 +160,7 @@ def _run_blast_case(name, optimise, queue):
         t0 = time.perf_counter()
         report = sim.step()
         step_times.append(time.perf_counter() - t0)
-        patch_particles.append(sum(len(p.sim.pos) for p in sim.patches))
+        patch_particles.append(sum(len(p.sim.particles.pos) for p in sim.patches))
         terrain_particles.append(report.total_particles)
         k += 1
     times = np.asarray(step_times) * 1e3
@@ -316,20 +309,24 @@ def _in_process(target, *args):
     return result
 
 
+STAGE_COLUMNS = {"activation": "activ", "broad_phase": "broad", "neighbours": "nbrs", "substeps.forces": "forces",
+                 "substeps.contact_and_integration": "int+con", "write_back": "wback", "retirement": "retire"}
+
+
 def _table(records):
-    lines = [f"{'case':<20} {'opt':<4} {'steps':>5} {'median ms':>10} {'p90 ms':>8} {'particles':>9} "
-             f"{'subst':>6} {'builds':>6} {'forces':>7} {'int+con':>7} {'nbrs':>6} {'bvh':>6} {'wback':>6} "
-             f"{'rk4/sub':>8} {'RSS MB':>7} {'sim MB':>6}"]
+    stages = " ".join(f"{label:>7}" for label in STAGE_COLUMNS.values())
+    lines = [f"{'case':<24} {'opt':<4} {'steps':>5} {'median ms':>10} {'p90 ms':>8} {'particles':>9} "
+             f"{'subst':>6} {'builds':>6} {stages} {'rk4/sub':>8} {'RSS MB':>7} {'sim MB':>7}"]
     for r in records:
         if r["case"] in NODE_SHELL_CASES or r["case"] in NODE_BLAST_CASES or r["case"] in BLAST_CASES:
             continue
         p = r["phases_ms_per_step"]
         rk4 = f"{r['rk4_ms_per_substep']:.2f}" if r["rk4_ms_per_substep"] else "-"
-        lines.append(f"{r['case']:<20} {'on' if r['optimised'] else 'off':<4} {r['steps']:>5} {r['median_ms']:>10.3f} "
+        stages = " ".join(f"{p[key]:>7.3f}" for key in STAGE_COLUMNS)
+        lines.append(f"{r['case']:<24} {'on' if r['optimised'] else 'off':<4} {r['steps']:>5} {r['median_ms']:>10.3f} "
                      f"{r['p90_ms']:>8.3f} {r['particles_median']:>9} {r['substeps_per_step']:>6.1f} "
-                     f"{r['neighbour_builds']:>6} {p['forces']:>7.3f} {p['integration_and_contact']:>7.3f} "
-                     f"{p['neighbour_structure']:>6.3f} {p['bvh']:>6.3f} {p['write_back']:>6.3f} {rk4:>8} "
-                     f"{r['peak_rss_mb']:>7.0f} {r['simulation_mb']:>6.0f}")
+                     f"{r['neighbour_builds']:>6} {stages} {rk4:>8} "
+                     f"{r['peak_rss_mb']:>7.0f} {r['simulation_mb']:>7.0f}")
     blasts = [r for r in records if r["case"] in BLAST_CASES]
     if blasts:
         lines.append("")

@@ -21,7 +21,7 @@ import numpy as np
 from .core.explosion import crater_width
 from .core.measure import apparent_crater
 from .core.scenes import PAPER_TNT_KG, run_paper_scene
-from .core.simulator import PhaseTimes
+from .core.simulator import STAGES
 
 FULL_SECONDS = 8.0
 WIDTH_BAND = 0.15  # crater width within +-15 % of eq. 10
@@ -51,16 +51,15 @@ def _timing_figure1(seconds: float = 1.0) -> dict:
 
         def on_step(sim, report, bomb, marks=marks):
             if bomb.exploded and "start" not in marks:
-                sim.timers = PhaseTimes()
+                sim.timers.reset()
                 marks["start"] = sim.time
 
         run = run_paper_scene(seconds=3.5 + seconds, with_bomb=True, optimise=optimise, on_step=on_step)
         t = run.sim.timers
         per_second = 1e3 / (t.steps * run.sim.dt)  # ms per 1000 ms of simulation
         results["optimised" if optimise else "unoptimised"] = {
-            "forces+integration+contact": t.substeps * per_second, "neighbour structure": t.neighbours * per_second,
-            "BVH": t.bvh * per_second, "write-back": t.write_back * per_second,
-            "bookkeeping": t.bookkeeping * per_second, "steps": t.steps, "neighbour builds": t.neighbour_builds}
+            **{name.replace("_", " "): seconds * per_second for name, seconds in t.seconds.items()},
+            "steps": t.steps, "neighbour builds": t.neighbour_builds}
     return results
 
 
@@ -116,14 +115,14 @@ def _render(out: pathlib.Path, data, timing: dict, summary: dict) -> None:
     fig.savefig(out / "trajectory.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
 
-    parts = ["forces+integration+contact", "neighbour structure", "BVH", "write-back", "bookkeeping"]
+    parts = [name.replace("_", " ") for name in STAGES]
     fig, ax = plt.subplots(figsize=(7, 3.8))
     x = np.arange(len(parts))
     for k, (key, label) in enumerate((("unoptimised", "bond lists and BVH rebuilt every step"),
                                       ("optimised", "bond lists on change, lazy BVH"))):
         ax.bar(x + (k - 0.5) * 0.38, [timing[key][p] for p in parts], 0.38, label=label)
     ax.set_xticks(x)
-    ax.set_xticklabels([p.replace("+", "\n+").replace(" ", "\n", 1) if p != "BVH" else p for p in parts], fontsize=8)
+    ax.set_xticklabels([p.replace(" ", "\n", 1) for p in parts], fontsize=8)
     ax.set_ylabel("ms per 1000 ms of simulation")
     ax.set_title("Time per algorithm part (paper scene, the second after the blast)")
     ax.legend(fontsize=8)

@@ -311,7 +311,7 @@ class TerrainShell(Node):
         if self.sim.bodies[index].mode != "kinematic":
             self.guard.reject("dynamic_body", f"pose for {name!r}, which is dynamic (its pose is integrated)")
             return
-        if self.guard.check_pose(header.frame_id, position, orientation, self.sim.body_pos[index]):
+        if self.guard.check_pose(header.frame_id, position, orientation, self.sim.body_positions[index]):
             return
         stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
         if self.guard.check_stamp(stamp, self._now_s(), self._last_pose_stamp.get(name), f"pose of {name!r}"):

@@ -54,7 +54,7 @@ def drag(material, spacing, depth_cells, speed, turning=False, radius=0.3, dynam
         sim.add_body(SphereBody("body", radius, mass, mode="dynamic", position=(0.0, 0.0, radius),
                                 velocity=(speed, 0.0, -depth / IMPACT_S)))
         if turning:  # spinning about the vertical while it ploughs
-            sim.body_omega[0] = (0.0, 0.0, speed / 1.0)
+            sim.body_arrays.omega[0] = (0.0, 0.0, speed / 1.0)
     else:
         start = radius + spacing
         sim.add_body(SphereBody("body", radius, mass, mode="kinematic", position=(0.0, 0.0, start)))
@@ -63,12 +63,12 @@ def drag(material, spacing, depth_cells, speed, turning=False, radius=0.3, dynam
         for k in range(1, n_press + 1):
             sim.set_body_pose("body", (0.0, 0.0, start + (z - start) * k / n_press))
             sim.step()
-    centres = [sim.body_pos[0].copy()]
+    centres = [sim.body_positions[0].copy()]
     for k in range(n_steps):
         if not dynamic:
             sim.set_body_pose("body", (path[k, 0], path[k, 1], z))
         sim.step()
-        centres.append(sim.body_pos[0].copy())
+        centres.append(sim.body_positions[0].copy())
     centres = np.array(centres)
     # The body leaves: lifted clear (kinematic) or taken out of the scene (dynamic).
     if dynamic:
@@ -79,8 +79,8 @@ def drag(material, spacing, depth_cells, speed, turning=False, radius=0.3, dynam
     energy = []
     for _ in range(int(round(SETTLE_S / dt))):
         sim.step()
-        free = sim.free
-        energy.append(0.5 * float(np.sum(sim.mass[free] * np.sum(sim.vel[free] ** 2, axis=1))))
+        free = sim.particles.free
+        energy.append(0.5 * float(np.sum(sim.particles.mass[free] * np.sum(sim.particles.vel[free] ** 2, axis=1))))
     xs, ys = geometry.node_xy()
     gx, gy = np.meshgrid(xs, ys)
     nodes = np.stack([gx.ravel(), gy.ravel()], axis=1)
@@ -90,4 +90,4 @@ def drag(material, spacing, depth_cells, speed, turning=False, radius=0.3, dynam
         t = np.clip(((nodes - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
         distance = np.minimum(distance, np.linalg.norm(nodes - a - t[:, None] * ab, axis=1))
     return DragResult(sim.surface - sim.initial_heights, distance.reshape(gx.shape),
-                      float(centres[:, 2].min() - radius), int(sim.free.sum()), np.array(energy), sim)
+                      float(centres[:, 2].min() - radius), int(sim.particles.free.sum()), np.array(energy), sim)

@@ -62,7 +62,7 @@ def roll(material, seconds=1.0, speed=2.0):
     sim = TerrainSimulator(GridGeometry(cells_x, cells_y, res), material_preset(material))
     y = cells_y * res / 2
     sim.add_body(SphereBody("wheel", RADIUS, MASS, position=(0.4, y, RADIUS), velocity=(speed, 0.0, 0.0)))
-    sim.body_omega[0] = (0.0, speed / RADIUS, 0.0)  # rolling without slip
+    sim.body_arrays.omega[0] = (0.0, speed / RADIUS, 0.0)  # rolling without slip
     positions = []
     for _ in range(int(seconds / sim.dt)):
         positions.append(sim.step().bodies[0].position.copy())
@@ -87,7 +87,7 @@ def test_rolling_sphere_moves_and_leaves_a_lasting_rut():
     assert positions[-1][0] - positions[0][0] > 0.8  # still rolling after a second
     assert abs(positions[-1][1] - positions[0][1]) < 0.05
     assert rut > 0.002
-    assert not sim.free.any() or sim.free.sum() < 50  # the trail has gone back to the grid
+    assert not sim.particles.free.any() or sim.particles.free.sum() < 50  # the trail has gone back to the grid
 
 
 def test_a_pose_jump_teleports_and_dents_like_a_press_in_place():
@@ -127,4 +127,4 @@ def test_a_kinematic_pose_with_a_huge_quaternion_steps_normally():
     sim.set_body_pose("press", (4.0, 4.0, 3.0), (1e200, 1e200, 0.0, 0.0))
     for _ in range(3):
         sim.step()
-    np.testing.assert_allclose(np.linalg.norm(sim.body_quat[0]), 1.0)
+    np.testing.assert_allclose(np.linalg.norm(sim.body_arrays.quat[0]), 1.0)

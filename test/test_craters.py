@@ -51,9 +51,9 @@ def test_crater_stays_after_the_particles_settle():
     sim, _, _ = settle_crater(1000.0, max_steps=400)
     for _ in range(600):
         sim.step()
-        if not sim.free.any():
+        if not sim.particles.free.any():
             break
-    assert not sim.free.any()  # the damped system has come to rest and returned to the grid
+    assert not sim.particles.free.any()  # the damped system has come to rest and returned to the grid
     width, depth, _ = apparent_size(sim, 0.0713)
     assert width > 6.0 and depth > 1.0
     # What the grid holds after write-back is the crater, not a spring-back.

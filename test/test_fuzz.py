@@ -137,7 +137,7 @@ class Watch:
         self.rejected = sum(node.guard.rejected.values())
         self.quiet = _quiet(node)
         self.surface = node.sim.surface.copy()
-        self.bodies = node.sim.body_pos.copy()
+        self.bodies = node.sim.body_positions.copy()
         self.explosions = node.explosions_accepted
 
     def after(self, certainly_bad: int, sent: int) -> None:
@@ -146,9 +146,9 @@ class Watch:
         assert rejected >= certainly_bad, (rejected, certainly_bad)
         if certainly_bad == sent and self.quiet:
             assert np.array_equal(node.sim.surface, self.surface), "a rejected input changed the terrain"
-            assert np.array_equal(node.sim.body_pos, self.bodies), "a rejected input moved a body"
+            assert np.array_equal(node.sim.body_positions, self.bodies), "a rejected input moved a body"
             assert node.explosions_accepted == self.explosions
-        assert np.all(np.isfinite(node.sim.surface)) and np.all(np.isfinite(node.sim.body_pos))
+        assert np.all(np.isfinite(node.sim.surface)) and np.all(np.isfinite(node.sim.body_positions))
         assert node.step_errors == 0, "a step failed (see the log for the first one)"
         _check_outputs(self.h)
 

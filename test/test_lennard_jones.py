@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from terrain_deform.core import kernels
-
-NO_CHARGES, NONE = np.zeros((0, 3)), np.zeros(0)  # no blast acting
+from terrain_deform.core.model import BOND_LENNARD_JONES, BOND_MASS_SPRING, Model
+from terrain_deform.core.state import NO_BLAST, Bonds, Particles
 
 
 @pytest.mark.parametrize("m, n", [(2, 4), (6, 12), (3, 5)])
@@ -48,6 +48,25 @@ def test_largest_attraction_where_the_notes_say():
     assert f.max() == pytest.approx(0.743 * e0 / r0, rel=2e-3)
 
 
+def _model(**fields) -> Model:
+    """A model with no gravity, support or damping unless given."""
+    base = dict(gravity=0.0, particle_mass=1.0, area=1.0, support_k=0.0, yield_force=1e9, gamma=0.0,
+                bond_damping=0.0, e0_scale=300.0, lj_m=2, lj_n=4, bond_model=BOND_LENNARD_JONES,
+                contact_modulus=0.0, blast_depth_attenuation=1.0, blast_load_cap=0.0,
+                friction_slip_speed=0.05, resolution=1.0)
+    return Model(**{**base, **fields})
+
+
+def _particles(pos, vel, mass, free, home_xy, z_rest) -> Particles:
+    n = len(mass)
+    return Particles(pos, vel, mass, free, np.arange(n, dtype=np.int64), home_xy, z_rest, np.zeros(n, dtype=np.int64))
+
+
+def _forces(model, particles, start, idx, force, damping):
+    kernels.particle_forces(model, particles, particles.pos, particles.vel, Bonds(start, idx), NO_BLAST, force,
+                            damping)
+
+
 def _pair_state(stretch):
     """Two free particles 1 m apart along x with no support, gravity or damping."""
     pos = np.array([[0.0, 0.0, 0.0], [1.0 + stretch, 0.0, 0.0]])
@@ -55,7 +74,7 @@ def _pair_state(stretch):
     return pos, home_xy
 
 
-@pytest.mark.parametrize("model", [kernels.BOND_LENNARD_JONES, kernels.BOND_MASS_SPRING])
+@pytest.mark.parametrize("model", [BOND_LENNARD_JONES, BOND_MASS_SPRING])
 def test_undamped_pair_oscillates_at_predicted_frequency(model):
     e0_scale, m_part = 300.0, 1.0  # k = 2400 N/m at r0 = 1 m
     pos, home_xy = _pair_state(0.002)
@@ -71,9 +90,8 @@ def test_undamped_pair_oscillates_at_predicted_frequency(model):
     h = 1e-4
     xs = []
     for _ in range(20000):
-        kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, start, idx,
-                                0.0, 0.0, 1e9, 0.0, 0.0, e0_scale, 2, 4, model, 1.0,
-                                False, NO_CHARGES, NONE, NONE, 1.0, NONE, NONE, 0.0, force, np.zeros(2))
+        _forces(_model(e0_scale=e0_scale, bond_model=model), _particles(pos, vel, mass, free, home_xy, z_rest),
+                start, idx, force, np.zeros(2))
         vel += h * force / m_part
         pos += h * vel
         xs.append(pos[1, 0] - pos[0, 0] - 1.0)
@@ -101,9 +119,8 @@ def test_kernel_matches_naive_numpy_twin():
     g, ks, fy, gamma, kd, e0s = 9.81, 500.0, 40.0, 3.0, 0.7, 300.0
     out = np.zeros((n, 3))
     damping = np.zeros(n)
-    kernels.particle_forces(pos, vel, mass, free, home_xy, z_rest, start, idx, g, ks, fy,
-                            gamma, kd, e0s, 2, 4, kernels.BOND_LENNARD_JONES, 1.0, False,
-                            NO_CHARGES, NONE, NONE, 1.0, NONE, NONE, 0.0, out, damping)
+    model = _model(gravity=g, support_k=ks, yield_force=fy, gamma=gamma, bond_damping=kd, e0_scale=e0s)
+    _forces(model, _particles(pos, vel, mass, free, home_xy, z_rest), start, idx, out, damping)
     anchors = np.column_stack([home_xy, z_rest])
     expected = np.zeros((n, 3))
     for i in range(n):
@@ -138,12 +155,11 @@ def test_damped_pair_comes_to_rest():
     idx = np.array([1, 0], dtype=np.int64)
     force, damping = np.zeros((2, 3)), np.zeros(2)
     h = 1e-4
-    for model in (kernels.BOND_LENNARD_JONES, kernels.BOND_MASS_SPRING):
+    for model in (BOND_LENNARD_JONES, BOND_MASS_SPRING):
         p, v = pos.copy(), vel.copy()
         for _ in range(20000):
-            kernels.particle_forces(p, v, mass, free, home_xy, np.zeros(2), start, idx,
-                                    0.0, 0.0, 1e9, 2.0, 3.0, 300.0, 2, 4, model, 1.0,
-                                    False, NO_CHARGES, NONE, NONE, 1.0, NONE, NONE, 0.0, force, damping)
+            _forces(_model(gamma=2.0, bond_damping=3.0, e0_scale=300.0, bond_model=model),
+                    _particles(p, v, mass, free, home_xy, np.zeros(2)), start, idx, force, damping)
             v = (v + h * force) / (1.0 + h * damping[:, None])
             p += h * v
         assert abs(p[1, 0] - p[0, 0] - 1.0) < 1e-5

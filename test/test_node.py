@@ -126,7 +126,7 @@ def test_transforms_drive_a_named_kinematic_body(harness):
     msg.transform.rotation.w = 1.0
     pub.publish(msg)
     index = harness.node.sim.body_index("press")
-    assert harness.spin_until(lambda: abs(harness.node.sim.body_pos[index][0] - 5.0) < 1e-9, 5.0)
+    assert harness.spin_until(lambda: abs(harness.node.sim.body_positions[index][0] - 5.0) < 1e-9, 5.0)
 
 
 def test_dynamic_sphere_odometry_rolls_and_settles(harness):
@@ -321,6 +321,6 @@ def test_a_pose_that_implies_more_than_the_speed_limit_teleports_and_is_counted(
     poses.publish(jump)
     index = node.sim.body_index("press")
     assert harness.spin_until(lambda: node.teleported["press"] >= 1, 5.0)
-    assert tuple(node.sim.body_pos[index]) == (12.0, 12.0, 0.45)
+    assert tuple(node.sim.body_positions[index]) == (12.0, 12.0, 0.45)
     assert _diagnostic(harness, "teleported.press") == "1"
     assert node.guard.rejected["pose_jump"] == 0  # within limits.max_pose_jump_m: not refused

@@ -32,7 +32,7 @@ def _crater(harness, x=8.0, y=8.0, kg=20.0):
     harness.publisher(Explosion, "explosions").publish(msg)
     node = harness.node
     assert harness.spin_until(lambda: node.sim.surface.min() < -0.2, 10.0)
-    assert harness.spin_until(lambda: not node.sim.patches and not node.sim.free.any(), 20.0)
+    assert harness.spin_until(lambda: not node.sim.patches and not node.sim.particles.free.any(), 20.0)
 
 
 def _save(harness, name):
@@ -119,10 +119,10 @@ def test_poses_stamped_in_the_future_or_out_of_order_are_refused(harness):
 
     now = time.time()
     poses.publish(pose(2.5, now))
-    assert harness.spin_until(lambda: node.sim.body_pos[index, 2] == 2.5, 5.0)
+    assert harness.spin_until(lambda: node.sim.body_positions[index, 2] == 2.5, 5.0)
     poses.publish(pose(2.0, now - 1.0))  # older than the last accepted
     poses.publish(pose(2.0, now + 60.0))  # a minute ahead
     assert harness.spin_until(lambda: node.guard.rejected["future_stamp"] == 1, 5.0)
     assert node.guard.rejected["out_of_order"] == 1
     poses.publish(pose(2.2, 0.0))  # unstamped: taken as now
-    assert harness.spin_until(lambda: node.sim.body_pos[index, 2] == 2.2, 5.0)
+    assert harness.spin_until(lambda: node.sim.body_positions[index, 2] == 2.2, 5.0)

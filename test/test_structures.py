@@ -11,15 +11,15 @@ from terrain_deform.core.neighbors import brute_force_pairs
 
 def _bonded_sim(cells=12, h=0.05):
     sim = TerrainSimulator(GridGeometry(cells, cells + 3, h), material_preset("sand"))
-    sim._add_particles(np.arange(sim.geometry.node_count), free=True)
-    sim._rebuild_neighbours()
+    sim.free_nodes(np.arange(sim.geometry.node_count))
+    sim.rebuild_bonds()
     return sim
 
 
 def test_stencil_bonds_equal_the_kdtree_neighbourhood_at_rest():
     """At rest the grid stencil finds what the paper's kd-tree search finds within 1.75 h."""
     sim = _bonded_sim()
-    assert sim.neighbours.pairs() == brute_force_pairs(sim.pos, 1.75 * sim.geometry.resolution)
+    assert sim.neighbours.pairs() == brute_force_pairs(sim.particles.pos, 1.75 * sim.geometry.resolution)
     interior = (sim.geometry.size_x - 2) * (sim.geometry.size_y - 2)
     assert sum(np.diff(sim.neighbours.start) == 8) == interior
 
@@ -29,14 +29,14 @@ def test_bonds_follow_the_surface_topology_under_any_displacement():
     sim = _bonded_sim()
     before = sim.neighbours.pairs()
     rng = np.random.default_rng(1)
-    sim.pos += rng.normal(0.0, 4 * sim.geometry.resolution, sim.pos.shape)
-    sim._rebuild_neighbours()
+    sim.particles.pos[:] += rng.normal(0.0, 4 * sim.geometry.resolution, sim.particles.pos.shape)
+    sim.rebuild_bonds()
     assert sim.neighbours.pairs() == before
-    rows, cols = np.divmod(sim.home, sim.geometry.size_x)
+    rows, cols = np.divmod(sim.particles.home, sim.geometry.size_x)
     adjacent = {(i, j) for i in range(len(rows)) for j in range(i + 1, len(rows))
                 if max(abs(rows[i] - rows[j]), abs(cols[i] - cols[j])) == 1}
     assert before == adjacent
-    assert brute_force_pairs(sim.pos, 1.75 * sim.geometry.resolution) != before
+    assert brute_force_pairs(sim.particles.pos, 1.75 * sim.geometry.resolution) != before
 
 
 def _run(optimise, steps=90, blast=True):
@@ -54,7 +54,7 @@ def test_adaptive_rebuilds_give_the_same_result_as_rebuilding_every_step(blast):
     lazy = _run(True, blast=blast)
     eager = _run(False, blast=blast)
     np.testing.assert_allclose(lazy.surface, eager.surface, atol=1e-9)
-    np.testing.assert_allclose(lazy.body_pos, eager.body_pos, atol=1e-9)
+    np.testing.assert_allclose(lazy.body_positions, eager.body_positions, atol=1e-9)
     assert lazy.bvh.refits < eager.bvh.refits
     assert lazy.timers.neighbour_builds < eager.timers.neighbour_builds
     if not blast:  # a rolling body: the tree outlives several steps
@@ -64,7 +64,7 @@ def test_adaptive_rebuilds_give_the_same_result_as_rebuilding_every_step(blast):
 def test_simulation_is_deterministic():
     a, b = _run(True, 40), _run(True, 40)
     assert np.array_equal(a.surface, b.surface)
-    assert np.array_equal(a.body_pos, b.body_pos)
+    assert np.array_equal(a.body_positions, b.body_positions)
 
 
 def _brute_cells(geometry, surface, lo, hi):
@@ -164,7 +164,9 @@ def test_core_imports_no_ros():
 
 def test_column_contact_matches_a_numpy_twin():
     """Sphere against soil columns: vertical ray per node, penalty along the sphere's normal."""
-    from terrain_deform.core.kernels import ContactSamples, body_contacts
+    from terrain_deform.core.kernels import body_contacts
+    from terrain_deform.core.model import build_model
+    from terrain_deform.core.state import Bodies, ContactSamples, Particles, StepLoads
     rng = np.random.default_rng(8)
     n = 400
     pos = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-0.4, 0.1, n)])
@@ -182,8 +184,13 @@ def test_column_contact_matches_a_numpy_twin():
     capacity = 200.0  # some samples reach it
     samples = ContactSamples(pos[:, :2].copy(), np.repeat(np.arange(n)[:, None], 4, axis=1), weight,
                              np.full(n, k), np.full(n, capacity), np.zeros(n, dtype=np.int64))
-    body_contacts(pos, vel, mass, samples, centre[None], body_vel, omega, np.array([radius]),
-                  np.array([45.0]), 0.3, mu, slip, part_force, force, torque, patch, touched)
+    model = build_model(GridGeometry(4, 4, 0.1), material_preset("sand"))._replace(friction_slip_speed=slip)
+    particles = Particles(pos, vel, mass, np.ones(n, dtype=np.bool_), np.arange(n, dtype=np.int64), pos[:, :2],
+                          pos[:, 2].copy(), np.zeros(n, dtype=np.int64))
+    bodies = Bodies(centre[None], body_vel, np.array([[1.0, 0, 0, 0]]), omega, np.zeros((1, 3)), np.zeros((1, 3)),
+                    np.array([radius]), np.array([45.0]), np.array([1.0]), np.array([True]), np.array([0.3]),
+                    np.array([mu]))
+    body_contacts(model, particles, samples, bodies, part_force, StepLoads(force, torque, patch, touched))
     f_sum, t_sum = np.zeros(3), np.zeros(3)
     expected_particles = np.zeros((n, 3))
     for i in range(n):

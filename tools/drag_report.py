@@ -36,7 +36,7 @@ def drag(material: str, spacing: float, depth: float, radius: float = 0.3, steps
     for _ in range(settle):
         sim.step()
     change = sim.surface - sim.initial_heights
-    return float(change.min()), float(change.max()), int(sim.free.sum())
+    return float(change.min()), float(change.max()), int(sim.particles.free.sum())
 
 
 def main() -> None:

@@ -51,6 +51,16 @@ class SphereBody:
 
 
 @dataclass
+class BodyState:
+    """A body's pose and velocities (terrain frame)."""
+
+    position: np.ndarray  # m
+    velocity: np.ndarray  # m/s
+    orientation: np.ndarray  # quaternion (w, x, y, z)
+    angular_velocity: np.ndarray  # rad/s
+
+
+@dataclass
 class BodyReport:
     """Per body per step: what the terrain exerts on it (world frame) and where."""
 

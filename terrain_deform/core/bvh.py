@@ -11,6 +11,8 @@ unoptimised variant that the benchmark compares against.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -40,23 +42,21 @@ def _refit(surface, leaf_r, leaf_c, leaf, zmin, zmax, offsets, shapes):
                 hi = max(hi, z)
         zmin[offsets[0] + br * width0 + bc] = lo
         zmax[offsets[0] + br * width0 + bc] = hi
-    rows = leaf_r.copy()
-    cols = leaf_c.copy()
-    count = rows.shape[0]
+    # Parents level by level; a parent's children are adjacent in (row, col) order, so sorting
+    # the flat indices makes duplicates neighbours (no array the size of the level).
+    keys = np.empty(leaf_r.shape[0], dtype=np.int64)
+    for k in range(leaf_r.shape[0]):
+        keys[k] = leaf_r[k] * width0 + leaf_c[k]
     for level in range(1, shapes.shape[0]):
-        h = shapes[level, 0]
         w = shapes[level, 1]
         ch = shapes[level - 1, 0]
         cw = shapes[level - 1, 1]
-        seen = np.zeros(h * w, dtype=np.bool_)
-        n_parents = 0
-        for k in range(count):
-            pr = rows[k] // 2
-            pc = cols[k] // 2
-            idx = pr * w + pc
-            if seen[idx]:
-                continue
-            seen[idx] = True
+        for k in range(keys.shape[0]):
+            keys[k] = (keys[k] // cw // 2) * w + (keys[k] % cw) // 2
+        keys = np.unique(keys)
+        for k in range(keys.shape[0]):
+            pr = keys[k] // w
+            pc = keys[k] % w
             lo = np.inf
             hi = -np.inf
             for dr in range(2):
@@ -67,12 +67,63 @@ def _refit(surface, leaf_r, leaf_c, leaf, zmin, zmax, offsets, shapes):
                         child = offsets[level - 1] + r * cw + c
                         lo = min(lo, zmin[child])
                         hi = max(hi, zmax[child])
-            zmin[offsets[level] + idx] = lo
-            zmax[offsets[level] + idx] = hi
-            rows[n_parents] = pr
-            cols[n_parents] = pc
-            n_parents += 1
-        count = n_parents
+            zmin[offsets[level] + keys[k]] = lo
+            zmax[offsets[level] + keys[k]] = hi
+
+
+class DirtyLeaves(NamedTuple):
+    """Leaves whose heights changed since their last refit: a flag per leaf, and the flagged
+    leaves as a list, so that a refit visits them without scanning every flag."""
+
+    flags: np.ndarray  # (leaf rows, leaf cols) bool
+    leaves: np.ndarray  # (leaf count,) int64 flat leaf indices, the first flagged[0] valid
+    flagged: np.ndarray  # (1,) int64, how many leaves are flagged
+
+
+@njit(cache=True, inline="always")
+def _flag_leaf(dirty, br, bc):
+    if not dirty.flags[br, bc]:
+        dirty.flags[br, bc] = True
+        dirty.leaves[dirty.flagged[0]] = br * dirty.flags.shape[1] + bc
+        dirty.flagged[0] += 1
+
+
+@njit(cache=True)
+def mark_node_dirty(dirty, row, col):
+    """The height of node (row, col) changed: its leaf, and the leaves sharing it on a border."""
+    h, w = dirty.flags.shape
+    for dr in (0, -1):
+        br = min(max((row + dr) // LEAF, 0), h - 1)
+        for dc in (0, -1):
+            _flag_leaf(dirty, br, min(max((col + dc) // LEAF, 0), w - 1))
+
+
+@njit(cache=True)
+def _mark_nodes_dirty(dirty, rows, cols):
+    for k in range(rows.shape[0]):
+        mark_node_dirty(dirty, rows[k], cols[k])
+
+
+@njit(cache=True)
+def _mark_box_dirty(dirty, br0, bc0, br1, bc1):
+    for br in range(br0, br1 + 1):
+        for bc in range(bc0, bc1 + 1):
+            _flag_leaf(dirty, br, bc)
+
+
+@njit(cache=True)
+def _take_dirty(dirty):
+    """The flagged leaves as (rows, cols), flags cleared."""
+    n = dirty.flagged[0]
+    w = dirty.flags.shape[1]
+    rows = np.empty(n, dtype=np.int64)
+    cols = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        rows[k] = dirty.leaves[k] // w
+        cols[k] = dirty.leaves[k] % w
+        dirty.flags[rows[k], cols[k]] = False
+    dirty.flagged[0] = 0
+    return rows, cols
 
 
 class TerrainBVH:
@@ -89,12 +140,15 @@ class TerrainBVH:
         self._offsets = np.zeros(len(shapes) + 1, dtype=np.int64)
         self._offsets[1:] = np.cumsum([a * b for a, b in shapes])
         # One flat array per bound; zmin[level] / zmax[level] are views into it.
-        self._zmin_flat = np.empty(self._offsets[-1])
-        self._zmax_flat = np.empty(self._offsets[-1])
+        self._zmin_flat = np.empty(self._offsets[-1], dtype=surface.dtype)
+        self._zmax_flat = np.empty(self._offsets[-1], dtype=surface.dtype)
         spans = [(self._offsets[k], self._offsets[k + 1], shapes[k]) for k in range(len(shapes))]
         self.zmin = [self._zmin_flat[a:b].reshape(shape) for a, b, shape in spans]
         self.zmax = [self._zmax_flat[a:b].reshape(shape) for a, b, shape in spans]
-        self._dirty = np.ones(shapes[0], dtype=bool)
+        leaf_count = shapes[0][0] * shapes[0][1]
+        self.dirty = DirtyLeaves(np.zeros(shapes[0], dtype=np.bool_), np.zeros(leaf_count, dtype=np.int64),
+                                 np.zeros(1, dtype=np.int64))
+        self.mark_all_dirty()
         self.refits = 0  # leaves refitted, for the benchmark
         self.nodes_visited = 0
 
@@ -104,38 +158,27 @@ class TerrainBVH:
 
     def mark_dirty_nodes(self, rows: np.ndarray, cols: np.ndarray) -> None:
         """Heights at these grid nodes changed: their leaves (and neighbours sharing the node)."""
-        if len(rows) == 0:
-            return
-        shape = self._dirty.shape
-        rows = np.asarray(rows)
-        cols = np.asarray(cols)
-        # A node on a block border belongs to the blocks on both sides.
-        for dr in (0, -1):
-            for dc in (0, -1):
-                # minimum/maximum, not clip: clip's dtype checks cost more than the marking.
-                br = np.minimum(np.maximum((rows + dr) // LEAF, 0), shape[0] - 1)
-                bc = np.minimum(np.maximum((cols + dc) // LEAF, 0), shape[1] - 1)
-                self._dirty[br, bc] = True
+        if len(rows):
+            _mark_nodes_dirty(self.dirty, np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64))
 
     def mark_dirty_box(self, row0: int, col0: int, row1: int, col1: int) -> None:
         """Heights in the node box [row0, row1] x [col0, col1] changed."""
-        shape = self._dirty.shape
-        self._dirty[max((row0 - 1) // LEAF, 0):min(row1 // LEAF, shape[0] - 1) + 1,
-                    max((col0 - 1) // LEAF, 0):min(col1 // LEAF, shape[1] - 1) + 1] = True
+        h, w = self.dirty.flags.shape
+        _mark_box_dirty(self.dirty, max((row0 - 1) // LEAF, 0), max((col0 - 1) // LEAF, 0),
+                        min(row1 // LEAF, h - 1), min(col1 // LEAF, w - 1))
 
     def mark_all_dirty(self) -> None:
-        self._dirty[:] = True
+        h, w = self.dirty.flags.shape
+        _mark_box_dirty(self.dirty, 0, 0, h - 1, w - 1)
 
     def refit(self) -> None:
         if not self.lazy:
-            self._dirty[:] = True
-        leaf_r, leaf_c = np.nonzero(self._dirty)
-        if len(leaf_r) == 0:
+            self.mark_all_dirty()
+        if self.dirty.flagged[0] == 0:
             return
-        _refit(self.surface, leaf_r.astype(np.int64), leaf_c.astype(np.int64), LEAF,
-               self._zmin_flat, self._zmax_flat, self._offsets, self._shapes)
+        leaf_r, leaf_c = _take_dirty(self.dirty)
+        _refit(self.surface, leaf_r, leaf_c, LEAF, self._zmin_flat, self._zmax_flat, self._offsets, self._shapes)
         self.refits += len(leaf_r)
-        self._dirty[:] = False
 
     def query_cells(self, lo: np.ndarray, hi: np.ndarray, sphere_centre=None,
                     sphere_radius: float = -1.0) -> np.ndarray:

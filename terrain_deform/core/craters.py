@@ -193,15 +193,13 @@ class BlastPatch:
         and the terrain node box (row0, col0, row1, col1) that change reaches, or None."""
         if not self.deposited:
             self.sim.step()
-            if not self.sim.blasts and not self.sim.free.any():
+            if not self.sim.blasts and not self.sim.particles.free.any():
                 self._deposit_ejecta()
                 self.deposited = True
         else:
             g = self.geometry
             tan_limit = math.tan(math.radians(self.material.angle_of_repose_deg)) / BILINEAR_SLOPE_MARGIN
-            worst = relax_slopes(self.sim.heights, g.resolution, tan_limit, RELAX_SWEEPS_PER_STEP,
-                                 RELAX_TOLERANCE * g.resolution)
-            self.sim.surface[:] = self.sim.heights
+            worst = self.sim.relax_terrain(tan_limit, RELAX_SWEEPS_PER_STEP, RELAX_TOLERANCE * g.resolution)
             self.finished = worst < RELAX_TOLERANCE * g.resolution
         # Bilinear interpolation is linear: the terrain's increment is the sample of the patch's.
         delta = self.sim.surface - self._handed_over
@@ -247,5 +245,4 @@ class BlastPatch:
         if total <= 0.0:
             return
         self.ejecta_volume_m3 = volume
-        self.sim.heights += volume * weight / total
-        self.sim.surface[:] = self.sim.heights
+        self.sim.add_to_terrain(volume * weight / total)

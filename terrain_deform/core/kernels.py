@@ -1,6 +1,6 @@
 """numba kernels of the surface particle system: forces, contact and the substep loops.
 
-Everything here works on flat structure-of-arrays state owned by TerrainSimulator. The
+Everything here works on the grouped arrays of state.py with the constants of model.py. The
 substep loops run inside compiled code (stable steps are a fraction of a millisecond); the bond
 lists come from the grid stencil (neighbors.py) and stay valid however far particles move.
 
@@ -12,32 +12,27 @@ support: elastic-perfectly-plastic soil column, min(max(m g + k_s (z_rest - z), 
 vertically, -k_s (x - home) horizontally.
 """
 import math
+import types
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-
-class ContactSamples(NamedTuple):
-    """Points of the ground bodies are tested against: plan position, the particles whose
-    heights they blend (bilinear weights; a node sample is its own particle with weight 1), the
-    penalty stiffness (N/m), the most normal force it transmits (N) and the body whose broad
-    phase found them."""
-
-    xy: np.ndarray  # (T, 2) m
-    particle: np.ndarray  # (T, 4) int64
-    weight: np.ndarray  # (T, 4)
-    stiffness: np.ndarray  # (T,)
-    capacity: np.ndarray  # (T,) N, most normal force the ground there transmits
-    body: np.ndarray  # (T,) int64
-
-
-BOND_LENNARD_JONES = 0
-BOND_MASS_SPRING = 1
+from .model import BOND_MASS_SPRING
+from .state import StepLoads
 
 MAX_SPEED = 2000.0  # m/s; bounds every velocity so that no input can produce inf
 MIN_DISTANCE_RATIO = 0.25  # r >= r0/4 in the bond law: finite force under any overlap
 
+
+def threaded_and_serial(function):
+    """Two compiled versions of one loop, threaded and serial. numba's cache is keyed by the
+    function's qualified name: the serial one gets a name of its own, or it would load the
+    threaded machine code from the cache."""
+    serial = types.FunctionType(function.__code__, function.__globals__, function.__name__ + "_serial",
+                                function.__defaults__, function.__closure__)
+    serial.__qualname__ = function.__qualname__ + "_serial"
+    return njit(parallel=True, cache=True)(function), njit(cache=True)(serial)
 
 
 @njit(cache=True, inline="always")
@@ -74,19 +69,39 @@ def _bond_force_scalar(r, r0, e0_scale, m, n, model):
     return -lj_dphi_dr(r_eff, r0, e0, m, n)
 
 
-def _particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx,
-                    gravity, support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
-                    bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
-                    blast_reach, p_cap, out_force, out_damping):
-    """All particle forces except body contact and global damping, into out_force (N); the
-    global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the integrator to
-    apply (implicitly in Euler steps). Pinned particles get zero.
+def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_damping):
+    """All particle forces at (pos, vel) except body contact and global damping, into out_force
+    (N); the global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the
+    integrator to apply (implicitly in Euler steps). Pinned particles get zero.
 
     Bonds are the grid stencil's (neighbors.py), whatever the distance. The soil column holds
     each particle over its home node elastically (stiffness support_k in x and y); horizontal
     mass transport is carried by heights, not by particles leaving their columns."""
-    n_particles = pos.shape[0]
-    for i in prange(n_particles):
+    free = particles.free
+    mass = particles.mass
+    home_xy = particles.home_xy
+    z_rest = particles.z_rest
+    start = bonds.start
+    neighbour = bonds.neighbour
+    gravity = model.gravity
+    support_k = model.support_k
+    yield_force = model.yield_force
+    gamma = model.gamma
+    bond_damping = model.bond_damping
+    e0_scale = model.e0_scale
+    lj_m = model.lj_m
+    lj_n = model.lj_n
+    bond_model = model.bond_model
+    area = model.area
+    kappa = model.blast_depth_attenuation
+    p_cap = model.blast_load_cap
+    charge = blast.position
+    p_total = blast.total_pressure
+    r_epicentre = blast.epicentre_radius
+    blast_damping = blast.damping
+    blast_reach = blast.reach
+    n_charges = charge.shape[0]
+    for i in prange(pos.shape[0]):
         fx = 0.0
         fy = 0.0
         fz = 0.0
@@ -105,8 +120,8 @@ def _particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx,
             az = z_rest[i]
             fx -= support_k * (pos[i, 0] - ax)
             fy -= support_k * (pos[i, 1] - ay)
-            for k in range(nbr_start[i], nbr_start[i + 1]):
-                j = nbr_idx[k]
+            for k in range(start[i], start[i + 1]):
+                j = neighbour[k]
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
                 dz = pos[i, 2] - pos[j, 2]
@@ -128,23 +143,24 @@ def _particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx,
                 fy += bond_damping * (vel[j, 1] - vel[i, 1])
                 fz += bond_damping * (vel[j, 2] - vel[i, 2])
             g = gamma
-            if blast_on:
+            if n_charges:
                 # Every active charge loads the ground; fields that overlap in time superpose.
                 p = 0.0
                 g_blast = -1.0
-                for k in range(charge.shape[0]):
+                for k in range(n_charges):
                     rx = pos[i, 0] - charge[k, 0]
                     ry = pos[i, 1] - charge[k, 1]
                     rz = pos[i, 2] - charge[k, 2]
                     x_eff = math.sqrt(rx * rx + ry * ry + kappa * kappa * rz * rz)
                     # Eq. 13 (repaired), continued inside R_N: near a contact burst the ground
                     # shock exceeds the epicentre pressure; the load cap bounds it.
-                    ratio = r_epi[k] / max(x_eff, 1e-9 * r_epi[k])
+                    r_epi = r_epicentre[k]
+                    ratio = r_epi / max(x_eff, 1e-9 * r_epi)
                     p += p_total[k] * ratio * ratio * ratio
                     # Soil inside a blast's reach flows plastically: its damping is the blast's
                     # (critical for the approach to the yield surface), not the elastic support's.
-                    if x_eff < blast_reach[k] and gamma_blast[k] > g_blast:
-                        g_blast = gamma_blast[k]
+                    if x_eff < blast_reach[k] and blast_damping[k] > g_blast:
+                        g_blast = blast_damping[k]
                 if g_blast >= 0.0:
                     g = g_blast
                 if p > p_cap:
@@ -163,15 +179,21 @@ def _particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx,
 
 # The same kernel twice: threads pay off for blasts (10^5 particles), not for the few hundred
 # particles under a wheel, where launching them costs more than the loop.
-particle_forces = njit(parallel=True, cache=True)(_particle_forces)
-particle_forces_serial = njit(cache=True)(_particle_forces)
+particle_forces, particle_forces_serial = threaded_and_serial(_particle_forces)
 PARALLEL_MIN_PARTICLES = 4000
 
 
 @njit(cache=True)
-def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_radius, body_mass,
-                  contact_damping_ratio, friction, friction_slip_speed, part_force, body_force,
-                  body_torque, body_patch, touched):
+def _forces(model, particles, pos, vel, bonds, blast, force, damping):
+    """Threaded for blasts, serial for small sets."""
+    if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
+        particle_forces(model, particles, pos, vel, bonds, blast, force, damping)
+    else:
+        particle_forces_serial(model, particles, pos, vel, bonds, blast, force, damping)
+
+
+@njit(cache=True)
+def body_contacts(model, particles, samples, bodies, contact, loads):
     """Penalty contact of spheres with the soil columns (vertical rays, as terramechanics
     height-field models do).
 
@@ -181,18 +203,20 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
     lower surface, z_b = c_z - sqrt(R^2 - rho^2). The penalty acts along the sphere's normal n
     there, with the penetration measured along n ((z - z_b) |n_z|), damped for the pair's reduced
     mass and bounded by the sample's capacity, with regularised Coulomb friction bounded by mu
-    times the normal force. The body feels the whole force; the particles its vertical part when
-    that presses down (shared by the blend weights), which is what their columns can yield to;
-    the horizontal part, and friction that would lift a column, are carried by the ground under
-    it. body_patch[b] accumulates
-    (sum f_n q, sum f_n) for the contact centroid.
+    times the normal force. The body feels the whole force (into loads); the particles its
+    vertical part when that presses down (into contact, shared by the blend weights), which is
+    what their columns can yield to; the horizontal part, and friction that would lift a column,
+    are carried by the ground under it. loads.patch[b] accumulates (sum f_n q, sum f_n) for the
+    contact centroid.
     """
+    pos = particles.pos
+    vel = particles.vel
     for t in range(samples.body.shape[0]):
         ib = samples.body[t]
-        radius = body_radius[ib]
-        cx = body_pos[ib, 0]
-        cy = body_pos[ib, 1]
-        cz = body_pos[ib, 2]
+        radius = bodies.radius[ib]
+        cx = bodies.pos[ib, 0]
+        cy = bodies.pos[ib, 1]
+        cz = bodies.pos[ib, 2]
         qx = samples.xy[t, 0]
         qy = samples.xy[t, 1]
         ex = qx - cx
@@ -212,7 +236,7 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
             vpx += w * vel[j, 0]
             vpy += w * vel[j, 1]
             vpz += w * vel[j, 2]
-            m_ground += w * mass[j]
+            m_ground += w * particles.mass[j]
         half = math.sqrt(radius * radius - rho2)
         qz = cz - half
         rise = z - qz
@@ -227,17 +251,18 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
         rx = qx - cx
         ry = qy - cy
         rz = qz - cz
-        ox = body_omega[ib, 0]
-        oy = body_omega[ib, 1]
-        oz = body_omega[ib, 2]
-        vrx = body_vel[ib, 0] + oy * rz - oz * ry - vpx
-        vry = body_vel[ib, 1] + oz * rx - ox * rz - vpy
-        vrz = body_vel[ib, 2] + ox * ry - oy * rx - vpz
+        ox = bodies.omega[ib, 0]
+        oy = bodies.omega[ib, 1]
+        oz = bodies.omega[ib, 2]
+        vrx = bodies.vel[ib, 0] + oy * rz - oz * ry - vpx
+        vry = bodies.vel[ib, 1] + oz * rx - ox * rz - vpy
+        vrz = bodies.vel[ib, 2] + ox * ry - oy * rx - vpz
         vn = vrx * nx + vry * ny + vrz * nz
         # Damped for the pair's reduced mass: the light ground side sets the stable step.
         k_c = samples.stiffness[t]
-        m_eff = body_mass[ib] * m_ground / (body_mass[ib] + m_ground)
-        damping = 2.0 * contact_damping_ratio * math.sqrt(k_c * m_eff)
+        body_mass = bodies.mass[ib]
+        m_eff = body_mass * m_ground / (body_mass + m_ground)
+        damping = 2.0 * bodies.damping_ratio[ib] * math.sqrt(k_c * m_eff)
         fn = k_c * delta - damping * vn
         if fn <= 0.0:
             continue
@@ -253,31 +278,31 @@ def body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_
         fy = fn * ny
         fz = fn * nz
         if vt > 1e-12:
-            ft = friction * fn * min(vt / friction_slip_speed, 1.0)
+            ft = bodies.friction[ib] * fn * min(vt / model.friction_slip_speed, 1.0)
             fx -= ft * tx / vt
             fy -= ft * ty / vt
             fz -= ft * tz / vt
-        body_force[ib, 0] += fx
-        body_force[ib, 1] += fy
-        body_force[ib, 2] += fz
-        body_torque[ib, 0] += ry * fz - rz * fy
-        body_torque[ib, 1] += rz * fx - rx * fz
-        body_torque[ib, 2] += rx * fy - ry * fx
-        body_patch[ib, 0] += fn * qx
-        body_patch[ib, 1] += fn * qy
-        body_patch[ib, 2] += fn * qz
-        body_patch[ib, 3] += fn
+        loads.force[ib, 0] += fx
+        loads.force[ib, 1] += fy
+        loads.force[ib, 2] += fz
+        loads.torque[ib, 0] += ry * fz - rz * fy
+        loads.torque[ib, 1] += rz * fx - rx * fz
+        loads.torque[ib, 2] += rx * fy - ry * fx
+        loads.patch[ib, 0] += fn * qx
+        loads.patch[ib, 1] += fn * qy
+        loads.patch[ib, 2] += fn * qz
+        loads.patch[ib, 3] += fn
         # A column carries compression only: friction that would lift it goes into the ground.
         push = -fz if fz > 0.0 else 0.0
         for k in range(4):
             j = samples.particle[t, k]
             w = samples.weight[t, k]
-            part_force[j, 2] += w * push
+            contact[j, 2] += w * push
             if w > 0.0:
-                touched[j] = True
+                loads.touched[j] = True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clamp_speed(vel, i):
     s2 = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
     if s2 > MAX_SPEED * MAX_SPEED:
@@ -287,15 +312,47 @@ def _clamp_speed(vel, i):
         vel[i, 2] *= scale
 
 
-def _rk4_stage_state(pos, vel, kx, kv, a, pos_s, vel_s):
+class Workspace(NamedTuple):
+    """Scratch arrays of the substep loop: forces, and the RK4 stage state and sums."""
+
+    force: np.ndarray  # (n, 3)
+    damping: np.ndarray  # (n,)
+    contact: np.ndarray  # (n, 3)
+    kx: np.ndarray  # (n_rk, 3); n_rk is n in blast steps, else 1
+    kv: np.ndarray
+    sum_x: np.ndarray
+    sum_v: np.ndarray
+    pos_s: np.ndarray
+    vel_s: np.ndarray
+
+
+# The arrays of a tuple are bound to locals before a prange loop: numba's parallel loops do not
+# write through a tuple's fields.
+def _rk4_stage_state(particles, work, a):
+    pos = particles.pos
+    vel = particles.vel
+    kx = work.kx
+    kv = work.kv
+    pos_s = work.pos_s
+    vel_s = work.vel_s
     for i in prange(pos.shape[0]):
         for d in range(3):
             pos_s[i, d] = pos[i, d] + a * kx[i, d]
             vel_s[i, d] = vel[i, d] + a * kv[i, d]
 
 
-def _rk4_derivative(free, mass, vel_s, force, contact, damping, b, kx, kv, sum_x, sum_v):
+def _rk4_derivative(particles, work, b):
     """The stage's derivative (kx, kv), added with its tableau weight b to the step's sums."""
+    free = particles.free
+    mass = particles.mass
+    force = work.force
+    contact = work.contact
+    damping = work.damping
+    vel_s = work.vel_s
+    kx = work.kx
+    kv = work.kv
+    sum_x = work.sum_x
+    sum_v = work.sum_v
     for i in prange(free.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
@@ -310,7 +367,12 @@ def _rk4_derivative(free, mass, vel_s, force, contact, damping, b, kx, kv, sum_x
                 kv[i, d] = 0.0
 
 
-def _rk4_combine(pos, vel, free, h, sum_x, sum_v):
+def _rk4_combine(particles, work, h):
+    pos = particles.pos
+    vel = particles.vel
+    free = particles.free
+    sum_x = work.sum_x
+    sum_v = work.sum_v
     for i in prange(pos.shape[0]):
         if free[i]:
             for d in range(3):
@@ -321,128 +383,9 @@ def _rk4_combine(pos, vel, free, h, sum_x, sum_v):
 
 # Each RK4 helper threaded for large blasts and serial for a blast patch's few thousand
 # particles, where launching threads nine times a substep costs more than the loops.
-rk4_stage_state_threaded = njit(parallel=True, cache=True)(_rk4_stage_state)
-rk4_stage_state_serial = njit(cache=True)(_rk4_stage_state)
-rk4_derivative_threaded = njit(parallel=True, cache=True)(_rk4_derivative)
-rk4_derivative_serial = njit(cache=True)(_rk4_derivative)
-rk4_combine_threaded = njit(parallel=True, cache=True)(_rk4_combine)
-rk4_combine_serial = njit(cache=True)(_rk4_combine)
-
-
-@njit(cache=True)
-def _rk4_step(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
-              yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area, blast_on,
-              charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping,
-              contact, h, kx, kv, sum_x, sum_v, pos_s, vel_s):
-    """Classic RK4 on (x, v) over one substep; the contact load is held constant over it."""
-    threaded = pos.shape[0] >= PARALLEL_MIN_PARTICLES
-    sum_x[:, :] = 0.0
-    sum_v[:, :] = 0.0
-    for stage in range(4):
-        if threaded:
-            rk4_stage_state_threaded(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
-        else:
-            rk4_stage_state_serial(pos, vel, kx, kv, RK4_A[stage] * h, pos_s, vel_s)
-        _forces(pos_s, vel_s, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
-                support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
-                bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
-                blast_reach, p_cap, force, damping)
-        if threaded:
-            rk4_derivative_threaded(free, mass, vel_s, force, contact, damping, RK4_B[stage], kx, kv,
-                                    sum_x, sum_v)
-        else:
-            rk4_derivative_serial(free, mass, vel_s, force, contact, damping, RK4_B[stage], kx, kv,
-                                  sum_x, sum_v)
-    if threaded:
-        rk4_combine_threaded(pos, vel, free, h, sum_x, sum_v)
-    else:
-        rk4_combine_serial(pos, vel, free, h, sum_x, sum_v)
-
-
-@njit(cache=True)
-def _euler_update(pos, vel, free, mass, force, contact, damping, h):
-    """Symplectic Euler: velocity first, then position with the new velocity. The global damping
-    (eq. 3) is taken implicitly, v' = (v + h F/m) / (1 + h gamma/m), so it never limits the step.
-    Serial: for the few hundred particles under bodies threads cost more than the loop."""
-    for i in range(pos.shape[0]):
-        if free[i]:
-            inv_m = 1.0 / mass[i]
-            relax = 1.0 / (1.0 + h * damping[i] * inv_m)
-            for d in range(3):
-                vel[i, d] = (vel[i, d] + h * (force[i, d] + contact[i, d]) * inv_m) * relax
-            _clamp_speed(vel, i)
-            for d in range(3):
-                pos[i, d] += h * vel[i, d]
-
-
-@njit(cache=True)
-def _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force):
-    """Return mapping of the soil support: the rest height follows a yielding particle down."""
-    for i in range(pos.shape[0]):
-        if free[i]:
-            limit = pos[i, 2] + (yield_force - mass[i] * gravity) / support_k
-            if z_rest[i] > limit:
-                z_rest[i] = limit
-
-
-@njit(cache=True)
-def _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_mass,
-                    body_inertia, body_dynamic, body_force, body_torque, kin_start, kin_velocity,
-                    frame_time):
-    """Explicit (symplectic) Euler for dynamic bodies; kinematic ones follow their path."""
-    for b in range(body_pos.shape[0]):
-        if body_dynamic[b]:
-            for d in range(3):
-                body_vel[b, d] += h * body_force[b, d] / body_mass[b]
-            body_vel[b, 2] -= h * gravity
-            for d in range(3):
-                body_omega[b, d] += h * body_torque[b, d] / body_inertia[b]
-            s2 = body_vel[b, 0] ** 2 + body_vel[b, 1] ** 2 + body_vel[b, 2] ** 2
-            if s2 > MAX_SPEED * MAX_SPEED:
-                scale = MAX_SPEED / math.sqrt(s2)
-                for d in range(3):
-                    body_vel[b, d] *= scale
-            for d in range(3):
-                body_pos[b, d] += h * body_vel[b, d]
-        else:
-            for d in range(3):
-                body_vel[b, d] = kin_velocity[b, d]
-                body_pos[b, d] = kin_start[b, d] + frame_time * kin_velocity[b, d]
-        # Orientation: q += h/2 * (0, omega) * q, renormalised.
-        w = body_quat[b, 0]
-        x = body_quat[b, 1]
-        y = body_quat[b, 2]
-        z = body_quat[b, 3]
-        ox = body_omega[b, 0]
-        oy = body_omega[b, 1]
-        oz = body_omega[b, 2]
-        nw = w + 0.5 * h * (-ox * x - oy * y - oz * z)
-        nx = x + 0.5 * h * (ox * w + oy * z - oz * y)
-        ny = y + 0.5 * h * (oy * w + oz * x - ox * z)
-        nz = z + 0.5 * h * (oz * w + ox * y - oy * x)
-        norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        body_quat[b, 0] = nw / norm
-        body_quat[b, 1] = nx / norm
-        body_quat[b, 2] = ny / norm
-        body_quat[b, 3] = nz / norm
-
-
-@njit(cache=True)
-def _forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
-            yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area, blast_on,
-            charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap, force, damping):
-    """The one call of the particle forces: threaded for blasts, serial for small sets."""
-    if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
-        particle_forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
-                        support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
-                        bond_model, area, blast_on, charge, p_total, r_epi, kappa, gamma_blast,
-                        blast_reach, p_cap, force, damping)
-    else:
-        particle_forces_serial(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity,
-                               support_k, yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n,
-                               bond_model, area, blast_on, charge, p_total, r_epi, kappa,
-                               gamma_blast, blast_reach, p_cap, force, damping)
-
+rk4_stage_state_threaded, rk4_stage_state_serial = threaded_and_serial(_rk4_stage_state)
+rk4_derivative_threaded, rk4_derivative_serial = threaded_and_serial(_rk4_derivative)
+rk4_combine_threaded, rk4_combine_serial = threaded_and_serial(_rk4_combine)
 
 # Classic RK4: stage i evaluates at x + RK4_A[i] h k_(i-1); the step combines with RK4_B.
 RK4_A = np.array([0.0, 0.5, 0.5, 1.0])
@@ -450,62 +393,133 @@ RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
 @njit(cache=True)
-def run_substeps(n_sub, h, use_rk4, pos, vel, mass, free, home_xy, z_rest,
-                 nbr_start, nbr_idx, gravity, support_k, yield_force,
-                 gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,
-                 blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
-                 samples, body_pos, body_vel, body_quat, body_omega, body_radius,
-                 body_mass, body_inertia, body_dynamic, kin_start, kin_velocity, frame_time0,
-                 contact_damping_ratio, friction, friction_slip_speed,
-                 acc_force, acc_torque, acc_patch, touched):
-    """Advance n_sub substeps of length h.
+def _euler_update(particles, work, h):
+    """Symplectic Euler: velocity first, then position with the new velocity. The global damping
+    (eq. 3) is taken implicitly, v' = (v + h F/m) / (1 + h gamma/m), so it never limits the step.
+    Serial: for the few hundred particles under bodies threads cost more than the loop."""
+    pos = particles.pos
+    vel = particles.vel
+    for i in range(pos.shape[0]):
+        if particles.free[i]:
+            inv_m = 1.0 / particles.mass[i]
+            relax = 1.0 / (1.0 + h * work.damping[i] * inv_m)
+            for d in range(3):
+                vel[i, d] = (vel[i, d] + h * (work.force[i, d] + work.contact[i, d]) * inv_m) * relax
+            _clamp_speed(vel, i)
+            for d in range(3):
+                pos[i, d] += h * vel[i, d]
 
-    Euler frames: symplectic Euler for particles and bodies. Blast frames (use_rk4): classic RK4
-    for the particles, the contact loads held over the substep, Euler for the bodies.
-    acc_force/acc_torque accumulate the time integral of each body's contact load.
-    """
-    n = pos.shape[0]
-    n_bodies = body_pos.shape[0]
-    force = np.zeros((n, 3))
-    damping = np.zeros(n)
-    contact = np.zeros((n, 3))
-    body_force = np.zeros((n_bodies, 3))
-    body_torque = np.zeros((n_bodies, 3))
-    patch = np.zeros((n_bodies, 4))
-    n_rk = n if use_rk4 else 1
-    kx = np.zeros((n_rk, 3))
-    kv = np.zeros((n_rk, 3))
-    sum_x = np.zeros((n_rk, 3))
-    sum_v = np.zeros((n_rk, 3))
-    pos_s = np.empty((n_rk, 3))
-    vel_s = np.empty((n_rk, 3))
-    for s in range(n_sub):
-        contact[:, :] = 0.0
-        body_force[:, :] = 0.0
-        body_torque[:, :] = 0.0
-        patch[:, :] = 0.0
-        body_contacts(pos, vel, mass, samples, body_pos, body_vel, body_omega, body_radius, body_mass,
-                      contact_damping_ratio, friction, friction_slip_speed, contact, body_force,
-                      body_torque, patch, touched)
-        if not use_rk4:
-            _forces(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
-                    yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,
-                    blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
-                    force, damping)
-            _euler_update(pos, vel, free, mass, force, contact, damping, h)
+
+@njit(cache=True)
+def _integrate_particles(model, particles, bonds, blast, work, h):
+    """One substep of the particles: classic RK4 while a blast acts (the contact load held over
+    the substep), symplectic Euler otherwise. The forces are evaluated here and only here."""
+    rk4 = blast.position.shape[0] > 0
+    threaded = particles.pos.shape[0] >= PARALLEL_MIN_PARTICLES
+    stages = RK4_A.shape[0] if rk4 else 1
+    if rk4:
+        work.sum_x[:, :] = 0.0
+        work.sum_v[:, :] = 0.0
+    for stage in range(stages):
+        if rk4:
+            if threaded:
+                rk4_stage_state_threaded(particles, work, RK4_A[stage] * h)
+            else:
+                rk4_stage_state_serial(particles, work, RK4_A[stage] * h)
+            pos = work.pos_s
+            vel = work.vel_s
         else:
-            _rk4_step(pos, vel, mass, free, home_xy, z_rest, nbr_start, nbr_idx, gravity, support_k,
-                      yield_force, gamma, bond_damping, e0_scale, lj_m, lj_n, bond_model, area,
-                      blast_on, charge, p_total, r_epi, kappa, gamma_blast, blast_reach, p_cap,
-                      force, damping, contact, h, kx, kv, sum_x, sum_v, pos_s, vel_s)
-        _plastic_update(pos, mass, free, z_rest, gravity, support_k, yield_force)
-        _advance_bodies(h, gravity, body_pos, body_vel, body_quat, body_omega, body_mass,
-                        body_inertia, body_dynamic, body_force, body_torque, kin_start,
-                        kin_velocity, frame_time0 + (s + 1) * h)
+            pos = particles.pos
+            vel = particles.vel
+        _forces(model, particles, pos, vel, bonds, blast, work.force, work.damping)
+        if rk4:
+            if threaded:
+                rk4_derivative_threaded(particles, work, RK4_B[stage])
+            else:
+                rk4_derivative_serial(particles, work, RK4_B[stage])
+    if not rk4:
+        _euler_update(particles, work, h)
+    elif threaded:
+        rk4_combine_threaded(particles, work, h)
+    else:
+        rk4_combine_serial(particles, work, h)
+
+
+@njit(cache=True)
+def _plastic_update(model, particles):
+    """Return mapping of the soil support: the rest height follows a yielding particle down."""
+    pos = particles.pos
+    for i in range(pos.shape[0]):
+        if particles.free[i]:
+            limit = pos[i, 2] + (model.yield_force - particles.mass[i] * model.gravity) / model.support_k
+            if particles.z_rest[i] > limit:
+                particles.z_rest[i] = limit
+
+
+@njit(cache=True)
+def _advance_bodies(model, bodies, loads, h, frame_time):
+    """Explicit (symplectic) Euler for dynamic bodies; kinematic ones follow their path."""
+    for b in range(bodies.pos.shape[0]):
+        if bodies.dynamic[b]:
+            for d in range(3):
+                bodies.vel[b, d] += h * loads.force[b, d] / bodies.mass[b]
+            bodies.vel[b, 2] -= h * model.gravity
+            for d in range(3):
+                bodies.omega[b, d] += h * loads.torque[b, d] / bodies.inertia[b]
+            _clamp_speed(bodies.vel, b)
+            for d in range(3):
+                bodies.pos[b, d] += h * bodies.vel[b, d]
+        else:
+            for d in range(3):
+                bodies.vel[b, d] = bodies.path_velocity[b, d]
+                bodies.pos[b, d] = bodies.path_start[b, d] + frame_time * bodies.path_velocity[b, d]
+        # Orientation: q += h/2 * (0, omega) * q, renormalised.
+        q = bodies.quat
+        w = q[b, 0]
+        x = q[b, 1]
+        y = q[b, 2]
+        z = q[b, 3]
+        ox = bodies.omega[b, 0]
+        oy = bodies.omega[b, 1]
+        oz = bodies.omega[b, 2]
+        nw = w + 0.5 * h * (-ox * x - oy * y - oz * z)
+        nx = x + 0.5 * h * (ox * w + oy * z - oz * y)
+        ny = y + 0.5 * h * (oy * w + oz * x - ox * z)
+        nz = z + 0.5 * h * (oz * w + ox * y - oy * x)
+        norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        q[b, 0] = nw / norm
+        q[b, 1] = nx / norm
+        q[b, 2] = ny / norm
+        q[b, 3] = nz / norm
+
+
+@njit(cache=True)
+def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, totals):
+    """Advance n_sub substeps of length h: the particles (_integrate_particles), the soil's
+    plastic flow, and the bodies (symplectic Euler) under the contact loads of the substep.
+    totals accumulates the time integral of each body's contact load and the touched particles.
+    """
+    n = particles.pos.shape[0]
+    n_bodies = bodies.pos.shape[0]
+    n_rk = n if blast.position.shape[0] > 0 else 1
+    work = Workspace(np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)), np.zeros((n_rk, 3)),
+                     np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
+                     np.empty((n_rk, 3)), np.empty((n_rk, 3)))
+    loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 4)),
+                      totals.touched)
+    for s in range(n_sub):
+        work.contact[:, :] = 0.0
+        loads.force[:, :] = 0.0
+        loads.torque[:, :] = 0.0
+        loads.patch[:, :] = 0.0
+        body_contacts(model, particles, samples, bodies, work.contact, loads)
+        _integrate_particles(model, particles, bonds, blast, work, h)
+        _plastic_update(model, particles)
+        _advance_bodies(model, bodies, loads, h, (s + 1) * h)
         for b in range(n_bodies):
             for d in range(3):
-                acc_force[b, d] += h * body_force[b, d]
-                acc_torque[b, d] += h * body_torque[b, d]
+                totals.force[b, d] += h * loads.force[b, d]
+                totals.torque[b, d] += h * loads.torque[b, d]
             for d in range(4):
-                acc_patch[b, d] += h * patch[b, d]
+                totals.patch[b, d] += h * loads.patch[b, d]
     return n_sub

@@ -15,16 +15,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .state import Bonds, NodeIndex, particle_at
+
 # The eight neighbour offsets (d_row, d_col), in a fixed order so that sums are deterministic.
 STENCIL = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)],
                    dtype=np.int64)
 
 
 @njit(cache=True)
-def stencil_bonds(home, node_particle, size_x, size_y, stencil):
+def stencil_bonds(home, index, stencil):
     """CSR lists (start, index): for each particle, the particles of its home node's
-    8-neighbourhood that exist, in stencil order."""
+    8-neighbourhood that exist (index: state.NodeIndex), in stencil order."""
     n = home.shape[0]
+    size_x = index.size_x
+    size_y = index.size_y
     start = np.zeros(n + 1, dtype=np.int64)
     for i in range(n):
         row = home[i] // size_x
@@ -33,10 +37,10 @@ def stencil_bonds(home, node_particle, size_x, size_y, stencil):
         for k in range(stencil.shape[0]):
             r = row + stencil[k, 0]
             c = col + stencil[k, 1]
-            if 0 <= r < size_y and 0 <= c < size_x and node_particle[r * size_x + c] >= 0:
+            if 0 <= r < size_y and 0 <= c < size_x and particle_at(index, r, c) >= 0:
                 count += 1
         start[i + 1] = start[i] + count
-    index = np.empty(start[n], dtype=np.int64)
+    bonded = np.empty(start[n], dtype=np.int64)
     for i in range(n):
         row = home[i] // size_x
         col = home[i] % size_x
@@ -45,11 +49,11 @@ def stencil_bonds(home, node_particle, size_x, size_y, stencil):
             r = row + stencil[k, 0]
             c = col + stencil[k, 1]
             if 0 <= r < size_y and 0 <= c < size_x:
-                j = node_particle[r * size_x + c]
+                j = particle_at(index, r, c)
                 if j >= 0:
-                    index[cursor] = j
+                    bonded[cursor] = j
                     cursor += 1
-    return start, index
+    return start, bonded
 
 
 class BondList:
@@ -57,12 +61,19 @@ class BondList:
     changes."""
 
     def __init__(self):
-        self.start = np.zeros(1, dtype=np.int64)
-        self.index = np.zeros(0, dtype=np.int64)
+        self.bonds = Bonds(np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
         self.builds = 0
 
-    def build(self, home: np.ndarray, node_particle: np.ndarray, size_x: int, size_y: int) -> None:
-        self.start, self.index = stencil_bonds(home, node_particle, size_x, size_y, STENCIL)
+    @property
+    def start(self) -> np.ndarray:
+        return self.bonds.start
+
+    @property
+    def index(self) -> np.ndarray:
+        return self.bonds.neighbour
+
+    def build(self, home: np.ndarray, index: NodeIndex) -> None:
+        self.bonds = Bonds(*stencil_bonds(home, index, STENCIL))
         self.builds += 1
 
     def pairs(self) -> set[tuple[int, int]]:

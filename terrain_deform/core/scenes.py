@@ -16,7 +16,8 @@ import numpy as np
 from .bodies import SphereBody
 from .grid import GridGeometry
 from .materials import material_preset
-from .simulator import GRAVITY, TerrainSimulator
+from .model import GRAVITY
+from .simulator import TerrainSimulator
 
 PAPER_GRID = GridGeometry(size_x=37, size_y=40, resolution=8.0)
 PAPER_TNT_KG = 5.0e6

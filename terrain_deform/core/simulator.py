@@ -1,21 +1,22 @@
 """TerrainSimulator: owns the height grid, the surface particles, the bodies and the blasts.
 
-One call of step() advances the world by dt (default 1/60 s):
-  1. detonate queued charges: kick exposed bodies and start (or join) a blast patch, a
-     simulator of its own at the crater's level of detail (craters.py); step every patch and
-     add its height change to the terrain (a patch frees the particles its blast moves);
-  2. broad phase: query the BVH with each body's swept box, free the particles under it and
-     collect the contact samples (soil columns) under it;
-  3. keep a ring of pinned particles around the free ones (the static terrain they bond to) and
-     rebuild the bond lists (the grid stencil) if the particle set changed;
-  4. substeps inside compiled code (kernels.run_substeps);
-  5. write the free particles' heights into the surface the BVH and the node read;
-  6. retire particles that have come to rest: their heights go back into the grid.
+One call of step() advances the world by dt (default 1/60 s) in six timed stages:
+  1. activation: detonate queued charges (kick exposed bodies, start or join a blast patch, a
+     simulator of its own at the crater's level of detail, craters.py); step every patch and add
+     its height change to the terrain; kinematic bodies that jumped are teleported;
+  2. broad_phase: query the BVH with each body's swept box, free the particles under it and
+     collect the contact samples (soil columns) under it (broad_phase.py, activation.py);
+  3. neighbours: keep a ring of pinned particles around the free ones (the static terrain they
+     bond to) and rebuild the bond lists (the grid stencil) if the particle set changed;
+  4. substeps: inside compiled code (kernels.run_substeps);
+  5. write_back: the free particles' heights into the surface the BVH and the node read;
+  6. retirement: particles that have come to rest return their heights to the grid; pinned
+     particles no free one bonds to are dropped now and then.
+The constants are a frozen Model (model.py), the time-varying arrays grouped in state.py.
 Nothing here imports ROS; the node converts messages to and from these calls.
 """
 from __future__ import annotations
 
-import functools
 import logging
 import math
 import time
@@ -24,18 +25,32 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernels
-from .bodies import BodyReport, SphereBody, unit_quaternion
+from .activation import activate_nodes, add_halo, compact
+from .bodies import BodyReport, BodyState, SphereBody, unit_quaternion
+from .broad_phase import all_free, cell_corners, cell_sample_pattern, cell_samples, node_samples, particles_of
 from .bvh import TerrainBVH
-from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, sample_at
+from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, relax_slopes, sample_at
 from .explosion import Blast
 from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
 from .materials import Material
+from .model import BLAST_LOAD_CAP, build_model
 from .neighbors import BondList
+from .state import (
+    HEIGHT_DTYPE,
+    NO_BLAST,
+    BlastField,
+    Bodies,
+    ContactSamples,
+    NodeIndexMap,
+    Particles,
+    ParticleStore,
+    StepLoads,
+    no_samples,
+)
+from .write_back import reset_non_finite, retire, write_surface
 
 log = logging.getLogger(__name__)
 
-GRAVITY = 9.81
-CONTACT_STIFFNESS_RATIO = 4.0  # body contact modulus / support modulus
 SAFETY = 0.5  # fraction of the explicit stability limit a substep may use
 RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omega
 COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
@@ -54,11 +69,8 @@ MAX_SAMPLES_PER_SIDE = 4  # contact samples per cell side where a body spans few
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
 BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
-# The ground load of a blast is capped at this multiple of the bearing capacity: stress beyond
-# the soil's strength goes into ejecta, which a surface model does not carry. The cap leaves the
-# yield surface (where the load equals the bearing capacity) and so the crater unchanged.
-BLAST_LOAD_CAP = 2.0
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
+STAGES = ("activation", "broad_phase", "neighbours", "substeps", "write_back", "retirement")
 
 
 @dataclass(eq=False)  # one blast is itself only: its fields hold arrays
@@ -70,21 +82,43 @@ class ActiveBlast:
     predicted_depth: float
 
 
-@dataclass
-class PhaseTimes:
-    """Seconds spent per phase, accumulated since the last reset()."""
+class _StageClock:
+    """Context manager adding the time spent inside it to one stage's total."""
 
-    neighbours: float = 0.0
-    bvh: float = 0.0
-    substeps: float = 0.0
-    write_back: float = 0.0
-    bookkeeping: float = 0.0
-    steps: int = 0
-    substep_count: int = 0
-    neighbour_builds: int = 0
+    __slots__ = ("times", "name", "t0")
+
+    def __init__(self, times: StageTimes, name: str):
+        self.times = times
+        self.name = name
+        self.t0 = 0.0
+
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+
+    def __exit__(self, *exc):
+        self.times.seconds[self.name] += time.perf_counter() - self.t0
+
+
+class StageTimes:
+    """Seconds spent per stage and counters, accumulated since construction or reset()."""
+
+    def __init__(self):
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self.clocks = {name: _StageClock(self, name) for name in STAGES}
+        self.steps = 0
+        self.substep_count = 0
+        self.neighbour_builds = 0
+
+    def reset(self) -> None:
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self.steps = self.substep_count = self.neighbour_builds = 0
+
+    def stage(self, name: str) -> _StageClock:
+        return self.clocks[name]
 
     def as_dict(self) -> dict:
-        return dict(self.__dict__)
+        return {**self.seconds, "steps": self.steps, "substep_count": self.substep_count,
+                "neighbour_builds": self.neighbour_builds}
 
 
 @dataclass
@@ -98,6 +132,16 @@ class StepReport:
     detonations: list[ActiveBlast] = field(default_factory=list)
     changed_box: tuple | None = None  # (row0, col0, row1, col1) of heights changed, inclusive
     teleported: list[str] = field(default_factory=list)  # kinematic bodies moved without a sweep
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+def _box(box: np.ndarray):
+    return None if box[0] < 0 else (int(box[0]), int(box[1]), int(box[2]), int(box[3]))
 
 
 class TerrainSimulator:
@@ -117,73 +161,92 @@ class TerrainSimulator:
         # Blasts on patches of their own (craters.py), or on this grid's particles (a patch).
         self.blast_patches = blast_patches
         self._explicit_particle_mass = particle_mass
-        res = geometry.resolution
-        self.area = res * res
-        self.particle_mass = float(particle_mass) if particle_mass else material.areal_density * self.area
-        if not (np.isfinite(self.particle_mass) and self.particle_mass > 0.0):
-            raise ValueError("particle mass must be positive")
-        self.support_k = material.support_modulus * self.area
-        # The bearing capacity is what the soil carries beyond the layer's own weight.
-        self.yield_force = material.bearing_capacity * self.area + self.particle_mass * GRAVITY
-        self.gamma = 2.0 * material.damping_ratio * math.sqrt(self.support_k * self.particle_mass)
-        k_bond = material.bond_stiffness()
-        self.bond_damping = 2.0 * material.bond_damping_ratio * math.sqrt(k_bond * self.particle_mass)
-        self.e0_scale = material.dissociation_energy / material.e0_reference_spacing ** 2
-        self.contact_modulus = CONTACT_STIFFNESS_RATIO * material.support_modulus
-        self.rest_speed = REST_SPEED_RATIO * res
+        self.model = build_model(geometry, material, particle_mass)
+        self.rest_speed = REST_SPEED_RATIO * geometry.resolution
         self.bodies: list[SphereBody] = []
         self._body_index: dict[str, int] = {}
-        if heights is None:
-            heights = flat_surface(geometry)
-        heights = np.array(heights, dtype=np.float64)
-        if heights.shape != (geometry.size_y, geometry.size_x) or not np.all(np.isfinite(heights)):
-            raise ValueError("heights must be a finite (size_y, size_x) array")
-        self.initial_heights = heights.copy()
-        self.timers = PhaseTimes()
+        self._initial = self._checked_heights(flat_surface(geometry) if heights is None else heights)
+        self.timers = StageTimes()
         self.reset()
+
+    def _checked_heights(self, heights) -> np.ndarray:
+        g = self.geometry
+        heights = np.asarray(heights)
+        if heights.shape != (g.size_y, g.size_x) or not np.all(np.isfinite(heights)):
+            raise ValueError("heights must be a finite (size_y, size_x) array")
+        return np.array(heights, dtype=HEIGHT_DTYPE)
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Back to the initial surface, no particles, bodies at their initial states."""
         g = self.geometry
         self.time = 0.0
-        self.heights = self.initial_heights.copy()  # static terrain (grid + written-back)
-        self.surface = self.heights.copy()  # what is seen: static + free particles
-        xs, ys = g.node_xy()
-        self._node_x = xs
-        self._node_y = ys
-        self.node_particle = np.full(g.node_count, -1, dtype=np.int64)
-        self.pos = np.zeros((0, 3))
-        self.vel = np.zeros((0, 3))
-        self.free = np.zeros(0, dtype=np.bool_)
-        self.home = np.zeros(0, dtype=np.int64)  # flat node index
-        self.home_xy = np.zeros((0, 2))
-        self.z_rest = np.zeros(0)
-        self.mass = np.zeros(0)
-        self.rest_steps = np.zeros(0, dtype=np.int64)
+        self._heights = self._initial.copy()  # static terrain (grid + written-back)
+        self._surface = self._heights.copy()  # what is seen: static + free particles
+        self._node_x, self._node_y = g.node_xy()
+        self.store = ParticleStore()
+        self.nodes = NodeIndexMap(g.size_x, g.size_y)
         self.neighbours = BondList()
         self._neighbours_stale = True
         self._halo_needed = False
-        self.bvh = TerrainBVH(g, self.surface, lazy=self.optimise)
+        self.bvh = TerrainBVH(g, self._surface, lazy=self.optimise)
         self._activation_centre: dict[int, np.ndarray] = {}
-        self._activation_nodes: dict[int, np.ndarray] = {}
         self.blasts: list[ActiveBlast] = []
         self._queued: list[tuple[np.ndarray, float, float | None]] = []
         self.patches: list[BlastPatch] = []
         # (crater, ejecta) volume in m^3 of the last blast patch that ended.
         self.last_crater_volumes: tuple[float, float] = (0.0, 0.0)
-        n = len(self.bodies)
-        self.body_pos = np.zeros((n, 3))
-        self.body_vel = np.zeros((n, 3))
-        self.body_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-        self.body_omega = np.zeros((n, 3))
-        self._kin_target = np.zeros((n, 3))
-        for i, body in enumerate(self.bodies):
-            self.body_pos[i] = body.position
-            self.body_vel[i] = body.velocity
-            self._kin_target[i] = body.position
-        self._refresh_body_constants()
-        self.timers = PhaseTimes()
+        self._held = np.zeros(0, dtype=np.int64)
+        self._kin_target = np.array([b.position for b in self.bodies], dtype=np.float64).reshape(-1, 3)
+        self._body_arrays()
+        self.timers.reset()
+
+    def _body_arrays(self) -> None:
+        """Body state from each body's initial state, and the per-body constants."""
+        b = self.bodies
+        n = len(b)
+        friction = self.material.friction
+        self.body_arrays = Bodies(
+            pos=np.array([x.position for x in b], dtype=np.float64).reshape(n, 3),
+            vel=np.array([x.velocity for x in b], dtype=np.float64).reshape(n, 3),
+            quat=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+            omega=np.zeros((n, 3)),
+            path_start=np.zeros((n, 3)),
+            path_velocity=np.zeros((n, 3)),
+            radius=np.array([x.radius for x in b], dtype=np.float64),
+            mass=np.array([x.mass for x in b], dtype=np.float64),
+            inertia=np.array([x.inertia for x in b], dtype=np.float64),
+            dynamic=np.array([x.mode == "dynamic" for x in b], dtype=np.bool_),
+            damping_ratio=np.array([x.contact_damping_ratio for x in b], dtype=np.float64),
+            friction=np.array([friction if x.friction is None else x.friction for x in b], dtype=np.float64))
+
+    @property
+    def particles(self) -> Particles:
+        """The live particle arrays (views: they change as the simulator steps)."""
+        return self.store.live
+
+    @property
+    def body_positions(self) -> np.ndarray:
+        """(bodies, 3) positions, read-only (body_state(name) for one body's full state)."""
+        return _read_only(self.body_arrays.pos)
+
+    @property
+    def surface(self) -> np.ndarray:
+        """Visible heights (static terrain and free particles), read-only, float32 (rows, cols)."""
+        return _read_only(self._surface)
+
+    @property
+    def heights(self) -> np.ndarray:
+        """Static terrain heights (what free particles rest on when retired), read-only."""
+        return _read_only(self._heights)
+
+    @property
+    def initial_heights(self) -> np.ndarray:
+        return _read_only(self._initial)
+
+    @property
+    def support_k(self) -> float:
+        return self.model.support_k
 
     @property
     def charges_pending(self) -> int:
@@ -193,29 +256,48 @@ class TerrainSimulator:
     @property
     def settled(self) -> bool:
         """Nothing in motion: no charge pending, no blast or patch running, no particle free."""
-        return not (self._queued or self.blasts or self.patches or np.any(self.free))
+        return not (self._queued or self.blasts or self.patches or np.any(self.store.live.free))
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes the terrain holds: height grids, node index, BVH and particles."""
+        bvh = self.bvh
+        grids = self._heights.nbytes + self._surface.nbytes + self._initial.nbytes
+        tree = bvh._zmin_flat.nbytes + bvh._zmax_flat.nbytes + bvh.dirty.flags.nbytes + bvh.dirty.leaves.nbytes
+        return grids + self.nodes.nbytes + tree + sum(a.nbytes for a in self.store.buffer)
 
     def replace_terrain(self, heights: np.ndarray) -> None:
         """Make heights the initial surface and reset onto it (bodies to their initial states)."""
-        heights = np.array(heights, dtype=np.float64)
-        if heights.shape != self.initial_heights.shape or not np.all(np.isfinite(heights)):
-            raise ValueError("heights must be a finite (size_y, size_x) array")
-        self.initial_heights = heights
+        self._initial = self._checked_heights(heights)
         self.reset()
+
+    def add_to_terrain(self, delta: np.ndarray) -> None:
+        """Add a height change everywhere (no particle may be free)."""
+        self._heights += delta.astype(HEIGHT_DTYPE)
+        self._surface[:] = self._heights
+        self.bvh.mark_all_dirty()
+
+    def relax_terrain(self, tan_limit: float, sweeps: int, tolerance: float) -> float:
+        """Slump slopes steeper than tan_limit (craters.relax_slopes; no particle may be free).
+        Returns the largest excess left (m)."""
+        worst = relax_slopes(self._heights, self.geometry.resolution, tan_limit, sweeps, tolerance)
+        self._surface[:] = self._heights
+        self.bvh.mark_all_dirty()
+        return worst
 
     def add_body(self, body: SphereBody) -> int:
         if body.name in self._body_index:
             raise ValueError(f"body {body.name!r} already exists")
         if not self.bodies:
             self.bvh.mark_all_dirty()  # heights changed unmarked while no body needed the tree
+        old = self.body_arrays
         self.bodies.append(body)
         self._body_index[body.name] = len(self.bodies) - 1
-        self.body_pos = np.vstack([self.body_pos, np.asarray(body.position, dtype=np.float64)])
-        self.body_vel = np.vstack([self.body_vel, np.asarray(body.velocity, dtype=np.float64)])
-        self.body_quat = np.vstack([self.body_quat, [1.0, 0.0, 0.0, 0.0]])
-        self.body_omega = np.vstack([self.body_omega, np.zeros(3)])
+        self._body_arrays()
+        n = len(old.pos)
+        for live, kept in zip(self.body_arrays[:4], old[:4]):  # pos, vel, quat, omega go on
+            live[:n] = kept
         self._kin_target = np.vstack([self._kin_target, np.asarray(body.position, dtype=np.float64)])
-        self._refresh_body_constants()
         return len(self.bodies) - 1
 
     def body_index(self, name: str) -> int:
@@ -223,12 +305,11 @@ class TerrainSimulator:
             raise KeyError(f"unknown body {name!r}")
         return self._body_index[name]
 
-    def _refresh_body_constants(self) -> None:
-        b = self.bodies
-        self.body_radius = np.array([x.radius for x in b], dtype=np.float64)
-        self.body_mass = np.array([x.mass for x in b], dtype=np.float64)
-        self.body_inertia = np.array([x.inertia for x in b], dtype=np.float64)
-        self.body_dynamic = np.array([x.mode == "dynamic" for x in b], dtype=np.bool_)
+    def body_state(self, name: str) -> BodyState:
+        """A copy of the body's pose and velocities."""
+        i = self.body_index(name)
+        b = self.body_arrays
+        return BodyState(b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(), b.omega[i].copy())
 
     def set_body_pose(self, name: str, position, orientation=None) -> None:
         """Target pose of a kinematic body at the end of the next step."""
@@ -240,17 +321,22 @@ class TerrainSimulator:
             raise ValueError("position must be three finite numbers")
         self._kin_target[i] = p
         if orientation is not None:
-            self.body_quat[i] = unit_quaternion(orientation)
+            self.body_arrays.quat[i] = unit_quaternion(orientation)
 
-    def place_body(self, name: str, position, velocity=(0.0, 0.0, 0.0)) -> None:
-        """Teleport a body (either mode) and set its velocity."""
+    def place_body(self, name: str, position, velocity=(0.0, 0.0, 0.0), angular_velocity=None) -> None:
+        """Teleport a body (either mode) and set its velocity (and angular velocity, rad/s)."""
         i = self.body_index(name)
         p = np.asarray(position, dtype=np.float64)
         v = np.asarray(velocity, dtype=np.float64)
         if p.shape != (3,) or v.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
             raise ValueError("position and velocity must be three finite numbers each")
-        self.body_pos[i] = p
-        self.body_vel[i] = v
+        if angular_velocity is not None:
+            w = np.asarray(angular_velocity, dtype=np.float64)
+            if w.shape != (3,) or not np.all(np.isfinite(w)):
+                raise ValueError("angular velocity must be three finite numbers")
+            self.body_arrays.omega[i] = w
+        self.body_arrays.pos[i] = p
+        self.body_arrays.vel[i] = v
         self._kin_target[i] = p
 
     # ------------------------------------------------------------- explosions
@@ -260,7 +346,7 @@ class TerrainSimulator:
     def predict_crater(self, position, tnt_mass_kg: float) -> tuple[float, float]:
         """Quasi-static (width, depth) the model predicts for a charge at this position."""
         p = np.asarray(position, dtype=np.float64)
-        ground = float(bilinear_heights(self.geometry, self.surface, p[:1], p[1:2])[0][0])
+        ground = float(bilinear_heights(self.geometry, self._surface, p[:1], p[1:2])[0][0])
         if not np.isfinite(ground):
             return 0.0, 0.0
         return self.blast_for(tnt_mass_kg).predicted_crater(p[2] - ground)
@@ -302,12 +388,13 @@ class TerrainSimulator:
                 rr, cc = np.meshgrid(np.arange(r_lo, r_hi + 1), np.arange(c_lo, c_hi + 1), indexing="ij")
                 dx = self._node_x[cc] - position[0]
                 dy = self._node_y[rr] - position[1]
-                dz = self.surface[rr, cc] - position[2]
+                dz = self._surface[rr, cc] - position[2]
                 kappa = self.material.blast_depth_attenuation
                 inside = dx * dx + dy * dy + (kappa * dz) ** 2 < reach * reach
-                self._activate((rr[inside] * g.size_x + cc[inside]).astype(np.int64))
+                self.free_nodes((rr[inside] * g.size_x + cc[inside]).astype(np.int64))
+        bodies = self.body_arrays
         for i, body in enumerate(self.bodies):
-            offset = self.body_pos[i] - position
+            offset = bodies.pos[i] - position
             distance = float(np.linalg.norm(offset))
             if body.blast_exposure <= 0.0 or distance < 1e-6:
                 continue
@@ -315,259 +402,144 @@ class TerrainSimulator:
             impulse = j * offset / distance
             impulses[i] += impulse
             if body.mode == "dynamic":
-                self.body_vel[i] += impulse / body.mass
+                bodies.vel[i] += impulse / body.mass
         self.blasts.append(active)
         return active
 
     # -------------------------------------------------------------- particles
-    def _activate(self, nodes: np.ndarray) -> None:
-        """Make the particles of these grid nodes free, creating them where needed."""
+    def free_nodes(self, nodes: np.ndarray) -> None:
+        """Make the particles of these grid nodes (flat indices) free, creating them where needed."""
+        nodes = np.asarray(nodes, dtype=np.int64)
         if len(nodes) == 0:
             return
-        nodes = np.unique(nodes)
-        existing = self.node_particle[nodes]
-        has = existing >= 0
-        # Freeing a pinned particle keeps the neighbour list valid: pinned ones are in it.
-        newly_freed = existing[has][~self.free[existing[has]]]
-        if len(newly_freed):
-            self.free[newly_freed] = True
-            self._halo_needed = True
-            self.rest_steps[newly_freed] = 0
-        if not np.all(has):
-            self._add_particles(nodes[~has], free=True)
-            self._halo_needed = True
-
-    def _add_particles(self, nodes: np.ndarray, free: bool) -> None:
-        if len(nodes) == 0:
-            return
-        g = self.geometry
-        rows = nodes // g.size_x
-        cols = nodes % g.size_x
-        start = len(self.pos)
-        z = self.heights[rows, cols]
-        xy = np.stack([self._node_x[cols], self._node_y[rows]], axis=1)
-        self.pos = np.vstack([self.pos, np.column_stack([xy, z])])
-        self.vel = np.vstack([self.vel, np.zeros((len(nodes), 3))])
-        self.free = np.concatenate([self.free, np.full(len(nodes), free)])
-        self.home = np.concatenate([self.home, nodes])
-        self.home_xy = np.vstack([self.home_xy, xy])
-        self.z_rest = np.concatenate([self.z_rest, z])
-        self.mass = np.concatenate([self.mass, np.full(len(nodes), self.particle_mass)])
-        self.rest_steps = np.concatenate([self.rest_steps, np.zeros(len(nodes), dtype=np.int64)])
-        self.node_particle[nodes] = np.arange(start, start + len(nodes))
-        self._neighbours_stale = True
-
-    def _ring_nodes(self, nodes: np.ndarray) -> np.ndarray:
-        """The 8-neighbourhood (and the nodes themselves) of these nodes, inside the grid."""
-        g = self.geometry
-        rows = nodes // g.size_x
-        cols = nodes % g.size_x
-        out = []
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                r = rows + dr
-                c = cols + dc
-                ok = (r >= 0) & (r < g.size_y) & (c >= 0) & (c < g.size_x)
-                out.append(r[ok] * g.size_x + c[ok])
-        return np.unique(np.concatenate(out)) if out else np.zeros(0, dtype=np.int64)
+        self.store.reserve(len(nodes))
+        self.nodes.ensure_tiles(nodes)
+        count, created, freed = activate_nodes(self.nodes.index, self.store.buffer, self.store.count, nodes,
+                                               self._heights, self._node_x, self._node_y, self.model.particle_mass)
+        self.store.set_count(count)
+        # Freeing a pinned particle keeps the bond lists valid: pinned ones are in them.
+        self._neighbours_stale |= created
+        self._halo_needed |= created or freed
 
     def _ensure_halo(self) -> None:
-        ring = self._ring_nodes(self.home[self.free])
-        missing = ring[self.node_particle[ring] < 0]
-        self._add_particles(missing, free=False)
+        store = self.store
+        free_homes = store.live.home[store.live.free]
+        self.nodes.ensure_tiles(free_homes, ring=True)
+        before = store.count
+        while True:
+            count, complete = add_halo(self.nodes.index, store.buffer, store.count, self._heights,
+                                       self._node_x, self._node_y, self.model.particle_mass)
+            store.set_count(count)
+            if complete:
+                break
+            store.reserve(store.capacity)
+        self._neighbours_stale |= store.count != before
 
     def _compact(self) -> None:
         """Drop pinned particles that no free particle bonds to."""
-        ring = self._ring_nodes(self.home[self.free])
-        keep = self.free.copy()
-        keep[self.node_particle[ring]] = True
-        if keep.all():
-            return
-        self.node_particle[self.home[~keep]] = -1
-        for name in ("pos", "vel", "free", "home", "home_xy", "z_rest", "mass", "rest_steps"):
-            setattr(self, name, getattr(self, name)[keep])
-        self.node_particle[self.home] = np.arange(len(self.home))
-        self._neighbours_stale = True
+        count = compact(self.nodes.index, self.store.buffer, self.store.count)
+        if count != self.store.count:
+            self.store.set_count(count)
+            self._neighbours_stale = True
 
-    def _rebuild_neighbours(self) -> None:
-        t0 = time.perf_counter()
-        g = self.geometry
-        self.neighbours.build(self.home, self.node_particle, g.size_x, g.size_y)
+    def rebuild_bonds(self) -> None:
+        """Bond lists from the current particle set (the step does this when the set changed)."""
+        self.neighbours.build(self.store.live.home, self.nodes.index)
         self._neighbours_stale = False
-        self.timers.neighbours += time.perf_counter() - t0
         self.timers.neighbour_builds += 1
 
     # -------------------------------------------------------------- stepping
+    def step(self) -> StepReport:
+        clock = self.timers.stage
+        n_bodies = len(self.bodies)
+        bodies = self.body_arrays
+        with clock("activation"):
+            impulses = np.zeros((n_bodies, 3))
+            detonations = [self._detonate(p, m, impulses, d) for p, m, d in self._queued]
+            self._queued.clear()
+            patch_box = self._advance_patches()
+            if not self.blast_patches:
+                self.blasts = [b for b in self.blasts if b.ends_at > self.time]
+            blast_on = bool(self.blasts) and not self.blast_patches
+            teleported = self._teleport_fast_bodies()
+            bodies.path_start[:] = bodies.pos
+            bodies.path_velocity[:] = np.where(bodies.dynamic[:, None], 0.0, (self._kin_target - bodies.pos) / self.dt)
+        with clock("broad_phase"):
+            samples = self._broad_phase()
+        with clock("neighbours"):
+            # Only newly freed particles can lack pinned neighbours.
+            if self._halo_needed:
+                self._ensure_halo()
+                self._halo_needed = False
+            if self._neighbours_stale or not self.optimise:
+                self.rebuild_bonds()
+        with clock("substeps"):
+            blast = self._blast_field() if blast_on else NO_BLAST
+            h_max = self._substep_length(blast_on, len(samples.body))
+            n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
+            particles = self.store.live
+            totals = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 4)),
+                               np.zeros(len(particles.pos), dtype=np.bool_))
+            totals.touched[self._held] = True
+            kernels.run_substeps(n_sub, self.dt / n_sub, self.model, particles, self.neighbours.bonds, blast,
+                                 samples, bodies, totals)
+        self.time += self.dt
+        self.timers.steps += 1
+        self.timers.substep_count += n_sub
+        mark = bool(self.bodies)  # only bodies query the BVH: a patch refits it whole when one comes
+        size_x = self.geometry.size_x
+        with clock("write_back"):
+            self._guard_finite()
+            changed = _box(write_surface(particles, self._surface, self.bvh.dirty, mark, size_x))
+        with clock("retirement"):
+            retired = _box(retire(particles, totals.touched, blast_on, self.rest_speed, RETIRE_AFTER_STEPS,
+                                  self._heights, self._surface, self.bvh.dirty, mark, size_x))
+            # Dropping unused pinned particles forces a neighbour rebuild: do it now and then.
+            if self.timers.steps % COMPACT_EVERY_STEPS == 0:
+                self._compact()
+        changed = union_box(union_box(changed, retired), patch_box)
+        reports = self._body_reports(totals, impulses)
+        free = self.store.live.free
+        return StepReport(self.time, n_sub, int(np.count_nonzero(free)), len(free),
+                          self.timers.neighbour_builds, reports, detonations, changed, teleported)
+
+    def _blast_field(self) -> BlastField:
+        b = self.blasts
+        return BlastField(np.array([x.position for x in b]), np.array([x.blast.total_pressure_pa for x in b]),
+                          np.array([x.blast.epicentre_radius_m for x in b]),
+                          np.array([self._blast_damping(x) for x in b]),
+                          np.array([BLAST_REACH * x.blast.yield_radius_m for x in b]))
+
     def _substep_length(self, blast_on: bool, n_contacts: float) -> float:
-        m = self.particle_mass
+        model = self.model
+        m = model.particle_mass
         stiffen = COMPRESSION_STIFFENING if blast_on else 1.0
         k_bond = 8.0 * self.material.bond_stiffness() * stiffen
-        k_contact = self.contact_modulus * self.area if n_contacts else 0.0
-        omega = math.sqrt((self.support_k + k_bond + k_contact) / m)
+        k_contact = model.contact_modulus * model.area if n_contacts else 0.0
+        omega = math.sqrt((model.support_k + k_bond + k_contact) / m)
         limit = (RK4_LIMIT if blast_on else 2.0) * SAFETY / omega
         # Global damping is implicit in Euler steps; the neighbours' viscous damping is not.
         # In a blast patch every free particle is the blast's and feels its damping, not gamma.
         blast_only = blast_on and not self.bodies
-        damping = 8.0 * self.bond_damping + (self.gamma if blast_on and not blast_only else 0.0)
+        damping = 8.0 * model.bond_damping + (model.gamma if blast_on and not blast_only else 0.0)
         if blast_on:
             gamma_blast = min(self._blast_damping(b) for b in self.blasts)
-            damping = max(damping, max(self._blast_damping(b) for b in self.blasts) + 8.0 * self.bond_damping)
+            damping = max(damping, max(self._blast_damping(b) for b in self.blasts) + 8.0 * model.bond_damping)
             # Fastest soil flow under the capped load: (cap - 1) sigma A / gamma_blast.
-            flow = (BLAST_LOAD_CAP - 1.0) * self.material.bearing_capacity * self.area / gamma_blast
+            flow = (BLAST_LOAD_CAP - 1.0) * self.material.bearing_capacity * model.area / gamma_blast
             limit = min(limit, BLAST_CFL * self.geometry.resolution / flow)
         limit = min(limit, m / damping)
+        bodies = self.body_arrays
         for i in range(len(self.bodies)):
-            r = self.body_radius[i]
-            k_body = self.contact_modulus * math.pi * r * r * 0.25
-            limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / self.body_mass[i]))
+            r = bodies.radius[i]
+            k_body = model.contact_modulus * math.pi * r * r * 0.25
+            limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / bodies.mass[i]))
         return limit
 
     def _blast_damping(self, active: ActiveBlast) -> float:
         """Global damping (eq. 3) added while a blast acts: critical for the soil's approach to the
         yield surface (Blast.response_rate), so the crater settles without overshoot."""
-        return 2.0 * BLAST_DAMPING_RATIO * self.particle_mass * active.blast.response_rate
-
-    def _broad_phase(self) -> kernels.ContactSamples:
-        """Free the particles under each body's swept box; the contact samples of its cells."""
-        t0 = time.perf_counter()
-        g = self.geometry
-        nodes, samples = [], []
-        for i in range(len(self.bodies)):
-            travel = np.abs(self.body_vel[i]) * self.dt
-            if not self.body_dynamic[i]:
-                travel = np.abs(self._kin_target[i] - self.body_pos[i])
-            margin = self.body_radius[i] + travel + 0.5 * g.resolution
-            slack = max(ACTIVATION_SLACK * g.resolution, 2.0 * float(np.max(travel)))
-            centre = self._activation_centre.get(i)
-            if (centre is None
-                    or np.max(np.abs(self.body_pos[i] - centre)) > 0.5 * slack - float(np.max(travel))):
-                wide = self.bvh.query_cells(self.body_pos[i] - margin - slack, self.body_pos[i] + margin + slack,
-                                            self.body_pos[i], float(np.max(margin)) + slack)
-                self._activation_centre[i] = self.body_pos[i].copy()
-                self._activation_nodes[i] = _cell_corners(wide, g)
-                self._activate(self._activation_nodes[i])
-            cells = self.bvh.query_cells(self.body_pos[i] - margin, self.body_pos[i] + margin,
-                                         self.body_pos[i], float(np.max(margin)))
-            if len(cells) == 0:
-                continue
-            # The wide box can miss nodes whose height was outside it; free them too.
-            corners = _cell_corners(cells, g)
-            if np.any(self.node_particle[corners] < 0) or not np.all(self.free[self.node_particle[corners]]):
-                self._activate(corners)
-            nodes.append(corners)
-            samples.append(self._contact_samples(cells, corners, i))
-        self.timers.bvh += time.perf_counter() - t0
-        # Nodes under a body stay free while it is there: retiring them would only re-free them.
-        if not nodes:
-            self._held_nodes = np.zeros(0, dtype=np.int64)
-            return _no_samples()
-        self._held_nodes = np.unique(np.concatenate(nodes))
-        return kernels.ContactSamples(*(np.concatenate(parts) for parts in zip(*samples)))
-
-    def _contact_samples(self, cells: np.ndarray, corners: np.ndarray, body: int):
-        """Contact samples for one body: its nodes, or where the body spans few columns (coarse
-        grids), points inside its cells at a spacing of at most a third of its radius."""
-        g = self.geometry
-        res = g.resolution
-        per_side = int(min(MAX_SAMPLES_PER_SIDE, max(1, math.ceil(3.0 * res / self.body_radius[body]))))
-        k = self.contact_modulus * self.area / (per_side * per_side)
-        capacity = CONTACT_LOAD_CAP * self.yield_force / (per_side * per_side)
-        if per_side == 1:
-            part = self.node_particle[corners]
-            rows, cols = np.divmod(corners, g.size_x)
-            xy = np.column_stack([self._node_x[cols], self._node_y[rows]])
-            weight = np.zeros((len(corners), 4))
-            weight[:, 0] = 1.0
-            return (xy, np.repeat(part[:, None], 4, axis=1), weight, np.full(len(corners), k),
-                    np.full(len(corners), capacity), np.full(len(corners), body, dtype=np.int64))
-        rows, cols = np.divmod(cells, g.size_x - 1)
-        n00 = rows * g.size_x + cols
-        quad = self.node_particle[np.stack([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1], axis=1)]
-        offset, weight = _cell_sample_pattern(per_side)
-        n_sub = len(weight)
-        corner = np.stack([self._node_x[cols], self._node_y[rows]], axis=1)
-        xy = (corner[:, None, :] + res * offset[None, :, :]).reshape(-1, 2)
-        n = len(xy)
-        return (xy, np.repeat(quad, n_sub, axis=0), np.tile(weight, (len(cells), 1)),
-                np.full(n, k), np.full(n, capacity), np.full(n, body, dtype=np.int64))
-
-    def step(self) -> StepReport:
-        t_start = time.perf_counter()
-        n_bodies = len(self.bodies)
-        impulses = np.zeros((n_bodies, 3))
-        detonations = [self._detonate(p, m, impulses, d) for p, m, d in self._queued]
-        self._queued.clear()
-        patch_box = self._advance_patches()
-        if not self.blast_patches:
-            self.blasts = [b for b in self.blasts if b.ends_at > self.time]
-        blast_on = bool(self.blasts) and not self.blast_patches
-        teleported = self._teleport_fast_bodies()
-        kin_start = self.body_pos.copy()
-        kin_velocity = np.where(self.body_dynamic[:, None], 0.0, (self._kin_target - self.body_pos) / self.dt)
-        self.timers.bookkeeping += time.perf_counter() - t_start
-
-        samples = self._broad_phase()
-        t0 = time.perf_counter()
-        # Only newly freed particles can lack pinned neighbours.
-        if self._halo_needed:
-            self._ensure_halo()
-            self._halo_needed = False
-        self.timers.bookkeeping += time.perf_counter() - t0
-        if self._neighbours_stale or not self.optimise:
-            self._rebuild_neighbours()
-
-        if blast_on:
-            charge = np.array([b.position for b in self.blasts])
-            p_total = np.array([b.blast.total_pressure_pa for b in self.blasts])
-            r_epi = np.array([b.blast.epicentre_radius_m for b in self.blasts])
-            gamma_blast = np.array([self._blast_damping(b) for b in self.blasts])
-            blast_reach = np.array([BLAST_REACH * b.blast.yield_radius_m for b in self.blasts])
-        else:
-            charge = np.zeros((0, 3))
-            p_total = r_epi = gamma_blast = blast_reach = np.zeros(0)
-        p_cap = BLAST_LOAD_CAP * self.material.bearing_capacity
-        h_max = self._substep_length(blast_on, len(samples.body))
-        n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
-        h = self.dt / n_sub
-        acc_force = np.zeros((n_bodies, 3))
-        acc_torque = np.zeros((n_bodies, 3))
-        acc_patch = np.zeros((n_bodies, 4))
-        touched = np.zeros(len(self.pos), dtype=np.bool_)
-        touched[self.node_particle[self._held_nodes]] = True
-        friction = self.material.friction
-        damping_ratio = float(np.mean([b.contact_damping_ratio for b in self.bodies])) if self.bodies else 0.0
-        mass_spring = self.material.bond_model == "mass_spring"
-        bond_model = kernels.BOND_MASS_SPRING if mass_spring else kernels.BOND_LENNARD_JONES
-        t0 = time.perf_counter()
-        kernels.run_substeps(
-            n_sub, h, blast_on, self.pos, self.vel, self.mass, self.free, self.home_xy,
-            self.z_rest, self.neighbours.start, self.neighbours.index, GRAVITY, self.support_k,
-            self.yield_force, self.gamma, self.bond_damping, self.e0_scale,
-            self.material.lj_m, self.material.lj_n, bond_model, self.area,
-            blast_on, charge, p_total, r_epi, self.material.blast_depth_attenuation,
-            gamma_blast, blast_reach, p_cap, samples, self.body_pos, self.body_vel, self.body_quat,
-            self.body_omega, self.body_radius, self.body_mass, self.body_inertia,
-            self.body_dynamic, kin_start, kin_velocity, 0.0,
-            damping_ratio, friction,
-            0.05, acc_force, acc_torque, acc_patch, touched)
-        self.timers.substeps += time.perf_counter() - t0
-        self.time += self.dt
-        self.timers.steps += 1
-        self.timers.substep_count += n_sub
-
-        t0 = time.perf_counter()
-        self._guard_finite()
-        changed = self._write_surface()
-        retired_box = self._retire(touched, blast_on)
-        # Dropping unused pinned particles forces a neighbour rebuild: do it now and then.
-        if self.timers.steps % COMPACT_EVERY_STEPS == 0:
-            self._compact()
-        self.timers.write_back += time.perf_counter() - t0
-        changed = union_box(union_box(changed, retired_box), patch_box)
-
-        reports = self._body_reports(acc_force, acc_torque, acc_patch, impulses)
-        return StepReport(self.time, n_sub, int(self.free.sum()), len(self.pos),
-                          self.timers.neighbour_builds, reports, detonations, changed, teleported)
+        return 2.0 * BLAST_DAMPING_RATIO * self.model.particle_mass * active.blast.response_rate
 
     # ---------------------------------------------------------- blast patches
     def _start_patch(self, active: ActiveBlast) -> None:
@@ -588,7 +560,7 @@ class TerrainSimulator:
                 carried += patch.crater_volume()
                 blasts = patch.active_blasts + blasts
                 self.patches.remove(patch)
-        patch = BlastPatch(g, self.surface, self.material, charges, self.time, self.dt,
+        patch = BlastPatch(g, self._surface, self.material, charges, self.time, self.dt,
                            self._explicit_particle_mass, self.optimise, carried)
         patch.active_blasts = blasts
         self.patches.append(patch)
@@ -615,136 +587,117 @@ class TerrainSimulator:
         row0, col0, row1, col1 = box
         pg = patch.geometry
         add_sampled(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[col0:col1 + 1],
-                    self._node_y[row0:row1 + 1], self.heights[row0:row1 + 1, col0:col1 + 1],
-                    self.surface[row0:row1 + 1, col0:col1 + 1])
-        if len(self.home):
-            r, c = np.divmod(self.home, self.geometry.size_x)
+                    self._node_y[row0:row1 + 1], self._heights[row0:row1 + 1, col0:col1 + 1],
+                    self._surface[row0:row1 + 1, col0:col1 + 1])
+        p = self.store.live
+        if len(p.home):
+            r, c = np.divmod(p.home, self.geometry.size_x)
             inside = np.nonzero((r >= row0) & (r <= row1) & (c >= col0) & (c <= col1))[0]
             if len(inside):
                 dz = np.empty(len(inside))
                 sample_at(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[c[inside]],
                           self._node_y[r[inside]], dz)
-                self.pos[inside, 2] += dz
-                self.z_rest[inside] += dz
+                p.pos[inside, 2] += dz
+                p.z_rest[inside] += dz
         self.bvh.mark_dirty_box(row0, col0, row1, col1)
 
     def _teleport_fast_bodies(self) -> list[str]:
         """Kinematic bodies whose next pose implies more than max_body_speed jump there: a
         stack that repositions a body is not driving it through the ground at that speed."""
         names = []
+        b = self.body_arrays
         for i, body in enumerate(self.bodies):
-            if self.body_dynamic[i]:
+            if b.dynamic[i]:
                 continue
-            if np.linalg.norm(self._kin_target[i] - self.body_pos[i]) > self.max_body_speed * self.dt:
-                self.body_pos[i] = self._kin_target[i]
-                self.body_vel[i] = 0.0
+            if np.linalg.norm(self._kin_target[i] - b.pos[i]) > self.max_body_speed * self.dt:
+                b.pos[i] = self._kin_target[i]
+                b.vel[i] = 0.0
                 self._activation_centre.pop(i, None)
                 names.append(body.name)
         return names
 
-    def _mark_dirty(self, rows: np.ndarray, cols: np.ndarray) -> None:
-        """Heights changed at these nodes. Only bodies query the BVH: without them (a blast
-        patch) it is refitted whole when the first body arrives."""
-        if self.bodies:
-            self.bvh.mark_dirty_nodes(rows, cols)
-
     def _guard_finite(self) -> None:
         """Particles or bodies that went non-finite (never expected) go back to rest."""
-        bad = ~(np.all(np.isfinite(self.pos), axis=1) & np.all(np.isfinite(self.vel), axis=1)
-                & np.isfinite(self.z_rest))
-        if np.any(bad):
-            log.warning("reset %d non-finite particles to the grid", int(bad.sum()))
-            rows, cols = np.divmod(self.home[bad], self.geometry.size_x)
-            self.pos[bad, :2] = self.home_xy[bad]
-            self.pos[bad, 2] = self.heights[rows, cols]
-            self.z_rest[bad] = self.heights[rows, cols]
-            self.vel[bad] = 0.0
+        reset = reset_non_finite(self.store.live, self._heights, self.geometry.size_x)
+        if reset:
+            log.warning("reset %d non-finite particles to the grid", reset)
+        b = self.body_arrays
         for i in range(len(self.bodies)):
-            if not (np.all(np.isfinite(self.body_pos[i])) and np.all(np.isfinite(self.body_vel[i]))):
+            if not (np.all(np.isfinite(b.pos[i])) and np.all(np.isfinite(b.vel[i]))):
                 log.warning("body %s went non-finite; placed back at its start", self.bodies[i].name)
-                self.body_pos[i] = self.bodies[i].position
-                self.body_vel[i] = 0.0
-                self.body_omega[i] = 0.0
+                b.pos[i] = self.bodies[i].position
+                b.vel[i] = 0.0
+                b.omega[i] = 0.0
 
-    def _write_surface(self):
-        """Free particles' heights into the visible surface; mark the BVH leaves dirty."""
-        if not np.any(self.free):
-            return None
-        nodes = self.home[self.free]
-        rows, cols = np.divmod(nodes, self.geometry.size_x)
-        z = self.pos[self.free, 2]
-        old = self.surface[rows, cols]
-        moved = old != z
-        if not np.any(moved):
-            return None
-        self.surface[rows[moved], cols[moved]] = z[moved]
-        self._mark_dirty(rows[moved], cols[moved])
-        return (int(rows[moved].min()), int(cols[moved].min()), int(rows[moved].max()), int(cols[moved].max()))
-
-    def _retire(self, touched: np.ndarray, blast_on: bool):
-        """Particles at rest for RETIRE_AFTER_STEPS steps return their height to the grid."""
-        if not np.any(self.free):
-            return None
-        speed = np.linalg.norm(self.vel, axis=1)
-        resting = self.free & (speed < self.rest_speed) & ~touched
-        if blast_on:
-            resting[:] = False
-        self.rest_steps = np.where(resting, self.rest_steps + 1, 0)
-        retire = self.free & (self.rest_steps >= RETIRE_AFTER_STEPS)
-        if not np.any(retire):
-            return None
-        rows, cols = np.divmod(self.home[retire], self.geometry.size_x)
-        self.heights[rows, cols] = self.pos[retire, 2]
-        self.surface[rows, cols] = self.pos[retire, 2]
-        # A retired particle stays where it settled (also sideways): moving it home would kick
-        # the free neighbours still bonded to it.
-        self.z_rest[retire] = self.pos[retire, 2]
-        self.vel[retire] = 0.0
-        self.free[retire] = False
-        self.rest_steps[retire] = 0
-        self._mark_dirty(rows, cols)
-        return (int(rows.min()), int(cols.min()), int(rows.max()), int(cols.max()))
-
-    def _body_reports(self, acc_force, acc_torque, acc_patch, impulses) -> list[BodyReport]:
+    def _body_reports(self, totals: StepLoads, impulses) -> list[BodyReport]:
         reports = []
+        b = self.body_arrays
         for i, body in enumerate(self.bodies):
-            force = acc_force[i] / self.dt
-            torque = acc_torque[i] / self.dt
-            weight = acc_patch[i, 3]
+            force = totals.force[i] / self.dt
+            torque = totals.torque[i] / self.dt
+            weight = totals.patch[i, 3]
             in_contact = weight > 0.0
-            point = acc_patch[i, :3] / weight if in_contact else self.body_pos[i] - [0.0, 0.0, body.radius]
-            lowest = self.body_pos[i, 2] - body.radius
-            ground = bilinear_heights(self.geometry, self.heights, self.body_pos[i, :1], self.body_pos[i, 1:2])[0][0]
+            point = totals.patch[i, :3] / weight if in_contact else b.pos[i] - [0.0, 0.0, body.radius]
+            lowest = b.pos[i, 2] - body.radius
+            ground = bilinear_heights(self.geometry, self._heights, b.pos[i, :1], b.pos[i, 1:2])[0][0]
             sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
-            reports.append(BodyReport(body.name, self.body_pos[i].copy(), self.body_vel[i].copy(),
-                                      self.body_quat[i].copy(), self.body_omega[i].copy(), force,
-                                      torque, np.asarray(point, dtype=np.float64), sinkage,
-                                      bool(in_contact), impulses[i].copy()))
+            reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
+                                      b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),
+                                      sinkage, bool(in_contact), impulses[i].copy()))
         return reports
+
+    def _broad_phase(self) -> ContactSamples:
+        """Free the particles under each body's swept box; the contact samples of its cells."""
+        g = self.geometry
+        b = self.body_arrays
+        index = self.nodes.index
+        held, samples = [], []
+        for i in range(len(self.bodies)):
+            pos = b.pos[i]
+            travel = np.abs(b.vel[i]) * self.dt if b.dynamic[i] else np.abs(self._kin_target[i] - pos)
+            longest = float(travel.max())
+            margin = b.radius[i] + travel + 0.5 * g.resolution
+            reach = float(margin.max())
+            slack = max(ACTIVATION_SLACK * g.resolution, 2.0 * longest)
+            centre = self._activation_centre.get(i)
+            if centre is None or float(np.abs(pos - centre).max()) > 0.5 * slack - longest:
+                wide = self.bvh.query_cells(pos - margin - slack, pos + margin + slack, pos, reach + slack)
+                self._activation_centre[i] = pos.copy()
+                self.free_nodes(cell_corners(wide, g.size_x))
+            cells = self.bvh.query_cells(pos - margin, pos + margin, pos, reach)
+            if len(cells) == 0:
+                continue
+            # The wide box can miss nodes whose height was outside it; free them too.
+            corners = cell_corners(cells, g.size_x)
+            if not all_free(index, self.store.live.free, corners):
+                self.free_nodes(corners)
+                index = self.nodes.index
+            held.append(particles_of(index, corners))
+            samples.append(self._contact_samples(cells, corners, i))
+        # Nodes under a body stay free while it is there: retiring them would only re-free them.
+        if not held:
+            self._held = np.zeros(0, dtype=np.int64)
+            return no_samples()
+        self._held = np.concatenate(held) if len(held) > 1 else held[0]
+        if len(samples) == 1:
+            return samples[0]
+        return ContactSamples(*(np.concatenate(parts) for parts in zip(*samples)))
+
+    def _contact_samples(self, cells: np.ndarray, corners: np.ndarray, body: int) -> ContactSamples:
+        """Contact samples for one body: its nodes, or where the body spans few columns (coarse
+        grids), points inside its cells at a spacing of at most a third of its radius."""
+        model = self.model
+        res = self.geometry.resolution
+        per_side = int(min(MAX_SAMPLES_PER_SIDE, max(1, math.ceil(3.0 * res / self.body_arrays.radius[body]))))
+        k = model.contact_modulus * model.area / (per_side * per_side)
+        capacity = CONTACT_LOAD_CAP * model.yield_force / (per_side * per_side)
+        index = self.nodes.index
+        if per_side == 1:
+            return ContactSamples(*node_samples(index, corners, self._node_x, self._node_y, k, capacity, body))
+        offset, weight = cell_sample_pattern(per_side)
+        return ContactSamples(*cell_samples(index, cells, self._node_x, self._node_y, res, offset, weight,
+                                            k, capacity, body))
 
     # --------------------------------------------------------------- queries
     def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:
-        return bilinear_heights(self.geometry, self.surface, x, y)
-
-
-@functools.lru_cache(maxsize=None)
-def _cell_sample_pattern(per_side: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sample offsets inside a cell (fractions of the spacing) and their bilinear weights on the
-    cell's corners (r, c), (r, c+1), (r+1, c), (r+1, c+1)."""
-    t = (np.arange(per_side) + 0.5) / per_side
-    ty, tx = (a.ravel() for a in np.meshgrid(t, t, indexing="ij"))
-    weight = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty], axis=1)
-    return np.stack([tx, ty], axis=1), weight
-
-
-def _no_samples() -> kernels.ContactSamples:
-    return kernels.ContactSamples(np.zeros((0, 2)), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4)),
-                                  np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64))
-
-
-def _cell_corners(cells: np.ndarray, g: GridGeometry) -> np.ndarray:
-    r = cells // (g.size_x - 1)
-    c = cells % (g.size_x - 1)
-    n00 = r * g.size_x + c
-    return np.unique(np.concatenate([n00, n00 + 1, n00 + g.size_x, n00 + g.size_x + 1]))
-
+        return bilinear_heights(self.geometry, self._surface, x, y)

@@ -1,0 +1,240 @@
+"""Time-varying arrays of the simulator, grouped for the compiled kernels.
+
+Each group is a NamedTuple of arrays: numba takes it as one argument and reads its fields by name,
+so a kernel's signature names groups (particles, bodies, blast field) rather than thirty arrays.
+The constants they are integrated with live in model.py.
+
+Particles are stored with spare capacity (ParticleStore): the compiled activation and halo stages
+write new particles past the live count, and the kernels see views of the live part.
+Which grid node holds which particle is a tiled map (NodeIndex): 32 x 32 node tiles, each an
+int32 block allocated when a particle first lives there, so a 16M-node grid pays 4 bytes a node
+only where bodies or blasts have been, not an int64 for every node.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+HEIGHT_DTYPE = np.float32  # grid heights: 2 cm cells need 1e-7 m, not 1e-16 m
+
+
+class Particles(NamedTuple):
+    """The surface particles (live part of a ParticleStore, or the whole buffer)."""
+
+    pos: np.ndarray  # (n, 3) m
+    vel: np.ndarray  # (n, 3) m/s
+    mass: np.ndarray  # (n,) kg
+    free: np.ndarray  # (n,) bool; pinned particles stand for the static terrain
+    home: np.ndarray  # (n,) int64 flat node index of the particle's column
+    home_xy: np.ndarray  # (n, 2) m, plan position of that node
+    z_rest: np.ndarray  # (n,) m, rest height of the column (falls as it yields)
+    rest_steps: np.ndarray  # (n,) int64 steps spent at rest
+
+
+def _empty_particles(capacity: int) -> Particles:
+    return Particles(np.zeros((capacity, 3)), np.zeros((capacity, 3)), np.zeros(capacity),
+                     np.zeros(capacity, dtype=np.bool_), np.zeros(capacity, dtype=np.int64),
+                     np.zeros((capacity, 2)), np.zeros(capacity), np.zeros(capacity, dtype=np.int64))
+
+
+class ParticleStore:
+    """Particle arrays with spare capacity; `live` is the view the kernels step."""
+
+    def __init__(self, capacity: int = 1024):
+        self.buffer = _empty_particles(capacity)
+        self.count = 0
+        self.live = self._view()
+
+    @property
+    def capacity(self) -> int:
+        return len(self.buffer.mass)
+
+    def _view(self) -> Particles:
+        n = self.count
+        return Particles(*(a[:n] for a in self.buffer))
+
+    def set_count(self, count: int) -> None:
+        self.count = count
+        self.live = self._view()
+
+    def reserve(self, extra: int) -> None:
+        """Room for `extra` more particles (capacity doubles, so appends cost O(1) amortised)."""
+        needed = self.count + extra
+        if needed <= self.capacity:
+            return
+        grown = _empty_particles(max(needed, 2 * self.capacity))
+        for old, new in zip(self.buffer, grown):
+            new[:self.count] = old[:self.count]
+        self.buffer = grown
+        self.live = self._view()
+
+    def take(self, keep: np.ndarray) -> None:
+        """Keep only the particles where keep is True, in their order."""
+        kept = int(keep.sum())
+        for array in self.buffer:
+            array[:kept] = array[:self.count][keep]
+        self.set_count(kept)
+
+
+class NodeIndex(NamedTuple):
+    """Tiled map from grid node to particle index (-1: the node has no particle)."""
+
+    tile_block: np.ndarray  # (tiles,) int32 block of each tile, -1 if none
+    blocks: np.ndarray  # (capacity, TILE * TILE) int32 particle index per node of the block
+    size_x: int
+    size_y: int
+    tiles_x: int
+
+
+TILE_SHIFT = 5
+TILE = 1 << TILE_SHIFT
+TILE_MASK = TILE - 1
+
+
+def new_node_index(size_x: int, size_y: int, capacity: int = 16) -> NodeIndex:
+    tiles_x = -(-size_x // TILE)
+    tiles_y = -(-size_y // TILE)
+    return NodeIndex(np.full(tiles_x * tiles_y, -1, dtype=np.int32),
+                     np.full((capacity, TILE * TILE), -1, dtype=np.int32), size_x, size_y, tiles_x)
+
+
+@njit(cache=True, inline="always")
+def particle_at(index, row, col):
+    """Particle of node (row, col), -1 if none (the node must be inside the grid)."""
+    block = index.tile_block[(row >> TILE_SHIFT) * index.tiles_x + (col >> TILE_SHIFT)]
+    if block < 0:
+        return -1
+    return index.blocks[block, ((row & TILE_MASK) << TILE_SHIFT) | (col & TILE_MASK)]
+
+
+@njit(cache=True, inline="always")
+def set_particle_at(index, row, col, particle):
+    """The node's tile must have its block (NodeIndexMap.ensure_tiles)."""
+    block = index.tile_block[(row >> TILE_SHIFT) * index.tiles_x + (col >> TILE_SHIFT)]
+    index.blocks[block, ((row & TILE_MASK) << TILE_SHIFT) | (col & TILE_MASK)] = particle
+
+
+@njit(cache=True)
+def _tiles_without_block(index, nodes, ring):
+    """Tiles that nodes (and, with ring, their 8-neighbours) fall in and that have no block."""
+    out = np.empty(0, dtype=np.int64)
+    found = []
+    seen = {-1: True}
+    reach = 1 if ring else 0
+    for k in range(nodes.shape[0]):
+        row = nodes[k] // index.size_x
+        col = nodes[k] % index.size_x
+        for dr in (-reach, reach):
+            for dc in (-reach, reach):
+                r = min(max(row + dr, 0), index.size_y - 1)
+                c = min(max(col + dc, 0), index.size_x - 1)
+                t = (r >> TILE_SHIFT) * index.tiles_x + (c >> TILE_SHIFT)
+                if index.tile_block[t] < 0 and t not in seen:
+                    seen[t] = True
+                    found.append(t)
+    if len(found):
+        out = np.array(found, dtype=np.int64)
+    return out
+
+
+class NodeIndexMap:
+    """Owns a NodeIndex and allocates its blocks; kernels read and write through the tuple."""
+
+    def __init__(self, size_x: int, size_y: int):
+        self.index = new_node_index(size_x, size_y)
+        self.blocks_used = 0
+
+    @property
+    def nbytes(self) -> int:
+        return self.index.tile_block.nbytes + self.index.blocks.nbytes
+
+    def ensure_tiles(self, nodes: np.ndarray, ring: bool = False) -> None:
+        """Blocks for the tiles of these nodes (with ring: and of their 8-neighbours)."""
+        tiles = _tiles_without_block(self.index, nodes, ring)
+        if len(tiles) == 0:
+            return
+        needed = self.blocks_used + len(tiles)
+        blocks = self.index.blocks
+        if needed > len(blocks):
+            grown = np.full((max(needed, 2 * len(blocks)), TILE * TILE), -1, dtype=np.int32)
+            grown[:len(blocks)] = blocks
+            self.index = self.index._replace(blocks=grown)
+        self.index.tile_block[tiles] = np.arange(self.blocks_used, needed, dtype=np.int32)
+        self.blocks_used = needed
+
+    def lookup(self, nodes: np.ndarray) -> np.ndarray:
+        """Particle index of each flat node index, -1 where none (vectorised, for callers)."""
+        nodes = np.asarray(nodes, dtype=np.int64)
+        rows, cols = np.divmod(nodes, self.index.size_x)
+        blocks = self.index.tile_block[(rows >> TILE_SHIFT) * self.index.tiles_x + (cols >> TILE_SHIFT)]
+        out = np.full(len(nodes), -1, dtype=np.int64)
+        has = blocks >= 0
+        out[has] = self.index.blocks[blocks[has], ((rows[has] & TILE_MASK) << TILE_SHIFT) | (cols[has] & TILE_MASK)]
+        return out
+
+
+class Bodies(NamedTuple):
+    """Rigid bodies: state integrated each substep, and their per-body constants."""
+
+    pos: np.ndarray  # (b, 3) m
+    vel: np.ndarray  # (b, 3) m/s
+    quat: np.ndarray  # (b, 4) (w, x, y, z)
+    omega: np.ndarray  # (b, 3) rad/s
+    path_start: np.ndarray  # (b, 3) m, kinematic bodies: pose at the start of the step
+    path_velocity: np.ndarray  # (b, 3) m/s, kinematic bodies: velocity along the step
+    radius: np.ndarray  # (b,) m
+    mass: np.ndarray  # (b,) kg
+    inertia: np.ndarray  # (b,) kg m^2
+    dynamic: np.ndarray  # (b,) bool
+    damping_ratio: np.ndarray  # (b,) of the penalty contact (from the restitution)
+    friction: np.ndarray  # (b,) Coulomb coefficient against the soil
+
+
+class BlastField(NamedTuple):
+    """Charges whose pressure field acts this step (empty: no blast)."""
+
+    position: np.ndarray  # (k, 3) m
+    total_pressure: np.ndarray  # (k,) Pa, eq. 12
+    epicentre_radius: np.ndarray  # (k,) m, R_N of eq. 13
+    damping: np.ndarray  # (k,) N s/m, global damping inside the blast's reach
+    reach: np.ndarray  # (k,) m
+
+
+NO_BLAST = BlastField(np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+
+
+class Bonds(NamedTuple):
+    """CSR bond lists: particle i bonds to neighbour[start[i]:start[i + 1]]."""
+
+    start: np.ndarray  # (n + 1,) int64
+    neighbour: np.ndarray  # int64
+
+
+class StepLoads(NamedTuple):
+    """Time integrals over a step of each body's contact load, and which particles it touched."""
+
+    force: np.ndarray  # (b, 3) N s
+    torque: np.ndarray  # (b, 3) N m s about the body origin
+    patch: np.ndarray  # (b, 4) (sum f_n q, sum f_n) s, for the contact centroid
+    touched: np.ndarray  # (n,) bool
+
+
+class ContactSamples(NamedTuple):
+    """Points of the ground bodies are tested against: plan position, the particles whose
+    heights they blend (bilinear weights; a node sample is its own particle with weight 1), the
+    penalty stiffness (N/m), the most normal force it transmits (N) and the body whose broad
+    phase found them."""
+
+    xy: np.ndarray  # (T, 2) m
+    particle: np.ndarray  # (T, 4) int64
+    weight: np.ndarray  # (T, 4)
+    stiffness: np.ndarray  # (T,)
+    capacity: np.ndarray  # (T,) N, most normal force the ground there transmits
+    body: np.ndarray  # (T,) int64
+
+
+def no_samples() -> ContactSamples:
+    return ContactSamples(np.zeros((0, 2)), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4)),
+                          np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64))
