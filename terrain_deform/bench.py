@@ -23,7 +23,8 @@ import time
 import numpy as np
 
 OUT = pathlib.Path("out/bench")
-TARGETS_MS = {"paper_scene": 1.0, "paper_scene_fine": 1.0, "rolling_1024": 2.0}
+TARGETS_MS = {"paper_scene": 0.3, "paper_scene_fine": 1.0, "rolling_1024": 0.7, "vehicle_1024": 2.0,
+              "vehicle_4096": 2.4}
 RK4_TARGET_MS = 20.0
 BLAST_TARGETS_MS = {"mean": 1000.0 / 60.0, "max": 100.0}  # real time through a blast
 MEMORY_TARGET_MB = 200.0
@@ -81,10 +82,15 @@ def _run_case(name, optimise, steps, queue):
                 if bomb.touches(sim):
                     sim.explode(bomb.position, bomb.tnt_mass_kg)
                     bomb.exploded = True
-    elif name == "rolling_1024":
-        sim = TerrainSimulator(GridGeometry(1024, 1024, 0.02), material_preset("sand"), optimise=optimise)
-        sim.add_body(SphereBody("ball", 0.3, 45.0, position=(2.0, 10.24, 0.3), velocity=(2.0, 0.0, 0.0)))
-        sim.place_body("ball", (2.0, 10.24, 0.3), (2.0, 0.0, 0.0), angular_velocity=(0.0, 2.0 / 0.3, 0.0))
+    elif name == "rolling_1024" or name.startswith("vehicle_"):
+        cells = 4096 if name.endswith("4096") else 1024
+        sim = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset("sand"), optimise=optimise)
+        # One sphere, or four in a vehicle's layout (1.2 m wheelbase, 1.0 m track), rolling at 2 m/s.
+        wheels = [(2.0, 10.24)] if name == "rolling_1024" else [(2.0 + 1.2 * (i // 2), 9.74 + 1.0 * (i % 2))
+                                                               for i in range(4)]
+        for i, (x, y) in enumerate(wheels):
+            sim.add_body(SphereBody(f"wheel{i}", 0.3, 45.0, position=(x, y, 0.3)))
+            sim.place_body(f"wheel{i}", (x, y, 0.3), (2.0, 0.0, 0.0), angular_velocity=(0.0, 2.0 / 0.3, 0.0))
 
         def before_step(k):
             pass
@@ -105,6 +111,7 @@ def _run_case(name, optimise, steps, queue):
             rk4_substeps += report.substeps
             rk4_time += sim.timers.seconds["substeps"] - sub_before
     phase_totals = sim.timers.as_dict()
+    terrain_bytes = sim.memory_bytes
     forces_one = _kernel_split(sim) if len(sim.particles.pos) else 0.0
     n_steps = phase_totals["steps"]
     sub_per_step = phase_totals["substep_count"] / n_steps
@@ -124,6 +131,7 @@ def _run_case(name, optimise, steps, queue):
             "substeps.contact_and_integration": max(substeps_ms - forces_ms, 0.0),
         },
         "rk4_ms_per_substep": (rk4_time / rk4_substeps * 1e3) if rk4_substeps else None,
+        "terrain_bytes_per_node": terrain_bytes / sim.geometry.node_count,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "baseline_rss_mb": base_mb,
         "simulation_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 - base_mb,
@@ -171,6 +179,52 @@ def _run_blast_case(name, optimise, queue):
         "patch_particles_max": int(max(patch_particles)), "terrain_particles_max": int(max(terrain_particles)),
         "start_s": start_s, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "simulation_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 - base_mb,
+    })
+
+
+MAP_CASES = {"map_4096": 4096, "map_8192": 8192}  # nodes per side, at 2 cm
+MAP_START_TARGET_S = 10.0
+MAP_BYTES_PER_NODE_TARGET = 16.0
+FIRST_HEIGHTMAP_TARGET_MS = 150.0
+
+
+def _run_map_case(name, queue):
+    """A big map at 2 cm: the core's start and memory per node, then terrain_node on the same
+    grid: start, and its first full HeightMaps (build + publish)."""
+    from rclpy.parameter import Parameter
+    from terrain_deform_msgs.msg import HeightMap
+
+    from .core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+    from .core.warmup import warm_up
+    from .node import LATCHED
+    from .testing import TerrainHarness
+    warm_up()
+    base_mb = _current_rss_mb()
+    cells = MAP_CASES[name]
+    t0 = time.perf_counter()
+    sim = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset("sand"))
+    sim.add_body(SphereBody("wheel", 0.3, 45.0, position=(10.0, 10.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    sim.step()
+    core_start_s = time.perf_counter() - t0
+    core_bytes = sim.memory_bytes
+    core_rss_mb = _current_rss_mb() - base_mb
+    del sim
+    params = [Parameter("grid.size_x", value=cells), Parameter("grid.size_y", value=cells),
+              Parameter("grid.resolution", value=0.02)]
+    t0 = time.perf_counter()
+    with TerrainHarness(parameter_overrides=params) as h:
+        node_start_s = time.perf_counter() - t0
+        received = h.wait_for_message(HeightMap, "terrain/heightmap", LATCHED, timeout_s=60.0) is not None
+        first_received_s = time.perf_counter() - t0
+        node_rss_mb = _current_rss_mb() - base_mb
+        publish_ms = h.node.stats()["heightmap_publish_ms"]
+    queue.put({
+        "case": name, "nodes": cells * cells, "core_start_s": core_start_s,
+        "terrain_bytes_per_node": core_bytes / (cells * cells), "core_rss_mb": core_rss_mb,
+        "node_start_s": node_start_s, "first_heightmap_received_s": first_received_s if received else None,
+        "first_heightmap_publish_ms": float(publish_ms[0]) if len(publish_ms) else None,
+        "node_rss_mb": node_rss_mb, "baseline_rss_mb": base_mb,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     })
 
 
@@ -318,7 +372,7 @@ def _table(records):
     lines = [f"{'case':<24} {'opt':<4} {'steps':>5} {'median ms':>10} {'p90 ms':>8} {'particles':>9} "
              f"{'subst':>6} {'builds':>6} {stages} {'rk4/sub':>8} {'RSS MB':>7} {'sim MB':>7}"]
     for r in records:
-        if r["case"] in NODE_SHELL_CASES or r["case"] in NODE_BLAST_CASES or r["case"] in BLAST_CASES:
+        if r["case"] not in CASES:
             continue
         p = r["phases_ms_per_step"]
         rk4 = f"{r['rk4_ms_per_substep']:.2f}" if r["rk4_ms_per_substep"] else "-"
@@ -337,6 +391,17 @@ def _table(records):
                          f"{r['mean_ms']:>8.2f} {r['p90_ms']:>8.2f} {r['max_ms']:>8.1f} "
                          f"{r['wall_over_simulated']:>8.3f} {r['patch_particles_max']:>15} "
                          f"{r['terrain_particles_max']:>17}")
+    maps = [r for r in records if r["case"] in MAP_CASES]
+    if maps:
+        lines.append("")
+        lines.append(f"{'map case':<10} {'nodes':>10} {'core start s':>12} {'B/node':>7} {'core MB':>8} "
+                     f"{'node start s':>12} {'1st HeightMap ms':>16} {'node MB':>8} {'base MB':>8}")
+        for r in maps:
+            first = r["first_heightmap_publish_ms"]
+            lines.append(f"{r['case']:<10} {r['nodes']:>10} {r['core_start_s']:>12.2f} "
+                         f"{r['terrain_bytes_per_node']:>7.2f} {r['core_rss_mb']:>8.0f} {r['node_start_s']:>12.2f} "
+                         f"{first if first is not None else float('nan'):>16.1f} {r['node_rss_mb']:>8.0f} "
+                         f"{r['baseline_rss_mb']:>8.0f}")
     for r in records:
         if r["case"] in NODE_BLAST_CASES:
             lines.append("")
@@ -361,20 +426,24 @@ def _table(records):
 # Steps per case. The 1 t explosion frees 130 000 particles; its RK4 figures come from the
 # ~300 substeps of its first steps.
 REPEATS = 3
-CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 150}
+CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 300, "vehicle_1024": 300,
+         "vehicle_4096": 300}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
     parser.add_argument("--cases", nargs="*",
-                        default=list(CASES) + list(BLAST_CASES) + list(NODE_SHELL_CASES) + list(NODE_BLAST_CASES))
+                        default=list(CASES) + list(BLAST_CASES) + list(MAP_CASES) + list(NODE_SHELL_CASES)
+                        + list(NODE_BLAST_CASES))
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
     for name in args.cases:
         if name in NODE_SHELL_CASES:
             records.append(_in_process(_run_node_shell, name, 60 if args.quick else 300))
+        elif name in MAP_CASES:
+            records.append(_in_process(_run_map_case, name))
         elif name in NODE_BLAST_CASES:
             records.append(_in_process(_run_node_blast, name))
         elif name in BLAST_CASES:
@@ -398,7 +467,9 @@ def main(argv=None) -> int:
     print("\n" + table)
     meta = {"machine": platform.machine(), "cpus": os.cpu_count(), "python": platform.python_version(),
             "targets_ms": TARGETS_MS, "rk4_target_ms": RK4_TARGET_MS, "blast_targets_ms": BLAST_TARGETS_MS,
-            "memory_target_mb": MEMORY_TARGET_MB}
+            "memory_target_mb": MEMORY_TARGET_MB, "map_start_target_s": MAP_START_TARGET_S,
+            "map_bytes_per_node_target": MAP_BYTES_PER_NODE_TARGET,
+            "first_heightmap_target_ms": FIRST_HEIGHTMAP_TARGET_MS}
     (OUT / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=2))
     (OUT / "table.txt").write_text(table + "\n")
     print(f"\nwrote {OUT / 'results.json'}")

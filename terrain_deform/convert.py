@@ -25,11 +25,16 @@ def header(frame_id: str, stamp: Time) -> Header:
 
 
 def float32_sequence(values: np.ndarray) -> array.array:
-    return array.array("f", np.ascontiguousarray(values, dtype=np.float32).tobytes())
+    """One copy, straight from the array's buffer (rclpy keeps an array.array as it is)."""
+    out = array.array("f")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float32).data.cast("B"))
+    return out
 
 
 def float64_sequence(values: np.ndarray) -> array.array:
-    return array.array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).data.cast("B"))
+    return out
 
 
 def map_metadata(geometry: GridGeometry, stamp: Time) -> MapMetaData:
@@ -44,11 +49,24 @@ def map_metadata(geometry: GridGeometry, stamp: Time) -> MapMetaData:
     return info
 
 
-def heightmap_msg(geometry: GridGeometry, surface: np.ndarray, frame_id: str, stamp: Time) -> HeightMap:
+def elevation_buffer(geometry: GridGeometry) -> array.array:
+    """A float32 sequence for every node, its pages touched now: a 16M-node map's first
+    HeightMap then copies into memory that is already there instead of faulting 64 MB in."""
+    return array.array("f", bytes(4 * geometry.node_count))
+
+
+def heightmap_msg(geometry: GridGeometry, surface: np.ndarray, frame_id: str, stamp: Time,
+                  elevation: array.array | None = None) -> HeightMap:
+    """The whole surface as a HeightMap; into `elevation` (elevation_buffer) when given, which
+    the message then shares until the next call."""
     msg = HeightMap()
     msg.header = header(frame_id, stamp)
     msg.info = map_metadata(geometry, stamp)
-    msg.elevation = float32_sequence(surface.ravel())
+    if elevation is None:
+        msg.elevation = float32_sequence(surface.ravel())
+    else:
+        np.frombuffer(elevation, dtype=np.float32)[:] = surface.ravel()
+        msg.elevation = elevation
     return msg
 
 

@@ -134,6 +134,7 @@ class TerrainShell(Node):
 
         # Publishers, subscriptions and services, all with relative names.
         self.heightmap_pub = self._publisher(HeightMap, "terrain/heightmap", LATCHED)
+        self._elevation = convert.elevation_buffer(cfg.geometry)  # reused by every full HeightMap
         self.update_pub = self._publisher(HeightMapUpdate, "terrain/heightmap_updates", STREAM)
         self.mesh_pub = self._publisher(MarkerArray, "terrain/mesh", STREAM)
         self.diag_pub = self._publisher(DiagnosticArray, "/diagnostics", STREAM)
@@ -168,6 +169,7 @@ class TerrainShell(Node):
         self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
         self._heightmap_due = True
         self._last_heightmap = -math.inf
+        self._heightmap_publish_ms: list[float] = []  # full HeightMap build + publish, the first ones
         self._last_mesh = -math.inf
         self._mesh_subscribers = 0
         self._step_ms: deque[float] = deque(maxlen=STEP_HISTORY)
@@ -224,8 +226,8 @@ class TerrainShell(Node):
             self._terrain_timers[name] = self.create_timer(period_s, callback)
 
     def stats(self) -> dict:
-        """The figures /diagnostics reports, as numbers, and the last STEP_HISTORY step times
-        (core and ROS shell, ms)."""
+        """The figures /diagnostics reports, as numbers, the last STEP_HISTORY step times (core
+        and ROS shell, ms) and the times of the first full HeightMaps (build and publish, ms)."""
         core = np.asarray(self._step_ms, dtype=np.float64)
         shell = np.asarray(self._ros_ms, dtype=np.float64)
         steps = core if len(core) else np.zeros(1)
@@ -237,7 +239,8 @@ class TerrainShell(Node):
             rtf = 0.0
         return {"step_time_median_ms": float(np.median(steps)), "step_time_p90_ms": float(np.percentile(steps, 90)),
                 "ros_overhead_median_ms": float(np.median(ros)), "real_time_factor": rtf,
-                "overruns": self._overruns, "core_ms": core, "ros_ms": shell}
+                "overruns": self._overruns, "core_ms": core, "ros_ms": shell,
+                "heightmap_publish_ms": np.asarray(self._heightmap_publish_ms, dtype=np.float64)}
 
     def reset_stats(self) -> None:
         """Forget the step times so far (overruns are counted on)."""
@@ -479,7 +482,11 @@ class TerrainShell(Node):
             return
         stamp = self._stamp()
         frame = self.config.frame_id
-        self.heightmap_pub.publish(convert.heightmap_msg(self.config.geometry, self.sim.surface, frame, stamp))
+        t0 = time.perf_counter()
+        self.heightmap_pub.publish(convert.heightmap_msg(self.config.geometry, self.sim.surface, frame, stamp,
+                                                         self._elevation))
+        if len(self._heightmap_publish_ms) < STEP_HISTORY:
+            self._heightmap_publish_ms.append((time.perf_counter() - t0) * 1e3)
         if self._dirty_box is not None:
             self.update_pub.publish(convert.heightmap_update_msg(self.sim.surface, self._dirty_box, frame, stamp))
         self._dirty_box = None

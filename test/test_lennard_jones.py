@@ -63,8 +63,12 @@ def _particles(pos, vel, mass, free, home_xy, z_rest) -> Particles:
 
 
 def _forces(model, particles, start, idx, force, damping):
-    kernels.particle_forces(model, particles, particles.pos, particles.vel, Bonds(start, idx), NO_BLAST, force,
-                            damping)
+    """The force kernel on bonds given as CSR lists (start, idx), up to eight a particle."""
+    slots = np.full((len(start) - 1, 8), -1, dtype=np.int64)
+    for i in range(len(start) - 1):
+        bonded = idx[start[i]:start[i + 1]]
+        slots[i, :len(bonded)] = bonded
+    kernels.particle_forces(model, particles, particles.pos, particles.vel, Bonds(slots), NO_BLAST, force, damping)
 
 
 def _pair_state(stretch):
@@ -103,41 +107,44 @@ def test_undamped_pair_oscillates_at_predicted_frequency(model):
     assert np.abs(xs[-3000:]).max() == pytest.approx(0.002, rel=0.05)
 
 
-def test_kernel_matches_naive_numpy_twin():
-    """particle_forces against a direct NumPy evaluation of the same force law."""
+@pytest.mark.parametrize("m, n", [(2, 4), (3, 5), (6, 12)])
+def test_kernel_matches_naive_numpy_twin(m, n):
+    """particle_forces against a direct NumPy evaluation of the same force law (even exponents
+    take the kernel's square-root-free path, odd ones the general one)."""
     rng = np.random.default_rng(3)
-    n = 12
+    count = 12
     home_xy = np.stack(np.meshgrid(np.arange(4.0), np.arange(3.0)), axis=-1).reshape(-1, 2)
-    z_rest = rng.normal(0, 0.05, n)
-    pos = np.column_stack([home_xy, z_rest]) + rng.normal(0, 0.08, (n, 3))
-    vel = rng.normal(0, 0.5, (n, 3))
-    mass = np.full(n, 2.0)
-    free = rng.random(n) < 0.8
-    start = np.zeros(n + 1, dtype=np.int64)
-    idx = np.array([j for i in range(n) for j in range(n) if i != j], dtype=np.int64)
-    start[1:] = np.cumsum([n - 1] * n)
+    z_rest = rng.normal(0, 0.05, count)
+    pos = np.column_stack([home_xy, z_rest]) + rng.normal(0, 0.08, (count, 3))
+    vel = rng.normal(0, 0.5, (count, 3))
+    mass = np.full(count, 2.0)
+    free = rng.random(count) < 0.8
+    # Bonds: the 8-neighbourhood on the 4 x 3 grid of homes.
+    bonded = [[j for j in range(count) if j != i and np.abs(home_xy[i] - home_xy[j]).max() == 1.0]
+              for i in range(count)]
+    start = np.concatenate([[0], np.cumsum([len(b) for b in bonded])]).astype(np.int64)
+    idx = np.array([j for b in bonded for j in b], dtype=np.int64)
     g, ks, fy, gamma, kd, e0s = 9.81, 500.0, 40.0, 3.0, 0.7, 300.0
-    out = np.zeros((n, 3))
-    damping = np.zeros(n)
-    model = _model(gravity=g, support_k=ks, yield_force=fy, gamma=gamma, bond_damping=kd, e0_scale=e0s)
+    out = np.zeros((count, 3))
+    damping = np.zeros(count)
+    model = _model(gravity=g, support_k=ks, yield_force=fy, gamma=gamma, bond_damping=kd, e0_scale=e0s,
+                   lj_m=m, lj_n=n)
     _forces(model, _particles(pos, vel, mass, free, home_xy, z_rest), start, idx, out, damping)
     anchors = np.column_stack([home_xy, z_rest])
-    expected = np.zeros((n, 3))
-    for i in range(n):
+    expected = np.zeros((count, 3))
+    for i in range(count):
         if not free[i]:
             continue
         f = np.array([0.0, 0.0, -mass[i] * g])
         f[2] += np.clip(mass[i] * g + ks * (z_rest[i] - pos[i, 2]), 0.0, fy)
         f[:2] -= ks * (pos[i, :2] - home_xy[i])  # the column holds the particle over its node
-        for j in range(n):
-            if j == i:
-                continue
+        for j in bonded[i]:
             d = pos[i] - pos[j]
             r = np.linalg.norm(d)
             r0 = np.linalg.norm(anchors[i] - anchors[j])
             x = r0 / r
             e0 = e0s * r0 ** 2
-            dphi = e0 * 8 / (-2 * r) * (x ** 4 - x ** 2)
+            dphi = e0 * m * n / ((m - n) * r) * (x ** n - x ** m)
             f += -dphi * d / r + kd * (vel[j] - vel[i])
         expected[i] = f
     np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-9)

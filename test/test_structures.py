@@ -21,7 +21,24 @@ def test_stencil_bonds_equal_the_kdtree_neighbourhood_at_rest():
     sim = _bonded_sim()
     assert sim.neighbours.pairs() == brute_force_pairs(sim.particles.pos, 1.75 * sim.geometry.resolution)
     interior = (sim.geometry.size_x - 2) * (sim.geometry.size_y - 2)
-    assert sum(np.diff(sim.neighbours.start) == 8) == interior
+    assert sum(sim.neighbours.counts() == 8) == interior
+
+
+def test_bonds_grown_with_the_particle_set_equal_a_full_rebuild():
+    """Particles freed a few at a time (with their pinned halo) get the bonds a rebuild gives."""
+    sim = TerrainSimulator(GridGeometry(40, 30, 0.05), material_preset("sand"))
+    rng = np.random.default_rng(4)
+    for _ in range(6):
+        sim.free_nodes(rng.choice(sim.geometry.node_count, 25, replace=False))
+        sim.step()
+    grown = sim.neighbours.pairs()
+    assert len(grown) > 500
+    sim.rebuild_bonds(full=True)
+    assert sim.neighbours.pairs() == grown
+    np.testing.assert_array_equal(sim.neighbours.counts()[:5], [
+        sum(1 for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr or dc) and 0 <= r + dr < 30 and 0 <= c + dc < 40
+            and sim.nodes.lookup(np.array([(r + dr) * 40 + c + dc]))[0] >= 0)
+        for r, c in (divmod(int(h), 40) for h in sim.particles.home[:5])])
 
 
 def test_bonds_follow_the_surface_topology_under_any_displacement():

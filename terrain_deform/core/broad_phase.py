@@ -12,15 +12,38 @@ from .state import particle_at
 
 @njit(cache=True)
 def cell_corners(cells, size_x):
-    """Sorted flat node indices of the corners of these cells (flat index row * (size_x - 1) + col)."""
-    corners = np.empty(4 * cells.shape[0], dtype=np.int64)
+    """Sorted flat node indices of the corners of these cells (flat index row * (size_x - 1) + col).
+    Marked on a mask over the cells' bounding box: a body's cells are a compact patch."""
+    if cells.shape[0] == 0:
+        return np.empty(0, dtype=np.int64)
+    cells_x = size_x - 1
+    r0 = c0 = 1 << 62
+    r1 = c1 = -1
     for k in range(cells.shape[0]):
-        n00 = (cells[k] // (size_x - 1)) * size_x + cells[k] % (size_x - 1)
-        corners[4 * k] = n00
-        corners[4 * k + 1] = n00 + 1
-        corners[4 * k + 2] = n00 + size_x
-        corners[4 * k + 3] = n00 + size_x + 1
-    return np.unique(corners)
+        r = cells[k] // cells_x
+        c = cells[k] % cells_x
+        r0 = min(r0, r)
+        r1 = max(r1, r)
+        c0 = min(c0, c)
+        c1 = max(c1, c)
+    rows = r1 - r0 + 2
+    cols = c1 - c0 + 2
+    mask = np.zeros((rows, cols), dtype=np.bool_)
+    for k in range(cells.shape[0]):
+        r = cells[k] // cells_x - r0
+        c = cells[k] % cells_x - c0
+        mask[r, c] = True
+        mask[r, c + 1] = True
+        mask[r + 1, c] = True
+        mask[r + 1, c + 1] = True
+    out = np.empty(4 * cells.shape[0], dtype=np.int64)
+    n = 0
+    for r in range(rows):
+        for c in range(cols):
+            if mask[r, c]:
+                out[n] = (r0 + r) * size_x + c0 + c
+                n += 1
+    return out[:n].copy()
 
 
 @njit(cache=True)

@@ -58,15 +58,20 @@ def lj_dphi_dr(r, r0, e0, m, n):
 
 
 @njit(cache=True, inline="always")
-def _bond_force_scalar(r, r0, e0_scale, m, n, model):
-    """Magnitude f such that F_i = f * (p_i - p_j)/r (positive = repulsive)."""
+def _bond_force_over_r(r, r0, e0_scale, m, n, model):
+    """f / r for the bond force F_i = f (p_i - p_j) / r (f > 0 repulsive), so that the caller
+    multiplies by the separation without a further division."""
     r_eff = max(r, MIN_DISTANCE_RATIO * r0)
     if model == BOND_MASS_SPRING:
         # Eq. 1 with the stiffness of eq. 6 at rest, k = e0 m n / r0^2 = e0_scale m n.
-        return -e0_scale * m * n * (r_eff - r0)
-    # Eq. 6 with e0 = e0_scale * r0^2 (resolution-independent stiffness).
-    e0 = e0_scale * r0 * r0
-    return -lj_dphi_dr(r_eff, r0, e0, m, n)
+        return -e0_scale * m * n * (r_eff - r0) / r
+    # Eq. 6 with e0 = e0_scale * r0^2 (resolution-independent stiffness): -dPhi/dr at r_eff.
+    inv_r = 1.0 / r_eff
+    x = r0 * inv_r
+    x_m = _ipow(x, m)
+    x_n = x_m * _ipow(x, n - m)
+    dphi_dr = e0_scale * r0 * r0 * m * n / (m - n) * inv_r * (x_n - x_m)
+    return -dphi_dr / r
 
 
 def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_damping):
@@ -81,7 +86,6 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
     mass = particles.mass
     home_xy = particles.home_xy
     z_rest = particles.z_rest
-    start = bonds.start
     neighbour = bonds.neighbour
     gravity = model.gravity
     support_k = model.support_k
@@ -95,6 +99,12 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
     area = model.area
     kappa = model.blast_depth_attenuation
     p_cap = model.blast_load_cap
+    # -dPhi/dr / r of eq. 6 is lj_coefficient r0^2 (x^n - x^m) / r^2 (e0 = e0_scale r0^2).
+    even_lj = bond_model != BOND_MASS_SPRING and lj_m % 2 == 0 and lj_n % 2 == 0
+    half_m = lj_m // 2
+    half_n = lj_n // 2
+    lj_coefficient = -e0_scale * lj_m * lj_n / (lj_m - lj_n)
+    min_ratio2 = MIN_DISTANCE_RATIO * MIN_DISTANCE_RATIO
     charge = blast.position
     p_total = blast.total_pressure
     r_epicentre = blast.epicentre_radius
@@ -120,21 +130,29 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
             az = z_rest[i]
             fx -= support_k * (pos[i, 0] - ax)
             fy -= support_k * (pos[i, 1] - ay)
-            for k in range(start[i], start[i + 1]):
-                j = neighbour[k]
+            for k in range(neighbour.shape[1]):
+                j = neighbour[i, k]
+                if j < 0:
+                    continue
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
                 dz = pos[i, 2] - pos[j, 2]
-                r = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if r < 1e-12:
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 < 1e-24:
                     continue
                 bx = ax - home_xy[j, 0]
                 by = ay - home_xy[j, 1]
                 bz = az - z_rest[j]
-                r0 = math.sqrt(bx * bx + by * by + bz * bz)
-                if r0 < 1e-12:
+                r0_2 = bx * bx + by * by + bz * bz
+                if r0_2 < 1e-24:
                     continue
-                f = _bond_force_scalar(r, r0, e0_scale, lj_m, lj_n, bond_model) / r
+                if even_lj and r2 >= min_ratio2 * r0_2:
+                    # Even exponents: x^m and x^n from x^2 = r0^2 / r^2, no square root.
+                    x2 = r0_2 / r2
+                    x_m = _ipow(x2, half_m)
+                    f = lj_coefficient * r0_2 * (x_m * _ipow(x2, half_n - half_m) - x_m) / r2
+                else:
+                    f = _bond_force_over_r(math.sqrt(r2), math.sqrt(r0_2), e0_scale, lj_m, lj_n, bond_model)
                 fx += f * dx
                 fy += f * dy
                 fz += f * dz
@@ -177,16 +195,17 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
         out_force[i, 2] = fz
 
 
-# The same kernel twice: threads pay off for blasts (10^5 particles), not for the few hundred
-# particles under a wheel, where launching them costs more than the loop.
+# The same kernel twice: threads pay off from about a thousand particles (four wheels' worth);
+# below that, launching them costs more than the loop.
 particle_forces, particle_forces_serial = threaded_and_serial(_particle_forces)
-PARALLEL_MIN_PARTICLES = 4000
+FORCES_PARALLEL_MIN_PARTICLES = 4000
+PARALLEL_MIN_PARTICLES = 4000  # for the light RK4 loops, launched nine times a substep
 
 
 @njit(cache=True)
 def _forces(model, particles, pos, vel, bonds, blast, force, damping):
-    """Threaded for blasts, serial for small sets."""
-    if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
+    """Threaded for large sets, serial for small ones."""
+    if pos.shape[0] >= FORCES_PARALLEL_MIN_PARTICLES:
         particle_forces(model, particles, pos, vel, bonds, blast, force, damping)
     else:
         particle_forces_serial(model, particles, pos, vel, bonds, blast, force, damping)
@@ -392,28 +411,45 @@ RK4_A = np.array([0.0, 0.5, 0.5, 1.0])
 RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
+@njit(cache=True, inline="always")
+def _yield_limit(model, mass):
+    """Height above the particle at which its column's rest height stops (return mapping of the
+    soil support: the rest height follows a yielding particle down)."""
+    return (model.yield_force - mass * model.gravity) / model.support_k
+
+
 @njit(cache=True)
-def _euler_update(particles, work, h):
+def _euler_update(model, particles, work, h):
     """Symplectic Euler: velocity first, then position with the new velocity. The global damping
     (eq. 3) is taken implicitly, v' = (v + h F/m) / (1 + h gamma/m), so it never limits the step.
-    Serial: for the few hundred particles under bodies threads cost more than the loop."""
+    Then the column's plastic flow. Serial: a light loop, cheaper than launching threads."""
     pos = particles.pos
     vel = particles.vel
+    free = particles.free
+    mass = particles.mass
+    z_rest = particles.z_rest
+    force = work.force
+    contact = work.contact
+    damping = work.damping
     for i in range(pos.shape[0]):
-        if particles.free[i]:
-            inv_m = 1.0 / particles.mass[i]
-            relax = 1.0 / (1.0 + h * work.damping[i] * inv_m)
+        if free[i]:
+            inv_m = 1.0 / mass[i]
+            relax = 1.0 / (1.0 + h * damping[i] * inv_m)
             for d in range(3):
-                vel[i, d] = (vel[i, d] + h * (work.force[i, d] + work.contact[i, d]) * inv_m) * relax
+                vel[i, d] = (vel[i, d] + h * (force[i, d] + contact[i, d]) * inv_m) * relax
             _clamp_speed(vel, i)
             for d in range(3):
                 pos[i, d] += h * vel[i, d]
+            limit = pos[i, 2] + _yield_limit(model, mass[i])
+            if z_rest[i] > limit:
+                z_rest[i] = limit
 
 
 @njit(cache=True)
 def _integrate_particles(model, particles, bonds, blast, work, h):
     """One substep of the particles: classic RK4 while a blast acts (the contact load held over
-    the substep), symplectic Euler otherwise. The forces are evaluated here and only here."""
+    the substep), symplectic Euler otherwise, then the columns' plastic flow. The forces are
+    evaluated here and only here."""
     rk4 = blast.position.shape[0] > 0
     threaded = particles.pos.shape[0] >= PARALLEL_MIN_PARTICLES
     stages = RK4_A.shape[0] if rk4 else 1
@@ -438,22 +474,17 @@ def _integrate_particles(model, particles, bonds, blast, work, h):
             else:
                 rk4_derivative_serial(particles, work, RK4_B[stage])
     if not rk4:
-        _euler_update(particles, work, h)
-    elif threaded:
+        _euler_update(model, particles, work, h)
+        return
+    if threaded:
         rk4_combine_threaded(particles, work, h)
     else:
         rk4_combine_serial(particles, work, h)
-
-
-@njit(cache=True)
-def _plastic_update(model, particles):
-    """Return mapping of the soil support: the rest height follows a yielding particle down."""
     pos = particles.pos
+    z_rest = particles.z_rest
     for i in range(pos.shape[0]):
         if particles.free[i]:
-            limit = pos[i, 2] + (model.yield_force - particles.mass[i] * model.gravity) / model.support_k
-            if particles.z_rest[i] > limit:
-                particles.z_rest[i] = limit
+            z_rest[i] = min(z_rest[i], pos[i, 2] + _yield_limit(model, particles.mass[i]))
 
 
 @njit(cache=True)
@@ -495,8 +526,8 @@ def _advance_bodies(model, bodies, loads, h, frame_time):
 
 @njit(cache=True)
 def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, totals):
-    """Advance n_sub substeps of length h: the particles (_integrate_particles), the soil's
-    plastic flow, and the bodies (symplectic Euler) under the contact loads of the substep.
+    """Advance n_sub substeps of length h: the particles and the soil's plastic flow
+    (_integrate_particles), and the bodies (symplectic Euler) under the contact loads.
     totals accumulates the time integral of each body's contact load and the touched particles.
     """
     n = particles.pos.shape[0]
@@ -514,7 +545,6 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
         loads.patch[:, :] = 0.0
         body_contacts(model, particles, samples, bodies, work.contact, loads)
         _integrate_particles(model, particles, bonds, blast, work, h)
-        _plastic_update(model, particles)
         _advance_bodies(model, bodies, loads, h, (s + 1) * h)
         for b in range(n_bodies):
             for d in range(3):

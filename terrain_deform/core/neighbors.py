@@ -7,8 +7,8 @@ bonds of the surface's own topology, where a distance search loses bonds that st
 cutoff and makes bonds between columns that were never adjacent, with rest lengths of several
 cells: that was what made large deformations blow up (docs/MODEL.md, "Large deformation").
 
-The list depends only on which nodes hold particles, so it is rebuilt when particles are
-created or compacted away, never because particles moved.
+The list depends only on which nodes hold particles: it grows when particles are created and is
+rebuilt when they are compacted away, never because particles moved.
 """
 from __future__ import annotations
 
@@ -17,73 +17,73 @@ from numba import njit
 
 from .state import Bonds, NodeIndex, particle_at
 
-# The eight neighbour offsets (d_row, d_col), in a fixed order so that sums are deterministic.
+# The eight neighbour offsets (d_row, d_col), in a fixed order so that sums are deterministic;
+# offset k and offset 7 - k are opposite.
 STENCIL = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)],
                    dtype=np.int64)
 
 
 @njit(cache=True)
-def stencil_bonds(home, index, stencil):
-    """CSR lists (start, index): for each particle, the particles of its home node's
-    8-neighbourhood that exist (index: state.NodeIndex), in stencil order."""
-    n = home.shape[0]
+def stencil_bonds(home, index, neighbour, first):
+    """Bond slots of particles first.. (index: state.NodeIndex): slot k holds the particle of
+    the home node's k-th stencil neighbour, or -1. Each existing particle they neighbour gets
+    them in its opposite slot (7 - k), so the lists stay symmetric as particles are added."""
     size_x = index.size_x
     size_y = index.size_y
-    start = np.zeros(n + 1, dtype=np.int64)
-    for i in range(n):
+    for i in range(first, home.shape[0]):
         row = home[i] // size_x
         col = home[i] % size_x
-        count = 0
-        for k in range(stencil.shape[0]):
-            r = row + stencil[k, 0]
-            c = col + stencil[k, 1]
-            if 0 <= r < size_y and 0 <= c < size_x and particle_at(index, r, c) >= 0:
-                count += 1
-        start[i + 1] = start[i] + count
-    bonded = np.empty(start[n], dtype=np.int64)
-    for i in range(n):
-        row = home[i] // size_x
-        col = home[i] % size_x
-        cursor = start[i]
-        for k in range(stencil.shape[0]):
-            r = row + stencil[k, 0]
-            c = col + stencil[k, 1]
+        for k in range(STENCIL.shape[0]):
+            r = row + STENCIL[k, 0]
+            c = col + STENCIL[k, 1]
+            j = -1
             if 0 <= r < size_y and 0 <= c < size_x:
                 j = particle_at(index, r, c)
-                if j >= 0:
-                    bonded[cursor] = j
-                    cursor += 1
-    return start, bonded
+            neighbour[i, k] = j
+            if 0 <= j < first:
+                neighbour[j, STENCIL.shape[0] - 1 - k] = i
 
 
 class BondList:
-    """The particles' bonds as CSR lists (both directions); rebuilt when the particle set
-    changes."""
+    """The particles' bonds as eight stencil slots each (both directions). Particles added to the
+    set get theirs (and their neighbours' slots to them) in place; dropping particles rebuilds."""
 
     def __init__(self):
-        self.bonds = Bonds(np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
+        self._slots = np.full((0, STENCIL.shape[0]), -1, dtype=np.int64)
+        self.bonds = Bonds(self._slots)
+        self.valid = 0  # particles whose slots are up to date
         self.builds = 0
 
-    @property
-    def start(self) -> np.ndarray:
-        return self.bonds.start
-
-    @property
-    def index(self) -> np.ndarray:
-        return self.bonds.neighbour
-
-    def build(self, home: np.ndarray, index: NodeIndex) -> None:
-        self.bonds = Bonds(*stencil_bonds(home, index, STENCIL))
+    def update(self, home: np.ndarray, index: NodeIndex, full: bool = False) -> bool:
+        """Slots for the particles added since the last update (all of them when full). Returns
+        whether anything was built."""
+        n = len(home)
+        first = 0 if full else min(self.valid, n)
+        if first == n and len(self.bonds.neighbour) == n:
+            return False
+        if len(self._slots) < n:
+            grown = np.full((max(n, 2 * len(self._slots)), STENCIL.shape[0]), -1, dtype=np.int64)
+            grown[:first] = self._slots[:first]
+            self._slots = grown
+        stencil_bonds(home, index, self._slots, first)
+        self.bonds = Bonds(self._slots[:n])
+        self.valid = n
         self.builds += 1
+        return True
+
+    def invalidate(self) -> None:
+        """The particle set was reordered: the next update rebuilds every slot."""
+        self.valid = 0
+
+    def counts(self) -> np.ndarray:
+        """Bonds per particle."""
+        return np.count_nonzero(self.bonds.neighbour >= 0, axis=1)
 
     def pairs(self) -> set[tuple[int, int]]:
         """All bonds (i < j), for tests."""
-        out = set()
-        for i in range(len(self.start) - 1):
-            for j in self.index[self.start[i]:self.start[i + 1]]:
-                if i < j:
-                    out.add((i, int(j)))
-        return out
+        i, k = np.nonzero(self.bonds.neighbour >= 0)
+        j = self.bonds.neighbour[i, k]
+        return {(int(a), int(b)) for a, b in zip(i, j) if a < b}
 
 
 def brute_force_pairs(pos: np.ndarray, radius: float) -> set[tuple[int, int]]:

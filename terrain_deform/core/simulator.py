@@ -7,7 +7,7 @@ One call of step() advances the world by dt (default 1/60 s) in six timed stages
   2. broad_phase: query the BVH with each body's swept box, free the particles under it and
      collect the contact samples (soil columns) under it (broad_phase.py, activation.py);
   3. neighbours: keep a ring of pinned particles around the free ones (the static terrain they
-     bond to) and rebuild the bond lists (the grid stencil) if the particle set changed;
+     bond to) and give new particles their bonds (the grid stencil, neighbors.py);
   4. substeps: inside compiled code (kernels.run_substeps);
   5. write_back: the free particles' heights into the surface the BVH and the node read;
   6. retirement: particles that have come to rest return their heights to the grid; pinned
@@ -187,7 +187,6 @@ class TerrainSimulator:
         self.store = ParticleStore()
         self.nodes = NodeIndexMap(g.size_x, g.size_y)
         self.neighbours = BondList()
-        self._neighbours_stale = True
         self._halo_needed = False
         self.bvh = TerrainBVH(g, self._surface, lazy=self.optimise)
         self._activation_centre: dict[int, np.ndarray] = {}
@@ -417,15 +416,13 @@ class TerrainSimulator:
         count, created, freed = activate_nodes(self.nodes.index, self.store.buffer, self.store.count, nodes,
                                                self._heights, self._node_x, self._node_y, self.model.particle_mass)
         self.store.set_count(count)
-        # Freeing a pinned particle keeps the bond lists valid: pinned ones are in them.
-        self._neighbours_stale |= created
+        # New particles get their bonds at the next step; freed pinned ones already have theirs.
         self._halo_needed |= created or freed
 
     def _ensure_halo(self) -> None:
         store = self.store
         free_homes = store.live.home[store.live.free]
         self.nodes.ensure_tiles(free_homes, ring=True)
-        before = store.count
         while True:
             count, complete = add_halo(self.nodes.index, store.buffer, store.count, self._heights,
                                        self._node_x, self._node_y, self.model.particle_mass)
@@ -433,20 +430,19 @@ class TerrainSimulator:
             if complete:
                 break
             store.reserve(store.capacity)
-        self._neighbours_stale |= store.count != before
 
     def _compact(self) -> None:
         """Drop pinned particles that no free particle bonds to."""
         count = compact(self.nodes.index, self.store.buffer, self.store.count)
         if count != self.store.count:
             self.store.set_count(count)
-            self._neighbours_stale = True
+            self.neighbours.invalidate()
 
-    def rebuild_bonds(self) -> None:
-        """Bond lists from the current particle set (the step does this when the set changed)."""
-        self.neighbours.build(self.store.live.home, self.nodes.index)
-        self._neighbours_stale = False
-        self.timers.neighbour_builds += 1
+    def rebuild_bonds(self, full: bool = True) -> None:
+        """Bonds of the current particle set: all of them, or (full=False, what the step does)
+        only those of particles added since the last call."""
+        if self.neighbours.update(self.store.live.home, self.nodes.index, full):
+            self.timers.neighbour_builds += 1
 
     # -------------------------------------------------------------- stepping
     def step(self) -> StepReport:
@@ -471,8 +467,7 @@ class TerrainSimulator:
             if self._halo_needed:
                 self._ensure_halo()
                 self._halo_needed = False
-            if self._neighbours_stale or not self.optimise:
-                self.rebuild_bonds()
+            self.rebuild_bonds(full=not self.optimise)
         with clock("substeps"):
             blast = self._blast_field() if blast_on else NO_BLAST
             h_max = self._substep_length(blast_on, len(samples.body))
@@ -481,8 +476,9 @@ class TerrainSimulator:
             totals = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 4)),
                                np.zeros(len(particles.pos), dtype=np.bool_))
             totals.touched[self._held] = True
-            kernels.run_substeps(n_sub, self.dt / n_sub, self.model, particles, self.neighbours.bonds, blast,
-                                 samples, bodies, totals)
+            if len(particles.pos) or n_bodies:  # an idle terrain skips even the call
+                kernels.run_substeps(n_sub, self.dt / n_sub, self.model, particles, self.neighbours.bonds, blast,
+                                     samples, bodies, totals)
         self.time += self.dt
         self.timers.steps += 1
         self.timers.substep_count += n_sub
@@ -632,6 +628,7 @@ class TerrainSimulator:
     def _body_reports(self, totals: StepLoads, impulses) -> list[BodyReport]:
         reports = []
         b = self.body_arrays
+        grounds = bilinear_heights(self.geometry, self._heights, b.pos[:, 0], b.pos[:, 1])[0]
         for i, body in enumerate(self.bodies):
             force = totals.force[i] / self.dt
             torque = totals.torque[i] / self.dt
@@ -639,7 +636,7 @@ class TerrainSimulator:
             in_contact = weight > 0.0
             point = totals.patch[i, :3] / weight if in_contact else b.pos[i] - [0.0, 0.0, body.radius]
             lowest = b.pos[i, 2] - body.radius
-            ground = bilinear_heights(self.geometry, self._heights, b.pos[i, :1], b.pos[i, 1:2])[0][0]
+            ground = grounds[i]
             sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
             reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
                                       b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),

@@ -206,10 +206,9 @@ NO_BLAST = BlastField(np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0), n
 
 
 class Bonds(NamedTuple):
-    """CSR bond lists: particle i bonds to neighbour[start[i]:start[i + 1]]."""
+    """Bond slots: particle i bonds to neighbour[i, k] for the stencil's eight k where that is >= 0."""
 
-    start: np.ndarray  # (n + 1,) int64
-    neighbour: np.ndarray  # int64
+    neighbour: np.ndarray  # (n, 8) int64
 
 
 class StepLoads(NamedTuple):
