@@ -9,7 +9,8 @@ terrain_deform:
     optimise: true  # Bond lists rebuilt only when particles change, lazy BVH refits (false: both every step)
     particle_mass: 0.0  # Mass per particle, kg; 0: areal density x cell area [0, 1e+09]
     step_rate_hz: 60.0  # Simulation steps per second; each advances 1/step_rate_hz of sim time [1, 1000]
-    heightmap_rate_hz: 5.0  # Most heightmap publications per second (only when changed) [0, 100] (run time)
+    heightmap_rate_hz: 5.0  # Most heightmap publications per second (only when changed): the changed sub-rectangle, or the full map when due [0, 100] (run time)
+    heightmap_full_period_s: 1.0  # Least time between full heightmaps after the first (0: every publication); a new subscriber gets one at once [0, 3600] (run time)
     mesh_rate_hz: 2.0  # Most mesh publications per second (changed tiles only) [0, 100] (run time)
     diagnostics_rate_hz: 1.0  # Diagnostics publications per second [0.1, 100] (run time)
     grid:

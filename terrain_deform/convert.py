@@ -9,7 +9,7 @@ import array
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Quaternion, WrenchStamped
+from geometry_msgs.msg import Point, WrenchStamped
 from nav_msgs.msg import MapMetaData, Odometry
 from std_msgs.msg import ColorRGBA, Header
 from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
@@ -90,10 +90,6 @@ def apply_update(grid: np.ndarray, update: HeightMapUpdate) -> None:
     grid[update.y:update.y + update.height, update.x:update.x + update.width] = patch
 
 
-def _quaternion(q_wxyz) -> Quaternion:
-    return Quaternion(w=float(q_wxyz[0]), x=float(q_wxyz[1]), y=float(q_wxyz[2]), z=float(q_wxyz[3]))
-
-
 def _rotate_inverse(q_wxyz, v):
     """v expressed in the frame rotated by q (i.e. R(q)^T v)."""
     w, x, y, z = q_wxyz
@@ -104,39 +100,51 @@ def _rotate_inverse(q_wxyz, v):
     return r.T @ np.asarray(v)
 
 
-def wrench_msg(report: BodyReport, frame_id: str, stamp: Time) -> WrenchStamped:
-    msg = WrenchStamped()
-    msg.header = header(frame_id, stamp)
-    f, t = report.force, report.torque
-    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = float(f[0]), float(f[1]), float(f[2])
-    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = float(t[0]), float(t[1]), float(t[2])
+def _set_header(msg, frame_id: str, stamp: Time) -> None:
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec = stamp.sec
+    msg.header.stamp.nanosec = stamp.nanosec
+
+
+def _set_vector(vector, values) -> None:
+    vector.x, vector.y, vector.z = float(values[0]), float(values[1]), float(values[2])
+
+
+def _set_wrench(wrench, report: BodyReport) -> None:
+    _set_vector(wrench.force, report.force)
+    _set_vector(wrench.torque, report.torque)
+
+
+# Each *_msg fills `out` when given (the node keeps one message per body and topic, because
+# building a message's nested fields costs more than publishing it) or a new message.
+def wrench_msg(report: BodyReport, frame_id: str, stamp: Time, out: WrenchStamped | None = None) -> WrenchStamped:
+    msg = WrenchStamped() if out is None else out
+    _set_header(msg, frame_id, stamp)
+    _set_wrench(msg.wrench, report)
     return msg
 
 
-def odometry_msg(report: BodyReport, frame_id: str, stamp: Time) -> Odometry:
+def odometry_msg(report: BodyReport, frame_id: str, stamp: Time, out: Odometry | None = None) -> Odometry:
     """Pose in the terrain frame; twist in the body frame (child_frame_id), as REP 105 has it."""
-    msg = Odometry()
-    msg.header = header(frame_id, stamp)
+    msg = Odometry() if out is None else out
+    _set_header(msg, frame_id, stamp)
     msg.child_frame_id = report.name
-    p = report.position
-    msg.pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-    msg.pose.pose.orientation = _quaternion(report.orientation)
-    v = _rotate_inverse(report.orientation, report.velocity)
-    w = _rotate_inverse(report.orientation, report.angular_velocity)
-    msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = (float(c) for c in v)
-    msg.twist.twist.angular.x, msg.twist.twist.angular.y, msg.twist.twist.angular.z = (float(c) for c in w)
+    _set_vector(msg.pose.pose.position, report.position)
+    q = msg.pose.pose.orientation
+    q.w, q.x, q.y, q.z = (float(c) for c in report.orientation)
+    _set_vector(msg.twist.twist.linear, _rotate_inverse(report.orientation, report.velocity))
+    _set_vector(msg.twist.twist.angular, _rotate_inverse(report.orientation, report.angular_velocity))
     return msg
 
 
-def contact_msg(report: BodyReport, frame_id: str, stamp: Time) -> BodyContact:
-    msg = BodyContact()
-    msg.header = header(frame_id, stamp)
+def contact_msg(report: BodyReport, frame_id: str, stamp: Time, out: BodyContact | None = None) -> BodyContact:
+    msg = BodyContact() if out is None else out
+    _set_header(msg, frame_id, stamp)
     msg.body = report.name
     msg.in_contact = bool(report.in_contact)
-    c = report.contact_point
-    msg.contact_point = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
+    _set_vector(msg.contact_point, report.contact_point)
     msg.sinkage_m = float(report.sinkage)
-    msg.wrench = wrench_msg(report, frame_id, stamp).wrench
+    _set_wrench(msg.wrench, report)
     return msg
 
 

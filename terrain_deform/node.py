@@ -145,6 +145,8 @@ class TerrainShell(Node):
         self.received: Counter = Counter()  # messages per subscribed topic kind, good or bad
         entities: list[Subscription | Service] = [
             self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)]
+        # One message per body and topic, filled anew each step.
+        self._body_msgs = {b.name: (WrenchStamped(), BodyContact(), Odometry()) for b in cfg.bodies}
         for body in cfg.bodies:
             n = body.name
             self.wrench_pubs[n] = self._publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
@@ -169,6 +171,8 @@ class TerrainShell(Node):
         self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
         self._heightmap_due = True
         self._last_heightmap = -math.inf
+        self._last_full_heightmap = -math.inf
+        self._heightmap_subscribers = 0
         self._heightmap_publish_ms: list[float] = []  # full HeightMap build + publish, the first ones
         self._last_mesh = -math.inf
         self._mesh_subscribers = 0
@@ -465,10 +469,11 @@ class TerrainShell(Node):
         stamp = self._stamp()
         frame = self.config.frame_id
         for body in report.bodies:
-            self.wrench_pubs[body.name].publish(convert.wrench_msg(body, frame, stamp))
-            self.contact_pubs[body.name].publish(convert.contact_msg(body, frame, stamp))
+            wrench, contact, odometry = self._body_msgs[body.name]
+            self.wrench_pubs[body.name].publish(convert.wrench_msg(body, frame, stamp, wrench))
+            self.contact_pubs[body.name].publish(convert.contact_msg(body, frame, stamp, contact))
             if body.name in self.odom_pubs:
-                self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, stamp))
+                self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, stamp, odometry))
         self._publish_heightmap()
         self._publish_mesh()
         total_ms = (time.perf_counter() - t0) * 1e3
@@ -476,17 +481,27 @@ class TerrainShell(Node):
         self._ros_ms.append(total_ms - core_ms)
 
     def _publish_heightmap(self, force: bool = False) -> None:
+        """The changed sub-rectangle on terrain/heightmap_updates; the full map (latched) with it
+        when forced, when a new subscriber came, or heightmap_full_period_s after the last one,
+        so that a 16M-node map is not copied whole at the heightmap rate."""
         now = time.monotonic()
+        subscribers = self.heightmap_pub.get_subscription_count()
+        newcomer = subscribers > self._heightmap_subscribers
+        self._heightmap_subscribers = subscribers
         rate = self._param("heightmap_rate_hz")
-        if not force and (not self._heightmap_due or rate <= 0.0 or now - self._last_heightmap < 1.0 / rate):
+        if not (force or newcomer) and (not self._heightmap_due or rate <= 0.0
+                                        or now - self._last_heightmap < 1.0 / rate):
             return
         stamp = self._stamp()
         frame = self.config.frame_id
-        t0 = time.perf_counter()
-        self.heightmap_pub.publish(convert.heightmap_msg(self.config.geometry, self.sim.surface, frame, stamp,
-                                                         self._elevation))
-        if len(self._heightmap_publish_ms) < STEP_HISTORY:
-            self._heightmap_publish_ms.append((time.perf_counter() - t0) * 1e3)
+        full_due = now - self._last_full_heightmap >= self._param("heightmap_full_period_s")
+        if force or newcomer or (self._heightmap_due and full_due):
+            t0 = time.perf_counter()
+            self.heightmap_pub.publish(convert.heightmap_msg(self.config.geometry, self.sim.surface, frame, stamp,
+                                                             self._elevation))
+            if len(self._heightmap_publish_ms) < STEP_HISTORY:
+                self._heightmap_publish_ms.append((time.perf_counter() - t0) * 1e3)
+            self._last_full_heightmap = now
         if self._dirty_box is not None:
             self.update_pub.publish(convert.heightmap_update_msg(self.sim.surface, self._dirty_box, frame, stamp))
         self._dirty_box = None

@@ -44,8 +44,12 @@ class NodeSettings:
     particle_mass: float = setting(0.0, "Mass per particle, kg; 0: areal density x cell area", 0.0, 1e9)
     step_rate_hz: float = setting(60.0, "Simulation steps per second; each advances 1/step_rate_hz of sim time",
                                   1.0, 1000.0)
-    heightmap_rate_hz: float = setting(5.0, "Most heightmap publications per second (only when changed)",
-                                       0.0, 100.0, dynamic=True)
+    heightmap_rate_hz: float = setting(5.0, "Most heightmap publications per second (only when changed): "
+                                       "the changed sub-rectangle, or the full map when due", 0.0, 100.0,
+                                       dynamic=True)
+    heightmap_full_period_s: float = setting(1.0, "Least time between full heightmaps after the first (0: "
+                                             "every publication); a new subscriber gets one at once",
+                                             0.0, 3600.0, dynamic=True)
     mesh_rate_hz: float = setting(2.0, "Most mesh publications per second (changed tiles only)", 0.0, 100.0,
                                   dynamic=True)
     diagnostics_rate_hz: float = setting(1.0, "Diagnostics publications per second", 0.1, 100.0, dynamic=True)
