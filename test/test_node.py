@@ -14,7 +14,7 @@ from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
-from terrain_deform_msgs.msg import Explosion, HeightMap
+from terrain_deform_msgs.msg import Explosion, HeightMap, HeightMapUpdate
 from terrain_deform_msgs.srv import Explode, GetHeights
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -164,6 +164,32 @@ def test_late_subscribers_get_the_latest_heightmap_and_a_valid_mesh(harness):
     assert harness.spin_until(lambda: {m.id for msg in meshes for m in msg.markers} == every_tile, 10.0)
     for m in (m for msg in meshes for m in msg.markers):
         _check_marker_is_valid_for_rviz(m)
+
+
+def test_full_heightmaps_wait_for_their_period_while_updates_carry_the_change():
+    """A big map is not copied whole at the heightmap rate: between full maps the changed
+    rectangles go out; applied to the full map they give the terrain, and a new subscriber gets
+    a full map at once."""
+    from terrain_deform.convert import apply_update
+    slow = [Parameter("heightmap_full_period_s", value=1000.0)]
+    with TerrainHarness(parameter_overrides=SMALL + slow) as h:
+        fulls = h.collect(HeightMap, "terrain/heightmap", LATCHED)
+        updates = h.collect(HeightMapUpdate, "terrain/heightmap_updates")
+        assert h.spin_until(lambda: fulls, 5.0)
+        h.spin_for(0.5)  # the latched map, and the one the node sends a new subscriber
+        first_full = len(fulls)
+        grid = heightmap_array(fulls[-1]).copy()
+        h.node.sim.explode((8.0, 8.0, 0.0), 300.0)
+        assert h.spin_until(lambda: len(updates) > 3, 10.0)
+        assert h.spin_until(lambda: h.node.sim.settled, 20.0)
+        h.spin_for(0.5)
+        assert len(fulls) == first_full  # none while the period runs
+        for update in updates:
+            apply_update(grid, update)
+        np.testing.assert_array_equal(grid, h.node.sim.surface)
+        late = h.wait_for_message(HeightMap, "terrain/heightmap", LATCHED,
+                                  predicate=lambda m: min(m.elevation) < -0.3)
+        np.testing.assert_array_equal(heightmap_array(late), h.node.sim.surface)
 
 
 def _diagnostic(harness, key):

@@ -245,3 +245,58 @@ def test_a_2048_grid_steps_locally():
     assert 0 < report.free_particles < 5000  # the work follows the body, not the grid
     assert report.bodies[0].in_contact
     assert np.all(np.isfinite(sim.surface[950:1050, 950:1050]))
+
+
+def test_a_4096_grid_holds_its_terrain_in_16_bytes_a_node_and_steps_far_from_the_origin():
+    """float32 heights and a tiled node index: no per-node int64, blocks only where bodies were."""
+    g = GridGeometry(4096, 4096, 0.02)
+    sim = TerrainSimulator(g, material_preset("sand"))
+    sim.add_body(SphereBody("ball", 0.3, 45.0, position=(80.0, 75.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    for _ in range(10):
+        report = sim.step()
+    assert report.bodies[0].in_contact and 0 < report.free_particles < 5000
+    assert sim.memory_bytes / g.node_count <= 16.0
+    assert sim.nodes.blocks_used <= 16  # the tiles under one body, not the map's 16 384
+    # Every particle is found at its home node, and nodes without one say so.
+    p = sim.particles
+    np.testing.assert_array_equal(sim.nodes.lookup(p.home), np.arange(len(p.home)))
+    others = np.setdiff1d(np.arange(4000 * 4096 + 3700, 4000 * 4096 + 3800), p.home)
+    assert np.all(sim.nodes.lookup(others) == -1)
+
+
+def test_compaction_keeps_the_node_index_in_step_with_the_particles():
+    sim = TerrainSimulator(GridGeometry(200, 200, 0.02), material_preset("sand"))
+    sim.add_body(SphereBody("ball", 0.3, 45.0, position=(1.0, 2.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    counts = []
+    for _ in range(60):
+        counts.append(sim.step().total_particles)
+        p = sim.particles
+        np.testing.assert_array_equal(sim.nodes.lookup(p.home), np.arange(len(p.home)))
+    assert min(counts[20:]) < max(counts[20:])  # particles were dropped as well as added
+
+
+def test_callers_see_read_only_surfaces_and_copies_of_body_state():
+    sim = TerrainSimulator(GridGeometry(32, 32, 0.05), material_preset("sand"))
+    sim.add_body(SphereBody("ball", 0.2, 10.0, position=(0.8, 0.8, 0.5)))
+    for view in (sim.surface, sim.heights, sim.initial_heights, sim.body_positions):
+        with pytest.raises(ValueError):
+            view[0] = 1.0
+    state = sim.body_state("ball")
+    state.position[2] = -5.0
+    assert sim.body_state("ball").position[2] == 0.5
+    sim.place_body("ball", (0.8, 0.8, 0.5), angular_velocity=(0.0, 3.0, 0.0))
+    np.testing.assert_array_equal(sim.body_state("ball").angular_velocity, [0.0, 3.0, 0.0])
+
+
+def test_a_body_of_its_own_friction_slides_further_than_one_of_the_soils():
+    """SphereBody.friction overrides the material's for that body only."""
+    distances = {}
+    for friction in (None, 0.05):
+        sim = TerrainSimulator(GridGeometry(200, 60, 0.02), material_preset("asphalt"))
+        sim.add_body(SphereBody("puck", 0.1, 5.0, position=(0.5, 0.6, 0.1), friction=friction,
+                                inertia=1e3))  # too heavy to spin up: it slides
+        sim.place_body("puck", (0.5, 0.6, 0.1), (1.5, 0.0, 0.0))
+        for _ in range(40):
+            sim.step()
+        distances[friction] = sim.body_state("puck").position[0] - 0.5
+    assert distances[0.05] > 1.3 * distances[None]

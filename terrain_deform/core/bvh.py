@@ -21,9 +21,23 @@ from .grid import GridGeometry
 LEAF = 8
 
 
+class TreeLevels(NamedTuple):
+    """The implicit quadtree's z bounds, all levels in one flat array each."""
+
+    zmin: np.ndarray  # (boxes,)
+    zmax: np.ndarray  # (boxes,)
+    offsets: np.ndarray  # (levels + 1,) int64, first box of each level (0: leaves)
+    shapes: np.ndarray  # (levels, 2) int64, boxes per level as (rows, cols)
+
+
 @njit(cache=True)
-def _refit(surface, leaf_r, leaf_c, leaf, zmin, zmax, offsets, shapes):
+def _refit(tree, surface, leaf_r, leaf_c):
     """Refit the given leaves from the surface, then their ancestors level by level."""
+    zmin = tree.zmin
+    zmax = tree.zmax
+    offsets = tree.offsets
+    shapes = tree.shapes
+    leaf = LEAF
     ny, nx = surface.shape
     width0 = shapes[0, 1]
     for k in range(leaf_r.shape[0]):
@@ -42,8 +56,8 @@ def _refit(surface, leaf_r, leaf_c, leaf, zmin, zmax, offsets, shapes):
                 hi = max(hi, z)
         zmin[offsets[0] + br * width0 + bc] = lo
         zmax[offsets[0] + br * width0 + bc] = hi
-    # Parents level by level; a parent's children are adjacent in (row, col) order, so sorting
-    # the flat indices makes duplicates neighbours (no array the size of the level).
+    # Parents level by level, from the sorted unique parents of the level below: no array the
+    # size of a level (a 16M-node grid's leaf level has 262 144 boxes).
     keys = np.empty(leaf_r.shape[0], dtype=np.int64)
     for k in range(leaf_r.shape[0]):
         keys[k] = leaf_r[k] * width0 + leaf_c[k]
@@ -142,6 +156,7 @@ class TerrainBVH:
         # One flat array per bound; zmin[level] / zmax[level] are views into it.
         self._zmin_flat = np.empty(self._offsets[-1], dtype=surface.dtype)
         self._zmax_flat = np.empty(self._offsets[-1], dtype=surface.dtype)
+        self.tree = TreeLevels(self._zmin_flat, self._zmax_flat, self._offsets, self._shapes)
         spans = [(self._offsets[k], self._offsets[k + 1], shapes[k]) for k in range(len(shapes))]
         self.zmin = [self._zmin_flat[a:b].reshape(shape) for a, b, shape in spans]
         self.zmax = [self._zmax_flat[a:b].reshape(shape) for a, b, shape in spans]
@@ -155,6 +170,10 @@ class TerrainBVH:
     @property
     def levels(self) -> int:
         return len(self.zmin)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.tree) + sum(a.nbytes for a in self.dirty)
 
     def mark_dirty_nodes(self, rows: np.ndarray, cols: np.ndarray) -> None:
         """Heights at these grid nodes changed: their leaves (and neighbours sharing the node)."""
@@ -177,7 +196,7 @@ class TerrainBVH:
         if self.dirty.flagged[0] == 0:
             return
         leaf_r, leaf_c = _take_dirty(self.dirty)
-        _refit(self.surface, leaf_r, leaf_c, LEAF, self._zmin_flat, self._zmax_flat, self._offsets, self._shapes)
+        _refit(self.tree, self.surface, leaf_r, leaf_c)
         self.refits += len(leaf_r)
 
     def query_cells(self, lo: np.ndarray, hi: np.ndarray, sphere_centre=None,
@@ -185,20 +204,23 @@ class TerrainBVH:
         """Flat indices (row * (size_x-1) + col) of grid cells whose box overlaps [lo, hi] and,
         when a sphere is given, lies within sphere_radius of its centre."""
         self.refit()
-        zmin, zmax, offsets, shapes = self._zmin_flat, self._zmax_flat, self._offsets, self._shapes
         g = self.geometry
         centre = np.zeros(3) if sphere_centre is None else np.asarray(sphere_centre, dtype=np.float64)
-        cells, visited = _query(zmin, zmax, offsets, shapes, self.surface, np.asarray(lo, dtype=np.float64),
+        cells, visited = _query(self.tree, self.surface, np.asarray(lo, dtype=np.float64),
                                 np.asarray(hi, dtype=np.float64), centre, float(sphere_radius),
-                                g.origin_x + 0.5 * g.resolution, g.origin_y + 0.5 * g.resolution,
-                                g.resolution, LEAF)
+                                g.origin_x + 0.5 * g.resolution, g.origin_y + 0.5 * g.resolution, g.resolution)
         self.nodes_visited += visited
         return cells
 
 
 @njit(cache=True)
-def _query(zmin, zmax, offsets, shapes, surface, lo, hi, centre, radius, x0, y0, res, leaf):
+def _query(tree, surface, lo, hi, centre, radius, x0, y0, res):
     """Stack traversal of the implicit quadtree; leaf cells tested one by one."""
+    zmin = tree.zmin
+    zmax = tree.zmax
+    offsets = tree.offsets
+    shapes = tree.shapes
+    leaf = LEAF
     ny, nx = surface.shape
     cells_x = nx - 1
     levels = shapes.shape[0]

@@ -260,10 +260,8 @@ class TerrainSimulator:
     @property
     def memory_bytes(self) -> int:
         """Bytes the terrain holds: height grids, node index, BVH and particles."""
-        bvh = self.bvh
         grids = self._heights.nbytes + self._surface.nbytes + self._initial.nbytes
-        tree = bvh._zmin_flat.nbytes + bvh._zmax_flat.nbytes + bvh.dirty.flags.nbytes + bvh.dirty.leaves.nbytes
-        return grids + self.nodes.nbytes + tree + sum(a.nbytes for a in self.store.buffer)
+        return grids + self.nodes.nbytes + self.bvh.nbytes + sum(a.nbytes for a in self.store.buffer)
 
     def replace_terrain(self, heights: np.ndarray) -> None:
         """Make heights the initial surface and reset onto it (bodies to their initial states)."""
