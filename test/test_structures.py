@@ -300,3 +300,31 @@ def test_a_body_of_its_own_friction_slides_further_than_one_of_the_soils():
             sim.step()
         distances[friction] = sim.body_state("puck").position[0] - 0.5
     assert distances[0.05] > 1.3 * distances[None]
+
+
+def test_warm_up_compiles_every_kernel_a_step_takes():
+    """After warm_up() no step compiles: the node's first callbacks do not stall."""
+    import importlib
+    import pkgutil
+
+    import numba
+
+    import terrain_deform.core as core
+    from terrain_deform.core.warmup import warm_up
+    modules = [importlib.import_module(f"terrain_deform.core.{m.name}") for m in pkgutil.iter_modules(core.__path__)]
+
+    def signatures():
+        return {f"{m.__name__}.{k}": len(v.signatures) for m in modules for k, v in vars(m).items()
+                if isinstance(v, numba.core.registry.CPUDispatcher)}
+
+    warm_up()
+    before = signatures()
+    for spacing, radius in ((0.02, 0.3), (0.25, 0.5)):  # node samples, cell samples
+        sim = TerrainSimulator(GridGeometry(64, 64, spacing), material_preset("sand"))
+        sim.add_body(SphereBody("ball", radius, 45.0, position=(32 * spacing, 32 * spacing, radius),
+                                velocity=(1.0, 0.0, 0.0)))
+        sim.explode((10 * spacing, 10 * spacing, 0.0), 0.05)
+        for _ in range(40):
+            sim.step()
+    grown = {k: n for k, n in signatures().items() if n != before.get(k)}
+    assert not grown, f"compiled after warm-up: {grown}"

@@ -8,10 +8,12 @@ from .simulator import TerrainSimulator
 
 
 def warm_up() -> None:
-    """A tiny scene that takes every code path: contact (node and cell samples), Euler, and a
-    blast patch through RK4, ejecta and slope relaxation."""
+    """A tiny scene that takes every code path: contact (cell samples under the small body, node
+    samples under the large one), Euler, and a blast patch through RK4, ejecta and slope
+    relaxation."""
     sim = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
     sim.add_body(SphereBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
+    sim.add_body(SphereBody("warmup_large", 0.35, 10.0, position=(0.4, 1.2, 0.35)))
     sim.step()
     sim.explode((0.5, 0.5, 0.0), 0.01)
     for _ in range(200):
