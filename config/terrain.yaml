@@ -38,9 +38,12 @@ terrain_deform:
       autosave_name: autosave  # Map directory the autosave writes, inside persistence.directory
       autosave_period_s: 0.0  # Seconds between background saves of the terrain; 0: off [0, 1e+06] (run time)
     bodies:
-      names: [wheel]  # Names of the rigid spheres, each configured under bodies.<name>
+      names: [wheel]  # Names of the rigid bodies, each configured under bodies.<name>
       wheel:
-        radius: 0.3  # Sphere radius, m [0.001, 10000]
+        shape: sphere  # 'sphere' (radius), 'cylinder' (radius, width; axis along the body's y, as ROS wheels) or 'box' (size)
+        radius: 0.3  # Radius of a sphere or cylinder, m [0.001, 10000]
+        width: 0.2  # Width of a cylinder along its axis, m [0.001, 10000]
+        size: [0.3, 0.2, 0.1]  # Edges of a box along the body's x, y, z, m
         mass: 45.0  # Mass, kg [1e-06, 1e+12]
         mode: dynamic  # 'kinematic' (pose from bodies/<name>/pose) or 'dynamic' (integrated)
         initial_position: [2.0, 6.4, 0.3]  # Initial position [x, y, z], m, terrain frame

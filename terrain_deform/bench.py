@@ -56,7 +56,7 @@ def _kernel_split(sim, reps=20):
 
 
 def _run_case(name, optimise, steps, queue):
-    from .core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+    from .core import GridGeometry, RigidBody, TerrainSimulator, material_preset
     from .core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb, paper_simulator
     from .core.simulator import STAGES
     from .core.warmup import warm_up
@@ -72,7 +72,7 @@ def _run_case(name, optimise, steps, queue):
             g = GridGeometry(2 * PAPER_GRID.size_x - 1, 2 * PAPER_GRID.size_y - 1, PAPER_GRID.resolution / 2)
             sim = TerrainSimulator(g, PAPER_MATERIAL.with_overrides(e0_reference_spacing=g.resolution),
                                    dt=sim.dt, particle_mass=1.0, optimise=optimise)
-            sim.add_body(SphereBody("sphere", 7.5, 45.0, position=(30.0, 110.0, 7.5), velocity=(14.0, 0, 0),
+            sim.add_body(RigidBody("sphere", 7.5, 45.0, position=(30.0, 110.0, 7.5), velocity=(14.0, 0, 0),
                                     blast_exposure=0.0))
         bomb = FallingBomb(np.array(BOMB_START), np.zeros(3), BOMB_RADIUS, PAPER_TNT_KG)
 
@@ -89,7 +89,7 @@ def _run_case(name, optimise, steps, queue):
         wheels = [(2.0, 10.24)] if name == "rolling_1024" else [(2.0 + 1.2 * (i // 2), 9.74 + 1.0 * (i % 2))
                                                                for i in range(4)]
         for i, (x, y) in enumerate(wheels):
-            sim.add_body(SphereBody(f"wheel{i}", 0.3, 45.0, position=(x, y, 0.3)))
+            sim.add_body(RigidBody(f"wheel{i}", 0.3, 45.0, position=(x, y, 0.3)))
             sim.place_body(f"wheel{i}", (x, y, 0.3), (2.0, 0.0, 0.0), angular_velocity=(0.0, 2.0 / 0.3, 0.0))
 
         def before_step(k):
@@ -194,7 +194,7 @@ def _run_map_case(name, queue):
     from rclpy.parameter import Parameter
     from terrain_deform_msgs.msg import HeightMap
 
-    from .core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+    from .core import GridGeometry, RigidBody, TerrainSimulator, material_preset
     from .core.warmup import warm_up
     from .node import LATCHED
     from .testing import TerrainHarness
@@ -203,7 +203,7 @@ def _run_map_case(name, queue):
     cells = MAP_CASES[name]
     t0 = time.perf_counter()
     sim = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset("sand"))
-    sim.add_body(SphereBody("wheel", 0.3, 45.0, position=(10.0, 10.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    sim.add_body(RigidBody("wheel", 0.3, 45.0, position=(10.0, 10.0, 0.3), velocity=(2.0, 0.0, 0.0)))
     sim.step()
     core_start_s = time.perf_counter() - t0
     core_bytes = sim.memory_bytes

@@ -144,6 +144,7 @@ def contact_msg(report: BodyReport, frame_id: str, stamp: Time, out: BodyContact
     msg.in_contact = bool(report.in_contact)
     _set_vector(msg.contact_point, report.contact_point)
     msg.sinkage_m = float(report.sinkage)
+    msg.contact_area_m2 = float(report.contact_area)
     _set_wrench(msg.wrench, report)
     return msg
 

@@ -7,7 +7,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .core.bodies import SphereBody
+from .core.bodies import RigidBody
 from .core.grid import GridGeometry
 from .core.materials import Material, material_preset
 from .settings import (
@@ -56,7 +56,7 @@ class NodeConfig:
     persistence: PersistenceSettings
     geometry: GridGeometry
     material: Material
-    bodies: list[SphereBody]
+    bodies: list[RigidBody]
 
     @property
     def frame_id(self) -> str:
@@ -104,9 +104,12 @@ def declare_all(node: Node) -> NodeConfig:
             default = default_of(f)
             node.declare_parameter(prefix + f.name, default, descriptor(f.metadata["spec"], default))
         b = read_group(node, BodySettings, prefix)
-        bodies.append(SphereBody(name=name, radius=b.radius, mass=b.mass, mode=b.mode,
-                                 position=tuple(b.initial_position), velocity=tuple(b.initial_velocity),
-                                 restitution=b.restitution, blast_exposure=b.blast_exposure))
+        if b.mode not in ("kinematic", "dynamic"):
+            raise ValueError(f"{prefix}mode must be 'kinematic' or 'dynamic', got {b.mode!r}")
+        bodies.append(RigidBody(name=name, radius=b.radius, mass=b.mass, mode=b.mode, shape=b.shape,
+                                width=b.width, size=tuple(b.size), position=tuple(b.initial_position),
+                                velocity=tuple(b.initial_velocity), restitution=b.restitution,
+                                blast_exposure=b.blast_exposure))
     return NodeConfig(node=settings[""], grid=grid, mesh=settings["mesh."], persistence=settings["persistence."],
                       geometry=geometry, material=material, bodies=bodies)
 

@@ -109,7 +109,11 @@ class PersistenceSettings:
 class BodySettings:
     """Under bodies.<name>. for each name in bodies.names."""
 
-    radius: float = setting(0.3, "Sphere radius, m", 1e-3, 1e4)
+    shape: str = setting("sphere", "'sphere' (radius), 'cylinder' (radius, width; axis along the body's y, as "
+                         "ROS wheels) or 'box' (size)")
+    radius: float = setting(0.3, "Radius of a sphere or cylinder, m", 1e-3, 1e4)
+    width: float = setting(0.2, "Width of a cylinder along its axis, m", 1e-3, 1e4)
+    size: list = setting([0.3, 0.2, 0.1], "Edges of a box along the body's x, y, z, m")
     mass: float = setting(45.0, "Mass, kg", 1e-6, 1e12)
     mode: str = setting("dynamic", "'kinematic' (pose from bodies/<name>/pose) or 'dynamic' (integrated)")
     initial_position: list = setting([0.0, 0.0, 1.0], "Initial position [x, y, z], m, terrain frame")
@@ -121,7 +125,7 @@ class BodySettings:
 GROUPS: dict[str, type] = {"": NodeSettings, "grid.": GridSettings, "mesh.": MeshSettings, "limits.": Limits,
                            "persistence.": PersistenceSettings}
 BODY_NAMES = "bodies.names"
-BODY_NAMES_DESCRIPTION = "Names of the rigid spheres, each configured under bodies.<name>"
+BODY_NAMES_DESCRIPTION = "Names of the rigid bodies, each configured under bodies.<name>"
 
 
 def declared_fields(cls) -> list[dataclasses.Field]:

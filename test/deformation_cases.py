@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
 
 MOVE_S = 0.6  # seconds of motion at depth
 SETTLE_S = 2.0  # after the body has left
@@ -51,13 +51,13 @@ def drag(material, spacing, depth_cells, speed, turning=False, radius=0.3, dynam
     z = radius - depth
     if dynamic:
         # Touching down at the speed that would take it to the depth in IMPACT_S, moving along x.
-        sim.add_body(SphereBody("body", radius, mass, mode="dynamic", position=(0.0, 0.0, radius),
+        sim.add_body(RigidBody("body", radius, mass, mode="dynamic", position=(0.0, 0.0, radius),
                                 velocity=(speed, 0.0, -depth / IMPACT_S)))
         if turning:  # spinning about the vertical while it ploughs
             sim.body_arrays.omega[0] = (0.0, 0.0, speed / 1.0)
     else:
         start = radius + spacing
-        sim.add_body(SphereBody("body", radius, mass, mode="kinematic", position=(0.0, 0.0, start)))
+        sim.add_body(RigidBody("body", radius, mass, mode="kinematic", position=(0.0, 0.0, start)))
         # Pressed in as a stack lowers a wheel, at PRESS_SPEED.
         n_press = max(1, int(math.ceil((start - z) / (PRESS_SPEED * dt))))
         for k in range(1, n_press + 1):

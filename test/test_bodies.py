@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
 
 RADIUS, MASS, G = 0.3, 45.0, 9.81
 WEIGHT = MASS * G
@@ -14,7 +14,7 @@ def kinematic_press(material, speed, depth, cells=64):
     """Lower a kinematic sphere into flat ground at constant speed; (sinkage, Fz) per step."""
     sim = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset(material))
     centre = cells * 0.02 / 2
-    sim.add_body(SphereBody("probe", RADIUS, MASS, mode="kinematic", position=(centre, centre, RADIUS)))
+    sim.add_body(RigidBody("probe", RADIUS, MASS, mode="kinematic", position=(centre, centre, RADIUS)))
     samples = []
     z = RADIUS
     while RADIUS - z < depth:
@@ -26,9 +26,12 @@ def kinematic_press(material, speed, depth, cells=64):
 
 
 @pytest.mark.parametrize("material", ["sand", "mud"])
-def test_pressed_sphere_balances_its_weight_at_the_bearing_sinkage(material):
-    sigma = material_preset(material).bearing_capacity
-    closed_form = WEIGHT / (2 * math.pi * RADIUS * sigma)  # W = sigma * pi * (2 R s)
+def test_pressed_sphere_balances_its_weight_at_the_bekker_sinkage(material):
+    """Bekker's pressure p = k z^n over the cap a sphere presses in, z = s - r^2 / 2R:
+    W = 2 pi k R s^(n+1) / (n+1), with b = R in k = k_c / b + k_phi (a circular plate's)."""
+    m = material_preset(material)
+    k, n = m.bekker_modulus(RADIUS), m.bekker_n
+    closed_form = (WEIGHT * (n + 1.0) / (2.0 * math.pi * k * RADIUS)) ** (1.0 / (n + 1.0))
     _, samples = kinematic_press(material, speed=0.3 * closed_form, depth=2.0 * closed_form)
     sinkage = np.array([s[0] for s in samples])
     force = np.array([s[1] for s in samples])
@@ -47,7 +50,7 @@ def test_pressed_sphere_balances_its_weight_at_the_bearing_sinkage(material):
 
 def test_dropped_sphere_settles_with_contact_force_equal_to_weight():
     sim = TerrainSimulator(GridGeometry(64, 64, 0.02), material_preset("sand"))
-    sim.add_body(SphereBody("ball", RADIUS, MASS, position=(0.64, 0.64, RADIUS + 0.005)))
+    sim.add_body(RigidBody("ball", RADIUS, MASS, position=(0.64, 0.64, RADIUS + 0.005)))
     forces = []
     for _ in range(240):
         report = sim.step().bodies[0]
@@ -61,7 +64,7 @@ def roll(material, seconds=1.0, speed=2.0):
     cells_x, cells_y, res = 180, 48, 0.02
     sim = TerrainSimulator(GridGeometry(cells_x, cells_y, res), material_preset(material))
     y = cells_y * res / 2
-    sim.add_body(SphereBody("wheel", RADIUS, MASS, position=(0.4, y, RADIUS), velocity=(speed, 0.0, 0.0)))
+    sim.add_body(RigidBody("wheel", RADIUS, MASS, position=(0.4, y, RADIUS), velocity=(speed, 0.0, 0.0)))
     sim.body_arrays.omega[0] = (0.0, speed / RADIUS, 0.0)  # rolling without slip
     positions = []
     for _ in range(int(seconds / sim.dt)):
@@ -95,7 +98,7 @@ def test_a_pose_jump_teleports_and_dents_like_a_press_in_place():
     ground, the dent is the one a press made in place leaves (within 20 %)."""
     def dent(start):
         sim = TerrainSimulator(GridGeometry(600, 600, 0.02), material_preset("sand"), max_body_speed=30.0)
-        sim.add_body(SphereBody("probe", RADIUS, MASS, mode="kinematic", position=start))
+        sim.add_body(RigidBody("probe", RADIUS, MASS, mode="kinematic", position=start))
         report = None
         for _ in range(30):
             sim.set_body_pose("probe", (2.0, 2.0, RADIUS - 0.05))
@@ -123,7 +126,7 @@ def test_a_kinematic_pose_with_a_huge_quaternion_steps_normally():
     # Found by the interface fuzzing: |q| overflowed to inf, q / |q| became the zero quaternion
     # and every later step divided by zero.
     sim = TerrainSimulator(GridGeometry(32, 32, 0.25), material_preset("sand"))
-    sim.add_body(SphereBody(name="press", radius=0.5, mass=45.0, mode="kinematic", position=(4.0, 4.0, 3.0)))
+    sim.add_body(RigidBody(name="press", radius=0.5, mass=45.0, mode="kinematic", position=(4.0, 4.0, 3.0)))
     sim.set_body_pose("press", (4.0, 4.0, 3.0), (1e200, 1e200, 0.0, 0.0))
     for _ in range(3):
         sim.step()

@@ -3,7 +3,7 @@ height-of-burst dependence, and bodies pushed away."""
 import numpy as np
 import pytest
 
-from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
 from terrain_deform.core.explosion import crater_width
 from terrain_deform.core.measure import apparent_crater
 
@@ -82,8 +82,8 @@ def test_charge_high_above_ground_makes_smaller_crater_or_none():
 
 def test_blast_pushes_nearby_bodies_away():
     sim = TerrainSimulator(GridGeometry(64, 64, 0.25), material_preset("sand"))
-    sim.add_body(SphereBody("near", 0.3, 45.0, position=(12.0, 8.0, 0.3)))
-    sim.add_body(SphereBody("shielded", 0.3, 45.0, position=(4.0, 8.0, 0.3), blast_exposure=0.0))
+    sim.add_body(RigidBody("near", 0.3, 45.0, position=(12.0, 8.0, 0.3)))
+    sim.add_body(RigidBody("shielded", 0.3, 45.0, position=(4.0, 8.0, 0.3), blast_exposure=0.0))
     sim.explode((8.0, 8.0, 0.0), 1000.0)
     report = sim.step()
     near, shielded = report.bodies

@@ -53,13 +53,14 @@ def _model(**fields) -> Model:
     base = dict(gravity=0.0, particle_mass=1.0, area=1.0, support_k=0.0, yield_force=1e9, gamma=0.0,
                 bond_damping=0.0, e0_scale=300.0, lj_m=2, lj_n=4, bond_model=BOND_LENNARD_JONES,
                 contact_modulus=0.0, blast_depth_attenuation=1.0, blast_load_cap=0.0,
-                friction_slip_speed=0.05, resolution=1.0)
+                friction_slip_speed=0.05, resolution=1.0, bekker_n=1.0, cohesion=0.0, shear_modulus_k=0.0)
     return Model(**{**base, **fields})
 
 
 def _particles(pos, vel, mass, free, home_xy, z_rest) -> Particles:
     n = len(mass)
-    return Particles(pos, vel, mass, free, np.arange(n, dtype=np.int64), home_xy, z_rest, np.zeros(n, dtype=np.int64))
+    return Particles(pos, vel, mass, free, np.arange(n, dtype=np.int64), home_xy, z_rest, np.zeros(n, dtype=np.int64),
+                     z_rest.copy(), np.zeros(n), np.zeros(n))
 
 
 def _forces(model, particles, start, idx, force, damping):

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
 from terrain_deform.core.scenes import run_paper_scene
 
 
@@ -11,8 +11,8 @@ def test_thousands_of_random_poses_and_explosions_stay_finite():
     g = GridGeometry(40, 40, 0.05)
     sim = TerrainSimulator(g, material_preset("mud"))
     for k in range(3):
-        sim.add_body(SphereBody(f"k{k}", 0.15, 20.0, mode="kinematic", position=(1.0, 1.0, 0.2)))
-    sim.add_body(SphereBody("d", 0.1, 5.0, position=(1.0, 1.0, 0.5)))
+        sim.add_body(RigidBody(f"k{k}", 0.15, 20.0, mode="kinematic", position=(1.0, 1.0, 0.2)))
+    sim.add_body(RigidBody("d", 0.1, 5.0, position=(1.0, 1.0, 0.5)))
     poses = 0
     for step in range(400):
         for k in range(3):
@@ -42,14 +42,14 @@ def test_bad_explosions_are_refused(bad):
 
 def test_bad_bodies_and_poses_are_refused():
     with pytest.raises(ValueError):
-        SphereBody("x", -1.0, 1.0)
+        RigidBody("x", -1.0, 1.0)
     with pytest.raises(ValueError):
-        SphereBody("x", 1.0, 1.0, mode="flying")
+        RigidBody("x", 1.0, 1.0, mode="flying")
     with pytest.raises(ValueError):
-        SphereBody("a/b", 1.0, 1.0)
+        RigidBody("a/b", 1.0, 1.0)
     sim = TerrainSimulator(GridGeometry(8, 8, 0.1), material_preset("sand"))
-    sim.add_body(SphereBody("k", 0.1, 1.0, mode="kinematic"))
-    sim.add_body(SphereBody("d", 0.1, 1.0))
+    sim.add_body(RigidBody("k", 0.1, 1.0, mode="kinematic"))
+    sim.add_body(RigidBody("d", 0.1, 1.0))
     with pytest.raises(ValueError):
         sim.set_body_pose("k", (np.inf, 0.0, 0.0))
     with pytest.raises(ValueError):
@@ -57,7 +57,7 @@ def test_bad_bodies_and_poses_are_refused():
     with pytest.raises(KeyError):
         sim.set_body_pose("nobody", (0.0, 0.0, 0.0))
     with pytest.raises(ValueError):
-        sim.add_body(SphereBody("k", 0.1, 1.0))
+        sim.add_body(RigidBody("k", 0.1, 1.0))
     with pytest.raises(ValueError):
         TerrainSimulator(GridGeometry(8, 8, 0.1), material_preset("sand"), dt=1.0)
     with pytest.raises(ValueError):

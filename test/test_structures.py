@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
 from terrain_deform.core.bvh import TerrainBVH
 from terrain_deform.core.grid import bilinear_heights, hills_surface, load_surface, triangle_nodes
 from terrain_deform.core.neighbors import brute_force_pairs
@@ -58,7 +58,7 @@ def test_bonds_follow_the_surface_topology_under_any_displacement():
 
 def _run(optimise, steps=90, blast=True):
     sim = TerrainSimulator(GridGeometry(48, 48, 0.02), material_preset("sand"), optimise=optimise)
-    sim.add_body(SphereBody("ball", 0.1, 8.0, position=(0.3, 0.48, 0.1), velocity=(1.5, 0.0, 0.0)))
+    sim.add_body(RigidBody("ball", 0.1, 8.0, position=(0.3, 0.48, 0.1), velocity=(1.5, 0.0, 0.0)))
     if blast:
         sim.explode((0.7, 0.6, 0.0), 0.2)
     for _ in range(steps):
@@ -183,7 +183,8 @@ def test_column_contact_matches_a_numpy_twin():
     """Sphere against soil columns: vertical ray per node, penalty along the sphere's normal."""
     from terrain_deform.core.kernels import body_contacts
     from terrain_deform.core.model import build_model
-    from terrain_deform.core.state import Bodies, ContactSamples, Particles, StepLoads
+    from terrain_deform.core.shapes import SPHERE
+    from terrain_deform.core.state import MODE_DYNAMIC, Bodies, ContactSamples, Particles, StepLoads
     rng = np.random.default_rng(8)
     n = 400
     pos = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-0.4, 0.1, n)])
@@ -193,21 +194,23 @@ def test_column_contact_matches_a_numpy_twin():
     body_vel = np.array([[1.0, 0.0, -0.2]])
     omega = np.array([[0.0, 2.0, 0.5]])
     part_force = np.zeros((n, 3))
-    force, torque, patch = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 4))
+    force, torque, patch = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 5))
     touched = np.zeros(n, dtype=np.bool_)
     # Node samples: each its own particle, at the particle's plan position.
     weight = np.zeros((n, 4))
     weight[:, 0] = 1.0
     capacity = 200.0  # some samples reach it
     samples = ContactSamples(pos[:, :2].copy(), np.repeat(np.arange(n)[:, None], 4, axis=1), weight,
-                             np.full(n, k), np.full(n, capacity), np.zeros(n, dtype=np.int64))
-    model = build_model(GridGeometry(4, 4, 0.1), material_preset("sand"))._replace(friction_slip_speed=slip)
+                             np.full(n, k), np.full(n, 1.0), np.full(n, 4e-4), np.zeros(n, dtype=np.int64))
+    # Coulomb friction (no cohesion, full strength at once) and a column bearing `capacity`.
+    model = build_model(GridGeometry(4, 4, 0.1), material_preset("sand"))._replace(
+        friction_slip_speed=slip, cohesion=0.0, shear_modulus_k=0.0, yield_force=capacity)
     particles = Particles(pos, vel, mass, np.ones(n, dtype=np.bool_), np.arange(n, dtype=np.int64), pos[:, :2],
-                          pos[:, 2].copy(), np.zeros(n, dtype=np.int64))
+                          pos[:, 2].copy(), np.zeros(n, dtype=np.int64), pos[:, 2].copy(), np.zeros(n), np.zeros(n))
     bodies = Bodies(centre[None], body_vel, np.array([[1.0, 0, 0, 0]]), omega, np.zeros((1, 3)), np.zeros((1, 3)),
-                    np.array([radius]), np.array([45.0]), np.array([1.0]), np.array([True]), np.array([0.3]),
-                    np.array([mu]))
-    body_contacts(model, particles, samples, bodies, part_force, StepLoads(force, torque, patch, touched))
+                    np.array([SPHERE]), np.array([[radius, 0.0, 0.0]]), np.array([radius]), np.array([45.0]),
+                    np.ones((1, 3)), np.array([MODE_DYNAMIC]), np.array([0.3]), np.array([mu]), np.zeros(1))
+    body_contacts(model, particles, samples, bodies, part_force, StepLoads(force, torque, patch, touched), 1e-3)
     f_sum, t_sum = np.zeros(3), np.zeros(3)
     expected_particles = np.zeros((n, 3))
     for i in range(n):
@@ -239,7 +242,7 @@ def test_column_contact_matches_a_numpy_twin():
 
 def test_a_2048_grid_steps_locally():
     sim = TerrainSimulator(GridGeometry(2048, 2048, 0.02), material_preset("sand"))
-    sim.add_body(SphereBody("ball", 0.3, 45.0, position=(20.0, 20.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    sim.add_body(RigidBody("ball", 0.3, 45.0, position=(20.0, 20.0, 0.3), velocity=(2.0, 0.0, 0.0)))
     for _ in range(5):
         report = sim.step()
     assert 0 < report.free_particles < 5000  # the work follows the body, not the grid
@@ -251,7 +254,7 @@ def test_a_4096_grid_holds_its_terrain_in_16_bytes_a_node_and_steps_far_from_the
     """float32 heights and a tiled node index: no per-node int64, blocks only where bodies were."""
     g = GridGeometry(4096, 4096, 0.02)
     sim = TerrainSimulator(g, material_preset("sand"))
-    sim.add_body(SphereBody("ball", 0.3, 45.0, position=(80.0, 75.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    sim.add_body(RigidBody("ball", 0.3, 45.0, position=(80.0, 75.0, 0.3), velocity=(2.0, 0.0, 0.0)))
     for _ in range(10):
         report = sim.step()
     assert report.bodies[0].in_contact and 0 < report.free_particles < 5000
@@ -266,7 +269,7 @@ def test_a_4096_grid_holds_its_terrain_in_16_bytes_a_node_and_steps_far_from_the
 
 def test_compaction_keeps_the_node_index_in_step_with_the_particles():
     sim = TerrainSimulator(GridGeometry(200, 200, 0.02), material_preset("sand"))
-    sim.add_body(SphereBody("ball", 0.3, 45.0, position=(1.0, 2.0, 0.3), velocity=(2.0, 0.0, 0.0)))
+    sim.add_body(RigidBody("ball", 0.3, 45.0, position=(1.0, 2.0, 0.3), velocity=(2.0, 0.0, 0.0)))
     counts = []
     for _ in range(60):
         counts.append(sim.step().total_particles)
@@ -277,7 +280,7 @@ def test_compaction_keeps_the_node_index_in_step_with_the_particles():
 
 def test_callers_see_read_only_surfaces_and_copies_of_body_state():
     sim = TerrainSimulator(GridGeometry(32, 32, 0.05), material_preset("sand"))
-    sim.add_body(SphereBody("ball", 0.2, 10.0, position=(0.8, 0.8, 0.5)))
+    sim.add_body(RigidBody("ball", 0.2, 10.0, position=(0.8, 0.8, 0.5)))
     for view in (sim.surface, sim.heights, sim.initial_heights, sim.body_positions):
         with pytest.raises(ValueError):
             view[0] = 1.0
@@ -289,11 +292,11 @@ def test_callers_see_read_only_surfaces_and_copies_of_body_state():
 
 
 def test_a_body_of_its_own_friction_slides_further_than_one_of_the_soils():
-    """SphereBody.friction overrides the material's for that body only."""
+    """RigidBody.friction overrides the material's for that body only."""
     distances = {}
     for friction in (None, 0.05):
         sim = TerrainSimulator(GridGeometry(200, 60, 0.02), material_preset("asphalt"))
-        sim.add_body(SphereBody("puck", 0.1, 5.0, position=(0.5, 0.6, 0.1), friction=friction,
+        sim.add_body(RigidBody("puck", 0.1, 5.0, position=(0.5, 0.6, 0.1), friction=friction,
                                 inertia=1e3))  # too heavy to spin up: it slides
         sim.place_body("puck", (0.5, 0.6, 0.1), (1.5, 0.0, 0.0))
         for _ in range(40):
@@ -321,7 +324,7 @@ def test_warm_up_compiles_every_kernel_a_step_takes():
     before = signatures()
     for spacing, radius in ((0.02, 0.3), (0.25, 0.5)):  # node samples, cell samples
         sim = TerrainSimulator(GridGeometry(64, 64, spacing), material_preset("sand"))
-        sim.add_body(SphereBody("ball", radius, 45.0, position=(32 * spacing, 32 * spacing, radius),
+        sim.add_body(RigidBody("ball", radius, 45.0, position=(32 * spacing, 32 * spacing, radius),
                                 velocity=(1.0, 0.0, 0.0)))
         sim.explode((10 * spacing, 10 * spacing, 0.0), 0.05)
         for _ in range(40):

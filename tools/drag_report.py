@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from terrain_deform.core import GridGeometry, SphereBody, TerrainSimulator, material_preset
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
 
 CASES = [("sand", 0.02, 0.03), ("sand", 0.02, 0.06), ("sand", 0.02, 0.10), ("sand", 0.05, 0.10),
          ("sand", 0.01, 0.02), ("mud", 0.01, 0.03)]
@@ -22,7 +22,7 @@ def drag(material: str, spacing: float, depth: float, radius: float = 0.3, steps
     nx, ny = int(length / spacing), int((4 * radius + 0.4) / spacing)
     sim = TerrainSimulator(GridGeometry(nx, ny, spacing), material_preset(material))
     x0, y0 = 2 * radius, ny * spacing / 2
-    sim.add_body(SphereBody("body", radius, 45.0, mode="kinematic", position=(x0, y0, radius + 0.05)))
+    sim.add_body(RigidBody("body", radius, 45.0, mode="kinematic", position=(x0, y0, radius + 0.05)))
     z = radius - depth
     sim.set_body_pose("body", (x0, y0, z))
     sim.step()

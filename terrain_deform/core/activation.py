@@ -1,20 +1,21 @@
 """Compiled changes of the particle set: freeing nodes, the pinned halo, and compaction.
 
 All three work on a ParticleStore's whole buffer and live count and keep the NodeIndex in step
-with it. Callers reserve capacity and tiles first (ParticleStore.reserve,
-NodeIndexMap.ensure_tiles); the halo, whose size is not known in advance, reports when it ran
-out of room and is called again after the store has grown.
+with it; new particles take their column's undisturbed surface from state.UndisturbedSurface.
+Callers reserve capacity and tiles first (ParticleStore.reserve, TileMap.ensure_tiles); the halo,
+whose size is not known in advance, reports when it ran out of room and is called again after the
+store has grown.
 """
 from __future__ import annotations
 
 from numba import njit
 
 from .neighbors import STENCIL
-from .state import particle_at, set_particle_at
+from .state import particle_at, set_particle_at, value_at
 
 
 @njit(cache=True, inline="always")
-def _create(buffer, i, node, row, col, heights, node_x, node_y, particle_mass, free):
+def _create(buffer, i, node, row, col, heights, surface0, node_x, node_y, particle_mass, free):
     z = heights[row, col]
     buffer.pos[i, 0] = node_x[col]
     buffer.pos[i, 1] = node_y[row]
@@ -28,10 +29,13 @@ def _create(buffer, i, node, row, col, heights, node_x, node_y, particle_mass, f
     buffer.home_xy[i, 1] = node_y[row]
     buffer.z_rest[i] = z
     buffer.rest_steps[i] = 0
+    buffer.z_virgin[i] = surface0.initial[row, col] + value_at(surface0.disturbance, row, col)
+    buffer.bekker_k[i] = 0.0
+    buffer.shear[i] = 0.0
 
 
 @njit(cache=True)
-def activate_nodes(index, buffer, count, nodes, heights, node_x, node_y, particle_mass):
+def activate_nodes(index, buffer, count, nodes, heights, surface0, node_x, node_y, particle_mass):
     """Free the particles of these nodes, creating free ones where a node has none (room for
     len(nodes) more and their tiles must exist). Returns (count, created any, freed any)."""
     created = False
@@ -47,7 +51,7 @@ def activate_nodes(index, buffer, count, nodes, heights, node_x, node_y, particl
                 buffer.rest_steps[j] = 0
                 freed = True
         else:
-            _create(buffer, count, node, row, col, heights, node_x, node_y, particle_mass, True)
+            _create(buffer, count, node, row, col, heights, surface0, node_x, node_y, particle_mass, True)
             set_particle_at(index, row, col, count)
             count += 1
             created = True
@@ -55,7 +59,7 @@ def activate_nodes(index, buffer, count, nodes, heights, node_x, node_y, particl
 
 
 @njit(cache=True)
-def add_halo(index, buffer, count, heights, node_x, node_y, particle_mass):
+def add_halo(index, buffer, count, heights, surface0, node_x, node_y, particle_mass):
     """Pinned particles on every node of the 8-neighbourhood of a free particle that has none:
     the static terrain free particles bond to. Returns (count, complete); incomplete when the
     buffer ran out of room (call again after growing it: the work done so far stays)."""
@@ -73,7 +77,8 @@ def add_halo(index, buffer, count, heights, node_x, node_y, particle_mass):
                 continue
             if count == capacity:
                 return count, False
-            _create(buffer, count, r * index.size_x + c, r, c, heights, node_x, node_y, particle_mass, False)
+            _create(buffer, count, r * index.size_x + c, r, c, heights, surface0, node_x, node_y, particle_mass,
+                    False)
             set_particle_at(index, r, c, count)
             count += 1
     return count, True
@@ -117,6 +122,9 @@ def compact(index, buffer, count):
             buffer.home_xy[kept, 1] = buffer.home_xy[i, 1]
             buffer.z_rest[kept] = buffer.z_rest[i]
             buffer.rest_steps[kept] = buffer.rest_steps[i]
+            buffer.z_virgin[kept] = buffer.z_virgin[i]
+            buffer.bekker_k[kept] = buffer.bekker_k[i]
+            buffer.shear[kept] = buffer.shear[i]
         set_particle_at(index, row, col, kept)
         kept += 1
     return kept

@@ -1,47 +1,101 @@
-"""Rigid spheres that touch the terrain, and what the terrain reports back for each."""
+"""Rigid bodies that touch the terrain (spheres, wheels, feet), and what it reports for each."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-BODY_MODES = ("kinematic", "dynamic")
+# kinematic: the pose comes from the stack; dynamic: integrated under gravity and contact;
+# rig: a test rig's wheel, its horizontal velocity and angular velocity held, free to sink.
+BODY_MODES = ("kinematic", "dynamic", "rig")
+BODY_SHAPES = ("sphere", "cylinder", "box")
 
 
 @dataclass
-class SphereBody:
+class RigidBody:
     name: str
-    radius: float  # m
+    radius: float  # m; sphere and cylinder
     mass: float  # kg
     mode: str = "dynamic"
     position: tuple = (0.0, 0.0, 0.0)  # m, terrain frame
     velocity: tuple = (0.0, 0.0, 0.0)  # m/s
-    inertia: float | None = None  # kg m^2 about any axis; None: solid sphere, 2/5 m r^2
+    # kg m^2 about any axis; None: the shape's own principal moments (solid, uniform density).
+    inertia: float | None = None
     restitution: float = 0.3  # sets the contact damping ratio
-    friction: float | None = None  # None: the material's
+    friction: float | None = None  # tan(phi) against the soil; None: the material's
     # Share of the blast impulse the body receives (0: shielded, as in the paper's scene).
     blast_exposure: float = 1.0
+    shape: str = "sphere"
+    width: float = 0.0  # m, a cylinder's length along its axis (the body frame's y, as ROS wheels)
+    size: tuple = (0.0, 0.0, 0.0)  # m, a box's edges along the body frame's x, y, z
 
     def __post_init__(self):
         if not self.name or "/" in self.name:
             raise ValueError(f"body name {self.name!r} must be non-empty and contain no '/'")
         if self.mode not in BODY_MODES:
             raise ValueError(f"body {self.name}: mode must be one of {BODY_MODES}")
+        if self.shape not in BODY_SHAPES:
+            raise ValueError(f"body {self.name}: shape must be one of {BODY_SHAPES}")
+        if self.shape == "box":
+            size = np.asarray(self.size, dtype=np.float64)
+            if size.shape != (3,) or not np.all(np.isfinite(size)) or not np.all(size > 0.0):
+                raise ValueError(f"body {self.name}: a box needs size [x, y, z], all positive")
+            self.size = tuple(float(v) for v in size)
+            self.radius = float(np.linalg.norm(size)) / 2.0  # the bounding sphere
+        if self.shape == "cylinder" and not (np.isfinite(self.width) and self.width > 0.0):
+            raise ValueError(f"body {self.name}: a cylinder needs a positive width")
         for label, value in (("radius", self.radius), ("mass", self.mass)):
             if not (np.isfinite(value) and value > 0.0):
                 raise ValueError(f"body {self.name}: {label} must be positive and finite")
-        if self.inertia is None:
-            self.inertia = 0.4 * self.mass * self.radius ** 2
-        if not (np.isfinite(self.inertia) and self.inertia > 0.0):
+        if self.inertia is not None and not (np.isfinite(self.inertia) and self.inertia > 0.0):
             raise ValueError(f"body {self.name}: inertia must be positive and finite")
         if not (0.0 < self.restitution <= 1.0):
             raise ValueError(f"body {self.name}: restitution must be in (0, 1]")
+        if self.friction is not None and not (np.isfinite(self.friction) and 0.0 <= self.friction <= 10.0):
+            raise ValueError(f"body {self.name}: friction must be in [0, 10]")
         if not (0.0 <= self.blast_exposure <= 1.0):
             raise ValueError(f"body {self.name}: blast_exposure must be in [0, 1]")
         for label in ("position", "velocity"):
             value = np.asarray(getattr(self, label), dtype=np.float64)
             if value.shape != (3,) or not np.all(np.isfinite(value)):
                 raise ValueError(f"body {self.name}: {label} must be three finite numbers")
+
+    @property
+    def dimensions(self) -> tuple[float, float, float]:
+        """What the contact kernel needs: sphere (r, 0, 0), cylinder (r, half-width, 0), box
+        half-edges."""
+        if self.shape == "box":
+            return (0.5 * self.size[0], 0.5 * self.size[1], 0.5 * self.size[2])
+        if self.shape == "cylinder":
+            return (self.radius, 0.5 * self.width, 0.0)
+        return (self.radius, 0.0, 0.0)
+
+    @property
+    def principal_inertia(self) -> tuple[float, float, float]:
+        """Moments about the body axes, kg m^2."""
+        if self.inertia is not None:
+            return (self.inertia,) * 3
+        m, r = self.mass, self.radius
+        if self.shape == "cylinder":
+            side = m * (3.0 * r * r + self.width * self.width) / 12.0
+            return (side, 0.5 * m * r * r, side)
+        if self.shape == "box":
+            x, y, z = self.size
+            return (m * (y * y + z * z) / 12.0, m * (x * x + z * z) / 12.0, m * (x * x + y * y) / 12.0)
+        return (0.4 * m * r * r,) * 3
+
+    @property
+    def footprint(self) -> tuple[float, float]:
+        """(Bekker width b, the largest plan area it presses with), m and m^2: a cylinder's width
+        (a wheel), a box's shorter plan edge (a plate or foot), a sphere's radius (Bekker's
+        circular plates take b as the radius)."""
+        if self.shape == "box":
+            x, y, _ = self.size
+            return min(x, y), x * y
+        if self.shape == "cylinder":
+            return min(self.width, 2.0 * self.radius), 2.0 * self.radius * self.width
+        return self.radius, math.pi * self.radius * self.radius
 
     @property
     def contact_damping_ratio(self) -> float:
@@ -72,8 +126,9 @@ class BodyReport:
     force: np.ndarray  # N, mean over the step
     torque: np.ndarray  # N m about the body origin, mean over the step
     contact_point: np.ndarray  # m, force-weighted centroid of the contact patch
-    sinkage: float  # m, lowest point below the undisturbed local surface (>= 0)
+    sinkage: float  # m, lowest point below the static surface under the body's origin (>= 0)
     in_contact: bool
+    contact_area: float = 0.0  # m^2, plan area of the soil columns pressing on the body
     blast_impulse: np.ndarray = field(default_factory=lambda: np.zeros(3))  # N s this step
 
 

@@ -65,7 +65,7 @@ def particles_of(index, nodes):
 
 
 @njit(cache=True)
-def node_samples(index, corners, node_x, node_y, stiffness, capacity, body):
+def node_samples(index, corners, node_x, node_y, stiffness, share, area, body):
     """One sample per node: its own particle with weight 1."""
     n = corners.shape[0]
     xy = np.empty((n, 2))
@@ -80,11 +80,12 @@ def node_samples(index, corners, node_x, node_y, stiffness, capacity, body):
         for q in range(4):
             particle[k, q] = j
         weight[k, 0] = 1.0
-    return xy, particle, weight, np.full(n, stiffness), np.full(n, capacity), np.full(n, body, dtype=np.int64)
+    return (xy, particle, weight, np.full(n, stiffness), np.full(n, share), np.full(n, area),
+            np.full(n, body, dtype=np.int64))
 
 
 @njit(cache=True)
-def cell_samples(index, cells, node_x, node_y, resolution, offset, pattern, stiffness, capacity, body):
+def cell_samples(index, cells, node_x, node_y, resolution, offset, pattern, stiffness, share, area, body):
     """Samples inside each cell at the pattern's offsets (fractions of the spacing), blending
     the cell's corners (r, c), (r, c+1), (r+1, c), (r+1, c+1) with the pattern's weights."""
     per_cell = pattern.shape[0]
@@ -110,7 +111,8 @@ def cell_samples(index, cells, node_x, node_y, resolution, offset, pattern, stif
             particle[t, 3] = p11
             for q in range(4):
                 weight[t, q] = pattern[s, q]
-    return xy, particle, weight, np.full(n, stiffness), np.full(n, capacity), np.full(n, body, dtype=np.int64)
+    return (xy, particle, weight, np.full(n, stiffness), np.full(n, share), np.full(n, area),
+            np.full(n, body, dtype=np.int64))
 
 
 @functools.lru_cache(maxsize=None)

@@ -19,7 +19,8 @@ import numpy as np
 from numba import njit, prange
 
 from .model import BOND_MASS_SPRING
-from .state import StepLoads
+from .shapes import rotation, vertical_ray
+from .state import MODE_DYNAMIC, MODE_KINEMATIC, StepLoads
 
 MAX_SPEED = 2000.0  # m/s; bounds every velocity so that no input can produce inf
 MIN_DISTANCE_RATIO = 0.25  # r >= r0/4 in the bond law: finite force under any overlap
@@ -74,6 +75,20 @@ def _bond_force_over_r(r, r0, e0_scale, m, n, model):
     return -dphi_dr / r
 
 
+@njit(cache=True, inline="always")
+def column_yield(model, mass, bekker_k, z_virgin, z):
+    """Bearing force of a soil column (N), its own layer's weight included. A column a body has
+    loaded hardens (Bekker): it bears (k_c / b + k_phi) z_s^n over its area at the sinkage z_s
+    below the undisturbed surface, so a plate sinks along the pressure-sinkage curve and a
+    second pass finds the rut already hard. Others bear the material's bearing capacity."""
+    if bekker_k <= 0.0:
+        return model.yield_force
+    sinkage = z_virgin - z
+    if sinkage <= 0.0:
+        return mass * model.gravity
+    return mass * model.gravity + model.area * bekker_k * sinkage ** model.bekker_n
+
+
 def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_damping):
     """All particle forces at (pos, vel) except body contact and global damping, into out_force
     (N); the global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the
@@ -86,6 +101,8 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
     mass = particles.mass
     home_xy = particles.home_xy
     z_rest = particles.z_rest
+    z_virgin = particles.z_virgin
+    bekker_k = particles.bekker_k
     neighbour = bonds.neighbour
     gravity = model.gravity
     support_k = model.support_k
@@ -122,8 +139,17 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
             s = m_i * gravity + support_k * (z_rest[i] - pos[i, 2])
             if s < 0.0:
                 s = 0.0
-            if s > yield_force:
-                s = yield_force
+            # A column that yields under a body flows plastically: while the body pushes it, its
+            # dissipation is the plastic work, not the elastic support's damping (which would add
+            # a rate-dependent gamma v to the Bekker pressure ahead of a rolling wheel). Such a
+            # column's damping is handed over negative; the Euler update drops it while the
+            # column is pushed and applies it once the push stops, so it does not overshoot.
+            flowing = False
+            if s > yield_force or bekker_k[i] > 0.0:
+                bearing = column_yield(model, m_i, bekker_k[i], z_virgin[i], pos[i, 2])
+                if s >= bearing:
+                    s = bearing
+                    flowing = bekker_k[i] > 0.0
             fz += s
             ax = home_xy[i, 0]
             ay = home_xy[i, 1]
@@ -160,7 +186,7 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
                 fx += bond_damping * (vel[j, 0] - vel[i, 0])
                 fy += bond_damping * (vel[j, 1] - vel[i, 1])
                 fz += bond_damping * (vel[j, 2] - vel[i, 2])
-            g = gamma
+            g = -gamma if flowing else gamma
             if n_charges:
                 # Every active charge loads the ground; fields that overlap in time superpose.
                 p = 0.0
@@ -212,27 +238,33 @@ def _forces(model, particles, pos, vel, bonds, blast, force, damping):
 
 
 @njit(cache=True)
-def body_contacts(model, particles, samples, bodies, contact, loads):
-    """Penalty contact of spheres with the soil columns (vertical rays, as terramechanics
+def body_contacts(model, particles, samples, bodies, contact, loads, h):
+    """Penalty contact of bodies with the soil columns (vertical rays, as terramechanics
     height-field models do).
 
     Each contact sample (ContactSamples) is a point of the ground in plan with its stiffness: a
     node, or on coarse grids a point inside a cell whose height and velocity are the bilinear
-    blend of the cell's four particles. A sample inside the sphere stands above the sphere's
-    lower surface, z_b = c_z - sqrt(R^2 - rho^2). The penalty acts along the sphere's normal n
-    there, with the penetration measured along n ((z - z_b) |n_z|), damped for the pair's reduced
-    mass and bounded by the sample's capacity, with regularised Coulomb friction bounded by mu
-    times the normal force. The body feels the whole force (into loads); the particles its
-    vertical part when that presses down (into contact, shared by the blend weights), which is
-    what their columns can yield to; the horizontal part, and friction that would lift a column,
-    are carried by the ground under it. loads.patch[b] accumulates (sum f_n q, sum f_n) for the
-    contact centroid.
+    blend of the cell's four particles. The vertical line through it enters the body at z_in
+    (shapes.vertical_ray); ground standing above z_in (and below where the line leaves) presses
+    on the body along its inward normal n there, with the penetration measured along n
+    ((z - z_in) n_z), damped for the pair's reduced mass and bounded by a share of its columns'
+    bearing force. Tangentially the soil shears (Janosi-Hanamoto): at most (c A + f_n tan phi)
+    (1 - exp(-j / K)), j the shear displacement its columns have accumulated under the body,
+    against the slip velocity (regularised below friction_slip_speed). The body feels the whole
+    force (into loads, the torque about its origin); the particles its vertical part when that
+    presses down (into contact, shared by the blend weights), which is what their columns can
+    yield to; the horizontal part, and shear that would lift a column, are carried by the
+    ground under it. Loaded columns take the body's Bekker modulus and gain shear displacement.
     """
     pos = particles.pos
     vel = particles.vel
+    n_bodies = bodies.pos.shape[0]
+    rotations = np.empty((n_bodies, 3, 3))
+    for ib in range(n_bodies):
+        rotations[ib] = rotation(bodies.quat[ib])
+    shear_k = model.shear_modulus_k
     for t in range(samples.body.shape[0]):
         ib = samples.body[t]
-        radius = bodies.radius[ib]
         cx = bodies.pos[ib, 0]
         cy = bodies.pos[ib, 1]
         cz = bodies.pos[ib, 2]
@@ -240,14 +272,19 @@ def body_contacts(model, particles, samples, bodies, contact, loads):
         qy = samples.xy[t, 1]
         ex = qx - cx
         ey = qy - cy
-        rho2 = ex * ex + ey * ey
-        if rho2 >= radius * radius:
+        bound = bodies.bound[ib]
+        if ex * ex + ey * ey >= bound * bound:
+            continue
+        z_in, z_out, ox, oy, oz = vertical_ray(bodies.shape[ib], bodies.dims[ib], rotations[ib], cx, cy, cz, qx, qy)
+        if z_in > z_out:
             continue
         z = 0.0
         vpx = 0.0
         vpy = 0.0
         vpz = 0.0
         m_ground = 0.0
+        bearing = 0.0
+        j_shear = 0.0
         for k in range(4):
             j = samples.particle[t, k]
             w = samples.weight[t, k]
@@ -256,26 +293,28 @@ def body_contacts(model, particles, samples, bodies, contact, loads):
             vpy += w * vel[j, 1]
             vpz += w * vel[j, 2]
             m_ground += w * particles.mass[j]
-        half = math.sqrt(radius * radius - rho2)
-        qz = cz - half
-        rise = z - qz
-        if rise <= 0.0 or z >= cz + half:
+            if w > 0.0:
+                k_bekker = bodies.bekker_k[ib] if bodies.bekker_k[ib] > 0.0 else particles.bekker_k[j]
+                bearing += w * column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
+                j_shear += w * particles.shear[j]
+        rise = z - z_in
+        if rise <= 0.0 or z >= z_out:
             continue
         # Inward normal at the contact point q (from the soil into the body).
-        nx = -ex / radius
-        ny = -ey / radius
-        nz = half / radius
+        nx = -ox
+        ny = -oy
+        nz = -oz
         delta = rise * nz
         # Velocity of the body's surface point relative to the ground.
-        rx = qx - cx
-        ry = qy - cy
-        rz = qz - cz
-        ox = bodies.omega[ib, 0]
-        oy = bodies.omega[ib, 1]
-        oz = bodies.omega[ib, 2]
-        vrx = bodies.vel[ib, 0] + oy * rz - oz * ry - vpx
-        vry = bodies.vel[ib, 1] + oz * rx - ox * rz - vpy
-        vrz = bodies.vel[ib, 2] + ox * ry - oy * rx - vpz
+        rx = ex
+        ry = ey
+        rz = z_in - cz
+        wx = bodies.omega[ib, 0]
+        wy = bodies.omega[ib, 1]
+        wz = bodies.omega[ib, 2]
+        vrx = bodies.vel[ib, 0] + wy * rz - wz * ry - vpx
+        vry = bodies.vel[ib, 1] + wz * rx - wx * rz - vpy
+        vrz = bodies.vel[ib, 2] + wx * ry - wy * rx - vpz
         vn = vrx * nx + vry * ny + vrz * nz
         # Damped for the pair's reduced mass: the light ground side sets the stable step.
         k_c = samples.stiffness[t]
@@ -287,8 +326,9 @@ def body_contacts(model, particles, samples, bodies, contact, loads):
             continue
         # Overloaded soil flows at a bounded rate instead of being shot away: a body driven
         # into it faster than that meets its strength, not an ever stiffer spring.
-        if fn > samples.capacity[t]:
-            fn = samples.capacity[t]
+        capacity = samples.share[t] * bearing
+        if fn > capacity:
+            fn = capacity
         tx = vrx - vn * nx
         ty = vry - vn * ny
         tz = vrz - vn * nz
@@ -297,7 +337,10 @@ def body_contacts(model, particles, samples, bodies, contact, loads):
         fy = fn * ny
         fz = fn * nz
         if vt > 1e-12:
-            ft = bodies.friction[ib] * fn * min(vt / model.friction_slip_speed, 1.0)
+            strength = model.cohesion * samples.area[t] + fn * bodies.friction[ib]
+            if shear_k > 0.0:
+                strength *= 1.0 - math.exp(-j_shear / shear_k)
+            ft = strength * min(vt / model.friction_slip_speed, 1.0)
             fx -= ft * tx / vt
             fy -= ft * ty / vt
             fz -= ft * tz / vt
@@ -309,9 +352,10 @@ def body_contacts(model, particles, samples, bodies, contact, loads):
         loads.torque[ib, 2] += rx * fy - ry * fx
         loads.patch[ib, 0] += fn * qx
         loads.patch[ib, 1] += fn * qy
-        loads.patch[ib, 2] += fn * qz
+        loads.patch[ib, 2] += fn * z_in
         loads.patch[ib, 3] += fn
-        # A column carries compression only: friction that would lift it goes into the ground.
+        loads.patch[ib, 4] += samples.area[t]
+        # A column carries compression only: shear that would lift it goes into the ground.
         push = -fz if fz > 0.0 else 0.0
         for k in range(4):
             j = samples.particle[t, k]
@@ -319,6 +363,9 @@ def body_contacts(model, particles, samples, bodies, contact, loads):
             contact[j, 2] += w * push
             if w > 0.0:
                 loads.touched[j] = True
+                if bodies.bekker_k[ib] > 0.0:
+                    particles.bekker_k[j] = bodies.bekker_k[ib]
+                particles.shear[j] += w * vt * h
 
 
 @njit(cache=True, inline="always")
@@ -377,7 +424,7 @@ def _rk4_derivative(particles, work, b):
             inv_m = 1.0 / mass[i]
             for d in range(3):
                 kx[i, d] = vel_s[i, d]
-                kv[i, d] = (force[i, d] + contact[i, d] - damping[i] * vel_s[i, d]) * inv_m
+                kv[i, d] = (force[i, d] + contact[i, d] - abs(damping[i]) * vel_s[i, d]) * inv_m
                 sum_x[i, d] += b * kx[i, d]
                 sum_v[i, d] += b * kv[i, d]
         else:
@@ -412,10 +459,12 @@ RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
 @njit(cache=True, inline="always")
-def _yield_limit(model, mass):
+def _yield_limit(model, particles, i):
     """Height above the particle at which its column's rest height stops (return mapping of the
     soil support: the rest height follows a yielding particle down)."""
-    return (model.yield_force - mass * model.gravity) / model.support_k
+    m = particles.mass[i]
+    force = column_yield(model, m, particles.bekker_k[i], particles.z_virgin[i], particles.pos[i, 2])
+    return (force - m * model.gravity) / model.support_k
 
 
 @njit(cache=True)
@@ -434,13 +483,16 @@ def _euler_update(model, particles, work, h):
     for i in range(pos.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
-            relax = 1.0 / (1.0 + h * damping[i] * inv_m)
+            g = damping[i]
+            if g < 0.0:  # a flowing column (_particle_forces): undamped while a body pushes it
+                g = 0.0 if contact[i, 2] < 0.0 else -g
+            relax = 1.0 / (1.0 + h * g * inv_m)
             for d in range(3):
                 vel[i, d] = (vel[i, d] + h * (force[i, d] + contact[i, d]) * inv_m) * relax
             _clamp_speed(vel, i)
             for d in range(3):
                 pos[i, d] += h * vel[i, d]
-            limit = pos[i, 2] + _yield_limit(model, mass[i])
+            limit = pos[i, 2] + _yield_limit(model, particles, i)
             if z_rest[i] > limit:
                 z_rest[i] = limit
 
@@ -484,26 +536,35 @@ def _integrate_particles(model, particles, bonds, blast, work, h):
     z_rest = particles.z_rest
     for i in range(pos.shape[0]):
         if particles.free[i]:
-            z_rest[i] = min(z_rest[i], pos[i, 2] + _yield_limit(model, particles.mass[i]))
+            z_rest[i] = min(z_rest[i], pos[i, 2] + _yield_limit(model, particles, i))
 
 
 @njit(cache=True)
 def _advance_bodies(model, bodies, loads, h, frame_time):
-    """Explicit (symplectic) Euler for dynamic bodies; kinematic ones follow their path."""
+    """Explicit (symplectic) Euler for dynamic bodies (the angular velocity in the body's
+    principal axes, without the gyroscopic term); kinematic ones follow their path; a rig's
+    body keeps its horizontal and angular velocity and sinks under its weight."""
     for b in range(bodies.pos.shape[0]):
-        if bodies.dynamic[b]:
-            for d in range(3):
-                bodies.vel[b, d] += h * loads.force[b, d] / bodies.mass[b]
-            bodies.vel[b, 2] -= h * model.gravity
-            for d in range(3):
-                bodies.omega[b, d] += h * loads.torque[b, d] / bodies.inertia[b]
-            _clamp_speed(bodies.vel, b)
-            for d in range(3):
-                bodies.pos[b, d] += h * bodies.vel[b, d]
-        else:
+        mode = bodies.mode[b]
+        if mode == MODE_KINEMATIC:
             for d in range(3):
                 bodies.vel[b, d] = bodies.path_velocity[b, d]
                 bodies.pos[b, d] = bodies.path_start[b, d] + frame_time * bodies.path_velocity[b, d]
+        else:
+            first = 0 if mode == MODE_DYNAMIC else 2  # a rig's body: only z is free
+            for d in range(first, 3):
+                bodies.vel[b, d] += h * loads.force[b, d] / bodies.mass[b]
+            bodies.vel[b, 2] -= h * model.gravity
+            if mode == MODE_DYNAMIC:
+                r = rotation(bodies.quat[b])
+                for k in range(3):  # body-frame torque over the principal moment, back to the world
+                    tau_k = r[0, k] * loads.torque[b, 0] + r[1, k] * loads.torque[b, 1] + r[2, k] * loads.torque[b, 2]
+                    dw = h * tau_k / bodies.inertia[b, k]
+                    for d in range(3):
+                        bodies.omega[b, d] += r[d, k] * dw
+            _clamp_speed(bodies.vel, b)
+            for d in range(3):
+                bodies.pos[b, d] += h * bodies.vel[b, d]
         # Orientation: q += h/2 * (0, omega) * q, renormalised.
         q = bodies.quat
         w = q[b, 0]
@@ -536,20 +597,20 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
     work = Workspace(np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)), np.zeros((n_rk, 3)),
                      np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
                      np.empty((n_rk, 3)), np.empty((n_rk, 3)))
-    loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 4)),
+    loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
                       totals.touched)
     for s in range(n_sub):
         work.contact[:, :] = 0.0
         loads.force[:, :] = 0.0
         loads.torque[:, :] = 0.0
         loads.patch[:, :] = 0.0
-        body_contacts(model, particles, samples, bodies, work.contact, loads)
+        body_contacts(model, particles, samples, bodies, work.contact, loads, h)
         _integrate_particles(model, particles, bonds, blast, work, h)
         _advance_bodies(model, bodies, loads, h, (s + 1) * h)
         for b in range(n_bodies):
             for d in range(3):
                 totals.force[b, d] += h * loads.force[b, d]
                 totals.torque[b, d] += h * loads.torque[b, d]
-            for d in range(4):
+            for d in range(5):
                 totals.patch[b, d] += h * loads.patch[b, d]
     return n_sub

@@ -40,6 +40,9 @@ class Model(NamedTuple):
     blast_load_cap: float  # Pa
     friction_slip_speed: float  # m/s
     resolution: float  # m
+    bekker_n: float  # exponent of the pressure-sinkage law
+    cohesion: float  # Pa, c of the soil's shear strength
+    shear_modulus_k: float  # m, Janosi's K; 0: the full strength at once
 
 
 def build_model(geometry: GridGeometry, material: Material, particle_mass: float | None = None) -> Model:
@@ -68,4 +71,7 @@ def build_model(geometry: GridGeometry, material: Material, particle_mass: float
         blast_load_cap=BLAST_LOAD_CAP * material.bearing_capacity,
         friction_slip_speed=FRICTION_SLIP_SPEED,
         resolution=res,
+        bekker_n=float(material.bekker_n),
+        cohesion=float(material.cohesion_pa),
+        shear_modulus_k=float(material.shear_modulus_k_m),
     )

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bodies import SphereBody
+from .bodies import RigidBody
 from .grid import GridGeometry
 from .materials import material_preset
 from .model import GRAVITY
@@ -62,7 +62,7 @@ class FallingBomb:
 def paper_simulator(optimise: bool = True) -> TerrainSimulator:
     sim = TerrainSimulator(PAPER_GRID, PAPER_MATERIAL, dt=PAPER_DT, particle_mass=1.0,
                            optimise=optimise)
-    sim.add_body(SphereBody("sphere", radius=7.5, mass=45.0, mode="dynamic",
+    sim.add_body(RigidBody("sphere", radius=7.5, mass=45.0, mode="dynamic",
                             position=SPHERE_START, velocity=SPHERE_VELOCITY, blast_exposure=0.0))
     return sim
 

@@ -26,8 +26,9 @@ import numpy as np
 
 from . import kernels
 from .activation import activate_nodes, add_halo, compact
-from .bodies import BodyReport, BodyState, SphereBody, unit_quaternion
+from .bodies import BodyReport, BodyState, RigidBody, unit_quaternion
 from .broad_phase import all_free, cell_corners, cell_sample_pattern, cell_samples, node_samples, particles_of
+from .bulldozing import push_aside, slump
 from .bvh import TerrainBVH
 from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, relax_slopes, sample_at
 from .explosion import Blast
@@ -35,8 +36,11 @@ from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
 from .materials import Material
 from .model import BLAST_LOAD_CAP, build_model
 from .neighbors import BondList
+from .shapes import SHAPES, lowest_point, rotation
 from .state import (
     HEIGHT_DTYPE,
+    MODE_KINEMATIC,
+    MODES,
     NO_BLAST,
     BlastField,
     Bodies,
@@ -45,6 +49,9 @@ from .state import (
     Particles,
     ParticleStore,
     StepLoads,
+    TileMap,
+    UndisturbedSurface,
+    add_to_box,
     no_samples,
 )
 from .write_back import reset_non_finite, retire, write_surface
@@ -70,6 +77,8 @@ BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
 BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
+MAX_BERM_SWEEPS = 64  # most cells displaced soil travels from the column it left
+SLUMP_SWEEPS = 4  # relaxation sweeps of the berms a step (they settle over a few steps)
 STAGES = ("activation", "broad_phase", "neighbours", "substeps", "write_back", "retirement")
 
 
@@ -163,7 +172,7 @@ class TerrainSimulator:
         self._explicit_particle_mass = particle_mass
         self.model = build_model(geometry, material, particle_mass)
         self.rest_speed = REST_SPEED_RATIO * geometry.resolution
-        self.bodies: list[SphereBody] = []
+        self.bodies: list[RigidBody] = []
         self._body_index: dict[str, int] = {}
         self._initial = self._checked_heights(flat_surface(geometry) if heights is None else heights)
         self.timers = StageTimes()
@@ -186,6 +195,7 @@ class TerrainSimulator:
         self._node_x, self._node_y = g.node_xy()
         self.store = ParticleStore()
         self.nodes = NodeIndexMap(g.size_x, g.size_y)
+        self.disturbance = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # blasts' change of the surface
         self.neighbours = BondList()
         self._halo_needed = False
         self.bvh = TerrainBVH(g, self._surface, lazy=self.optimise)
@@ -204,7 +214,7 @@ class TerrainSimulator:
         """Body state from each body's initial state, and the per-body constants."""
         b = self.bodies
         n = len(b)
-        friction = self.material.friction
+        material = self.material
         self.body_arrays = Bodies(
             pos=np.array([x.position for x in b], dtype=np.float64).reshape(n, 3),
             vel=np.array([x.velocity for x in b], dtype=np.float64).reshape(n, 3),
@@ -212,12 +222,17 @@ class TerrainSimulator:
             omega=np.zeros((n, 3)),
             path_start=np.zeros((n, 3)),
             path_velocity=np.zeros((n, 3)),
-            radius=np.array([x.radius for x in b], dtype=np.float64),
+            shape=np.array([SHAPES[x.shape] for x in b], dtype=np.int64),
+            dims=np.array([x.dimensions for x in b], dtype=np.float64).reshape(n, 3),
+            bound=np.array([x.radius if x.shape != "cylinder" else math.hypot(x.radius, 0.5 * x.width)
+                            for x in b], dtype=np.float64),
             mass=np.array([x.mass for x in b], dtype=np.float64),
-            inertia=np.array([x.inertia for x in b], dtype=np.float64),
-            dynamic=np.array([x.mode == "dynamic" for x in b], dtype=np.bool_),
+            inertia=np.array([x.principal_inertia for x in b], dtype=np.float64).reshape(n, 3),
+            mode=np.array([MODES[x.mode] for x in b], dtype=np.int64),
             damping_ratio=np.array([x.contact_damping_ratio for x in b], dtype=np.float64),
-            friction=np.array([friction if x.friction is None else x.friction for x in b], dtype=np.float64))
+            friction=np.array([material.friction if x.friction is None else x.friction for x in b], dtype=np.float64),
+            bekker_k=np.array([material.bekker_modulus(x.footprint[0]) if material.hardens else 0.0 for x in b],
+                              dtype=np.float64))
 
     @property
     def particles(self) -> Particles:
@@ -261,7 +276,8 @@ class TerrainSimulator:
     def memory_bytes(self) -> int:
         """Bytes the terrain holds: height grids, node index, BVH and particles."""
         grids = self._heights.nbytes + self._surface.nbytes + self._initial.nbytes
-        return grids + self.nodes.nbytes + self.bvh.nbytes + sum(a.nbytes for a in self.store.buffer)
+        maps = self.nodes.nbytes + self.disturbance.nbytes
+        return grids + maps + self.bvh.nbytes + sum(a.nbytes for a in self.store.buffer)
 
     def replace_terrain(self, heights: np.ndarray) -> None:
         """Make heights the initial surface and reset onto it (bodies to their initial states)."""
@@ -282,7 +298,7 @@ class TerrainSimulator:
         self.bvh.mark_all_dirty()
         return worst
 
-    def add_body(self, body: SphereBody) -> int:
+    def add_body(self, body: RigidBody) -> int:
         if body.name in self._body_index:
             raise ValueError(f"body {body.name!r} already exists")
         if not self.bodies:
@@ -312,7 +328,7 @@ class TerrainSimulator:
         """Target pose of a kinematic body at the end of the next step."""
         i = self.body_index(name)
         if self.bodies[i].mode != "kinematic":
-            raise ValueError(f"body {name!r} is dynamic; its pose is integrated, not set")
+            raise ValueError(f"body {name!r} is {self.bodies[i].mode}; its pose is integrated, not set")
         p = np.asarray(position, dtype=np.float64)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError("position must be three finite numbers")
@@ -412,7 +428,8 @@ class TerrainSimulator:
         self.store.reserve(len(nodes))
         self.nodes.ensure_tiles(nodes)
         count, created, freed = activate_nodes(self.nodes.index, self.store.buffer, self.store.count, nodes,
-                                               self._heights, self._node_x, self._node_y, self.model.particle_mass)
+                                               self._heights, self._undisturbed(), self._node_x, self._node_y,
+                                               self.model.particle_mass)
         self.store.set_count(count)
         # New particles get their bonds at the next step; freed pinned ones already have theirs.
         self._halo_needed |= created or freed
@@ -423,7 +440,7 @@ class TerrainSimulator:
         self.nodes.ensure_tiles(free_homes, ring=True)
         while True:
             count, complete = add_halo(self.nodes.index, store.buffer, store.count, self._heights,
-                                       self._node_x, self._node_y, self.model.particle_mass)
+                                       self._undisturbed(), self._node_x, self._node_y, self.model.particle_mass)
             store.set_count(count)
             if complete:
                 break
@@ -435,6 +452,9 @@ class TerrainSimulator:
         if count != self.store.count:
             self.store.set_count(count)
             self.neighbours.invalidate()
+
+    def _undisturbed(self) -> UndisturbedSurface:
+        return UndisturbedSurface(self._initial, self.disturbance.index)
 
     def rebuild_bonds(self, full: bool = True) -> None:
         """Bonds of the current particle set: all of them, or (full=False, what the step does)
@@ -457,7 +477,8 @@ class TerrainSimulator:
             blast_on = bool(self.blasts) and not self.blast_patches
             teleported = self._teleport_fast_bodies()
             bodies.path_start[:] = bodies.pos
-            bodies.path_velocity[:] = np.where(bodies.dynamic[:, None], 0.0, (self._kin_target - bodies.pos) / self.dt)
+            kinematic = (bodies.mode == MODE_KINEMATIC)[:, None]
+            bodies.path_velocity[:] = np.where(kinematic, (self._kin_target - bodies.pos) / self.dt, 0.0)
         with clock("broad_phase"):
             samples = self._broad_phase()
         with clock("neighbours"):
@@ -471,18 +492,22 @@ class TerrainSimulator:
             h_max = self._substep_length(blast_on, len(samples.body))
             n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
             particles = self.store.live
-            totals = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 4)),
+            totals = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
                                np.zeros(len(particles.pos), dtype=np.bool_))
-            totals.touched[self._held] = True
+            z_rest_before = particles.z_rest.copy()
             if len(particles.pos) or n_bodies:  # an idle terrain skips even the call
                 kernels.run_substeps(n_sub, self.dt / n_sub, self.model, particles, self.neighbours.bonds, blast,
                                      samples, bodies, totals)
+            pressed = totals.touched.copy()  # the columns a body pressed on
+            totals.touched[self._held] = True  # and those it holds free (not retired under it)
         self.time += self.dt
         self.timers.steps += 1
         self.timers.substep_count += n_sub
         mark = bool(self.bodies)  # only bodies query the BVH: a patch refits it whole when one comes
         size_x = self.geometry.size_x
         with clock("write_back"):
+            if n_bodies and not blast_on:
+                self._push_aside(particles, z_rest_before, pressed)
             self._guard_finite()
             changed = _box(write_surface(particles, self._surface, self.bvh.dirty, mark, size_x))
         with clock("retirement"):
@@ -496,6 +521,33 @@ class TerrainSimulator:
         free = self.store.live.free
         return StepReport(self.time, n_sub, int(np.count_nonzero(free)), len(free),
                           self.timers.neighbour_builds, reports, detonations, changed, teleported)
+
+    def _push_aside(self, particles: Particles, z_rest_before: np.ndarray, pressed: np.ndarray) -> None:
+        """Berms: the uncompacted share of what the columns under bodies lost (bulldozing.py),
+        pushed ahead of and beside the body nearest to each column, relaxed towards the angle
+        of repose."""
+        share = 1.0 - self.material.compaction_fraction
+        if share <= 0.0 or not np.any(pressed):
+            return
+        b = self.body_arrays
+        under = np.nonzero(pressed)[0]
+        offsets = particles.home_xy[under, None, :] - b.pos[None, :, :2]
+        nearest = np.argmin(np.einsum("tbk,tbk->tb", offsets, offsets), axis=1)
+        velocity = b.vel[nearest, :2]
+        speed = np.linalg.norm(velocity, axis=1)
+        heading = np.zeros((len(particles.pos), 2))
+        moving = speed > 1e-3
+        heading[under[moving]] = velocity[moving] / speed[moving, None]
+        offset = offsets[np.arange(len(under)), nearest]
+        distance = np.linalg.norm(offset, axis=1)
+        outward = np.zeros((len(particles.pos), 2))
+        off_centre = distance > 1e-9
+        outward[under[off_centre]] = offset[off_centre] / distance[off_centre, None]
+        step = math.tan(math.radians(self.material.angle_of_repose_deg)) * self.geometry.resolution
+        # Displaced soil travels at most about a body's size: out of the contact patch, not across the map.
+        sweeps = int(min(MAX_BERM_SWEEPS, 1.5 * float(b.bound.max()) / self.geometry.resolution + 1))
+        push_aside(particles, self.neighbours.bonds, z_rest_before, pressed, heading, outward, share, step, sweeps)
+        slump(particles, self.neighbours.bonds, pressed, step, SLUMP_SWEEPS)
 
     def _blast_field(self) -> BlastField:
         b = self.blasts
@@ -523,11 +575,10 @@ class TerrainSimulator:
             flow = (BLAST_LOAD_CAP - 1.0) * self.material.bearing_capacity * model.area / gamma_blast
             limit = min(limit, BLAST_CFL * self.geometry.resolution / flow)
         limit = min(limit, m / damping)
-        bodies = self.body_arrays
-        for i in range(len(self.bodies)):
-            r = bodies.radius[i]
-            k_body = model.contact_modulus * math.pi * r * r * 0.25
-            limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / bodies.mass[i]))
+        for body in self.bodies:
+            # Contact stiffness of a quarter of the largest area the body presses with.
+            k_body = model.contact_modulus * body.footprint[1] * 0.25
+            limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / body.mass))
         return limit
 
     def _blast_damping(self, active: ActiveBlast) -> float:
@@ -576,13 +627,17 @@ class TerrainSimulator:
         return changed
 
     def _add_patch_change(self, patch: BlastPatch, delta: np.ndarray, box) -> None:
-        """Add a patch's height change over a terrain node box: heights, the visible surface and
-        every particle there with its rest height, so bodies and ruts ride along."""
+        """Add a patch's height change over a terrain node box: heights, the visible surface, the
+        undisturbed surface and every particle there with its rest height, so bodies and ruts
+        ride along."""
         row0, col0, row1, col1 = box
         pg = patch.geometry
-        add_sampled(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[col0:col1 + 1],
-                    self._node_y[row0:row1 + 1], self._heights[row0:row1 + 1, col0:col1 + 1],
-                    self._surface[row0:row1 + 1, col0:col1 + 1])
+        rows, cols = slice(row0, row1 + 1), slice(col0, col1 + 1)
+        before = self._heights[rows, cols].copy()
+        add_sampled(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[cols], self._node_y[rows],
+                    self._heights[rows, cols], self._surface[rows, cols])
+        self.disturbance.ensure_box(row0, col0, row1, col1)
+        add_to_box(self.disturbance.index, row0, col0, self._heights[rows, cols] - before)
         p = self.store.live
         if len(p.home):
             r, c = np.divmod(p.home, self.geometry.size_x)
@@ -593,6 +648,7 @@ class TerrainSimulator:
                           self._node_y[r[inside]], dz)
                 p.pos[inside, 2] += dz
                 p.z_rest[inside] += dz
+                p.z_virgin[inside] += dz
         self.bvh.mark_dirty_box(row0, col0, row1, col1)
 
     def _teleport_fast_bodies(self) -> list[str]:
@@ -601,7 +657,7 @@ class TerrainSimulator:
         names = []
         b = self.body_arrays
         for i, body in enumerate(self.bodies):
-            if b.dynamic[i]:
+            if b.mode[i] != MODE_KINEMATIC:
                 continue
             if np.linalg.norm(self._kin_target[i] - b.pos[i]) > self.max_body_speed * self.dt:
                 b.pos[i] = self._kin_target[i]
@@ -632,13 +688,14 @@ class TerrainSimulator:
             torque = totals.torque[i] / self.dt
             weight = totals.patch[i, 3]
             in_contact = weight > 0.0
-            point = totals.patch[i, :3] / weight if in_contact else b.pos[i] - [0.0, 0.0, body.radius]
-            lowest = b.pos[i, 2] - body.radius
+            lowest = lowest_point(b.shape[i], b.dims[i], rotation(b.quat[i]), b.pos[i, 2])
+            point = totals.patch[i, :3] / weight if in_contact else np.array([b.pos[i, 0], b.pos[i, 1], lowest])
             ground = grounds[i]
             sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
             reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
                                       b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),
-                                      sinkage, bool(in_contact), impulses[i].copy()))
+                                      sinkage, bool(in_contact), contact_area=float(totals.patch[i, 4] / self.dt),
+                                      blast_impulse=impulses[i].copy()))
         return reports
 
     def _broad_phase(self) -> ContactSamples:
@@ -649,9 +706,10 @@ class TerrainSimulator:
         held, samples = [], []
         for i in range(len(self.bodies)):
             pos = b.pos[i]
-            travel = np.abs(b.vel[i]) * self.dt if b.dynamic[i] else np.abs(self._kin_target[i] - pos)
+            kinematic = b.mode[i] == MODE_KINEMATIC
+            travel = np.abs(self._kin_target[i] - pos) if kinematic else np.abs(b.vel[i]) * self.dt
             longest = float(travel.max())
-            margin = b.radius[i] + travel + 0.5 * g.resolution
+            margin = b.bound[i] + travel + 0.5 * g.resolution
             reach = float(margin.max())
             slack = max(ACTIVATION_SLACK * g.resolution, 2.0 * longest)
             centre = self._activation_centre.get(i)
@@ -680,18 +738,26 @@ class TerrainSimulator:
 
     def _contact_samples(self, cells: np.ndarray, corners: np.ndarray, body: int) -> ContactSamples:
         """Contact samples for one body: its nodes, or where the body spans few columns (coarse
-        grids), points inside its cells at a spacing of at most a third of its radius."""
+        grids), points inside its cells: for a sphere at a spacing of at most a third of its
+        radius, for flat-bottomed shapes at most their half-width (a plate's columns are its
+        nodes, so that the area it presses on is its own, not the cells it touches)."""
         model = self.model
         res = self.geometry.resolution
-        per_side = int(min(MAX_SAMPLES_PER_SIDE, max(1, math.ceil(3.0 * res / self.body_arrays.radius[body]))))
-        k = model.contact_modulus * model.area / (per_side * per_side)
-        capacity = CONTACT_LOAD_CAP * model.yield_force / (per_side * per_side)
+        dims = self.body_arrays.dims[body]
+        if self.body_arrays.shape[body] == SHAPES["sphere"]:
+            fineness = 3.0 * res / dims[0]
+        else:
+            fineness = res / min(dims[0], dims[1])
+        per_side = int(min(MAX_SAMPLES_PER_SIDE, max(1, math.ceil(fineness))))
+        area = model.area / (per_side * per_side)
+        k = model.contact_modulus * area
+        share = CONTACT_LOAD_CAP / (per_side * per_side)
         index = self.nodes.index
         if per_side == 1:
-            return ContactSamples(*node_samples(index, corners, self._node_x, self._node_y, k, capacity, body))
+            return ContactSamples(*node_samples(index, corners, self._node_x, self._node_y, k, share, area, body))
         offset, weight = cell_sample_pattern(per_side)
         return ContactSamples(*cell_samples(index, cells, self._node_x, self._node_y, res, offset, weight,
-                                            k, capacity, body))
+                                            k, share, area, body))
 
     # --------------------------------------------------------------- queries
     def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:

@@ -31,12 +31,16 @@ class Particles(NamedTuple):
     home_xy: np.ndarray  # (n, 2) m, plan position of that node
     z_rest: np.ndarray  # (n,) m, rest height of the column (falls as it yields)
     rest_steps: np.ndarray  # (n,) int64 steps spent at rest
+    z_virgin: np.ndarray  # (n,) m, the undisturbed surface of the column (the initial heights)
+    bekker_k: np.ndarray  # (n,) N/m^(n+2), k_c / b + k_phi of the body that loaded it; 0: none
+    shear: np.ndarray  # (n,) m, Janosi shear displacement j of the column under a body
 
 
 def _empty_particles(capacity: int) -> Particles:
     return Particles(np.zeros((capacity, 3)), np.zeros((capacity, 3)), np.zeros(capacity),
                      np.zeros(capacity, dtype=np.bool_), np.zeros(capacity, dtype=np.int64),
-                     np.zeros((capacity, 2)), np.zeros(capacity), np.zeros(capacity, dtype=np.int64))
+                     np.zeros((capacity, 2)), np.zeros(capacity), np.zeros(capacity, dtype=np.int64),
+                     np.zeros(capacity), np.zeros(capacity), np.zeros(capacity))
 
 
 class ParticleStore:
@@ -79,7 +83,8 @@ class ParticleStore:
 
 
 class NodeIndex(NamedTuple):
-    """Tiled map from grid node to particle index (-1: the node has no particle)."""
+    """Tiled per-node values (TileMap): from grid node to particle index (-1: the node has no
+    particle), or a float field."""
 
     tile_block: np.ndarray  # (tiles,) int32 block of each tile, -1 if none
     blocks: np.ndarray  # (capacity, TILE * TILE) int32 particle index per node of the block
@@ -93,13 +98,6 @@ TILE = 1 << TILE_SHIFT
 TILE_MASK = TILE - 1
 
 
-def new_node_index(size_x: int, size_y: int, capacity: int = 16) -> NodeIndex:
-    tiles_x = -(-size_x // TILE)
-    tiles_y = -(-size_y // TILE)
-    return NodeIndex(np.full(tiles_x * tiles_y, -1, dtype=np.int32),
-                     np.full((capacity, TILE * TILE), -1, dtype=np.int32), size_x, size_y, tiles_x)
-
-
 @njit(cache=True, inline="always")
 def particle_at(index, row, col):
     """Particle of node (row, col), -1 if none (the node must be inside the grid)."""
@@ -111,7 +109,7 @@ def particle_at(index, row, col):
 
 @njit(cache=True, inline="always")
 def set_particle_at(index, row, col, particle):
-    """The node's tile must have its block (NodeIndexMap.ensure_tiles)."""
+    """The node's tile must have its block (TileMap.ensure_tiles)."""
     block = index.tile_block[(row >> TILE_SHIFT) * index.tiles_x + (col >> TILE_SHIFT)]
     index.blocks[block, ((row & TILE_MASK) << TILE_SHIFT) | (col & TILE_MASK)] = particle
 
@@ -139,40 +137,98 @@ def _tiles_without_block(index, nodes, ring):
     return out
 
 
-class NodeIndexMap:
-    """Owns a NodeIndex and allocates its blocks; kernels read and write through the tuple."""
+class TileMap:
+    """A per-node value stored in 32 x 32 tiles that get their block when first written (the
+    others read `fill`); `index` is the NamedTuple the kernels read and write through."""
 
-    def __init__(self, size_x: int, size_y: int):
-        self.index = new_node_index(size_x, size_y)
+    def __init__(self, size_x: int, size_y: int, dtype=np.int32, fill=-1):
+        tiles_x = -(-size_x // TILE)
+        tiles_y = -(-size_y // TILE)
+        self.fill = fill
+        self.index = NodeIndex(np.full(tiles_x * tiles_y, -1, dtype=np.int32),
+                               np.full((16, TILE * TILE), fill, dtype=dtype), size_x, size_y, tiles_x)
         self.blocks_used = 0
 
     @property
     def nbytes(self) -> int:
         return self.index.tile_block.nbytes + self.index.blocks.nbytes
 
-    def ensure_tiles(self, nodes: np.ndarray, ring: bool = False) -> None:
-        """Blocks for the tiles of these nodes (with ring: and of their 8-neighbours)."""
-        tiles = _tiles_without_block(self.index, nodes, ring)
+    def _allocate(self, tiles: np.ndarray) -> None:
         if len(tiles) == 0:
             return
         needed = self.blocks_used + len(tiles)
         blocks = self.index.blocks
         if needed > len(blocks):
-            grown = np.full((max(needed, 2 * len(blocks)), TILE * TILE), -1, dtype=np.int32)
+            grown = np.full((max(needed, 2 * len(blocks)), TILE * TILE), self.fill, dtype=blocks.dtype)
             grown[:len(blocks)] = blocks
             self.index = self.index._replace(blocks=grown)
         self.index.tile_block[tiles] = np.arange(self.blocks_used, needed, dtype=np.int32)
         self.blocks_used = needed
 
+    def ensure_tiles(self, nodes: np.ndarray, ring: bool = False) -> None:
+        """Blocks for the tiles of these nodes (with ring: and of their 8-neighbours)."""
+        self._allocate(_tiles_without_block(self.index, nodes, ring))
+
+    def ensure_box(self, row0: int, col0: int, row1: int, col1: int) -> None:
+        """Blocks for every tile of the node box [row0, row1] x [col0, col1]."""
+        tr, tc = np.meshgrid(np.arange(row0 >> TILE_SHIFT, (row1 >> TILE_SHIFT) + 1),
+                             np.arange(col0 >> TILE_SHIFT, (col1 >> TILE_SHIFT) + 1), indexing="ij")
+        tiles = (tr * self.index.tiles_x + tc).ravel()
+        self._allocate(tiles[self.index.tile_block[tiles] < 0])
+
     def lookup(self, nodes: np.ndarray) -> np.ndarray:
-        """Particle index of each flat node index, -1 where none (vectorised, for callers)."""
+        """The value at each flat node index, `fill` where the tile has no block (vectorised)."""
         nodes = np.asarray(nodes, dtype=np.int64)
         rows, cols = np.divmod(nodes, self.index.size_x)
         blocks = self.index.tile_block[(rows >> TILE_SHIFT) * self.index.tiles_x + (cols >> TILE_SHIFT)]
-        out = np.full(len(nodes), -1, dtype=np.int64)
+        out = np.full(len(nodes), self.fill, dtype=self.index.blocks.dtype)
         has = blocks >= 0
         out[has] = self.index.blocks[blocks[has], ((rows[has] & TILE_MASK) << TILE_SHIFT) | (cols[has] & TILE_MASK)]
         return out
+
+
+class NodeIndexMap(TileMap):
+    """Which particle each node holds (-1: none)."""
+
+    def __init__(self, size_x: int, size_y: int):
+        super().__init__(size_x, size_y, np.int32, -1)
+
+    def lookup(self, nodes: np.ndarray) -> np.ndarray:
+        return super().lookup(nodes).astype(np.int64)
+
+
+@njit(cache=True, inline="always")
+def value_at(field, row, col):
+    """A float TileMap's value at node (row, col): 0 where its tile has no block."""
+    block = field.tile_block[(row >> TILE_SHIFT) * field.tiles_x + (col >> TILE_SHIFT)]
+    if block < 0:
+        return 0.0
+    return field.blocks[block, ((row & TILE_MASK) << TILE_SHIFT) | (col & TILE_MASK)]
+
+
+@njit(cache=True)
+def add_to_box(field, row0, col0, delta):
+    """Add a (rows, cols) array to a float TileMap from node (row0, col0) (the tiles exist)."""
+    for r in range(delta.shape[0]):
+        for c in range(delta.shape[1]):
+            row = row0 + r
+            col = col0 + c
+            block = field.tile_block[(row >> TILE_SHIFT) * field.tiles_x + (col >> TILE_SHIFT)]
+            field.blocks[block, ((row & TILE_MASK) << TILE_SHIFT) | (col & TILE_MASK)] += delta[r, c]
+
+
+class UndisturbedSurface(NamedTuple):
+    """The surface bodies' sinkage is measured from (Bekker's z): the initial heights, plus the
+    change blasts made (a crater's floor is new, loose ground, not ground pressed down)."""
+
+    initial: np.ndarray  # (rows, cols) float32
+    disturbance: NodeIndex  # float32 TileMap of the blasts' height change, 0 elsewhere
+
+
+MODE_KINEMATIC = 0
+MODE_DYNAMIC = 1
+MODE_RIG = 2  # horizontal velocity and angular velocity held, free to sink
+MODES = {"kinematic": MODE_KINEMATIC, "dynamic": MODE_DYNAMIC, "rig": MODE_RIG}
 
 
 class Bodies(NamedTuple):
@@ -184,12 +240,15 @@ class Bodies(NamedTuple):
     omega: np.ndarray  # (b, 3) rad/s
     path_start: np.ndarray  # (b, 3) m, kinematic bodies: pose at the start of the step
     path_velocity: np.ndarray  # (b, 3) m/s, kinematic bodies: velocity along the step
-    radius: np.ndarray  # (b,) m
+    shape: np.ndarray  # (b,) int64, shapes.SPHERE, CYLINDER or BOX
+    dims: np.ndarray  # (b, 3) m, RigidBody.dimensions
+    bound: np.ndarray  # (b,) m, radius of the bounding sphere
     mass: np.ndarray  # (b,) kg
-    inertia: np.ndarray  # (b,) kg m^2
-    dynamic: np.ndarray  # (b,) bool
+    inertia: np.ndarray  # (b, 3) kg m^2, principal moments about the body axes
+    mode: np.ndarray  # (b,) int64, MODE_*
     damping_ratio: np.ndarray  # (b,) of the penalty contact (from the restitution)
-    friction: np.ndarray  # (b,) Coulomb coefficient against the soil
+    friction: np.ndarray  # (b,) tan(phi) against the soil
+    bekker_k: np.ndarray  # (b,) N/m^(n+2), k_c / b + k_phi for the body's footprint; 0: no hardening
 
 
 class BlastField(NamedTuple):
@@ -216,24 +275,25 @@ class StepLoads(NamedTuple):
 
     force: np.ndarray  # (b, 3) N s
     torque: np.ndarray  # (b, 3) N m s about the body origin
-    patch: np.ndarray  # (b, 4) (sum f_n q, sum f_n) s, for the contact centroid
+    patch: np.ndarray  # (b, 5) (sum f_n q, sum f_n, area in contact) s, for the centroid and area
     touched: np.ndarray  # (n,) bool
 
 
 class ContactSamples(NamedTuple):
     """Points of the ground bodies are tested against: plan position, the particles whose
     heights they blend (bilinear weights; a node sample is its own particle with weight 1), the
-    penalty stiffness (N/m), the most normal force it transmits (N) and the body whose broad
-    phase found them."""
+    penalty stiffness (N/m), the most normal force it transmits (a multiple of its columns' yield
+    force), the plan area it stands for and the body whose broad phase found them."""
 
     xy: np.ndarray  # (T, 2) m
     particle: np.ndarray  # (T, 4) int64
     weight: np.ndarray  # (T, 4)
     stiffness: np.ndarray  # (T,)
-    capacity: np.ndarray  # (T,) N, most normal force the ground there transmits
+    share: np.ndarray  # (T,) the most normal force it transmits, in its columns' yield forces
+    area: np.ndarray  # (T,) m^2, plan area the sample stands for
     body: np.ndarray  # (T,) int64
 
 
 def no_samples() -> ContactSamples:
     return ContactSamples(np.zeros((0, 2)), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4)),
-                          np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64))
+                          np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64))

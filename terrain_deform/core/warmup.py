@@ -1,7 +1,7 @@
 """Compile (or load from numba's cache) every kernel before the first real step."""
 from __future__ import annotations
 
-from .bodies import SphereBody
+from .bodies import RigidBody
 from .grid import GridGeometry
 from .materials import material_preset
 from .simulator import TerrainSimulator
@@ -12,8 +12,8 @@ def warm_up() -> None:
     samples under the large one), Euler, and a blast patch through RK4, ejecta and slope
     relaxation."""
     sim = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
-    sim.add_body(SphereBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
-    sim.add_body(SphereBody("warmup_large", 0.35, 10.0, position=(0.4, 1.2, 0.35)))
+    sim.add_body(RigidBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
+    sim.add_body(RigidBody("warmup_large", 0.35, 10.0, position=(0.4, 1.2, 0.35)))
     sim.step()
     sim.explode((0.5, 0.5, 0.0), 0.01)
     for _ in range(200):

@@ -71,10 +71,12 @@ def retire(particles, touched, hold, rest_speed, retire_after, heights, surface,
     """Free particles at rest (slower than rest_speed, untouched by bodies, and not held, as
     during a blast) for retire_after steps return their height to the grid. A retired particle
     stays where it settled, also sideways: moving it home would kick the free neighbours still
-    bonded to it."""
+    bonded to it. A column no body touched this step has its shear displacement reset."""
     box = np.full(4, -1, dtype=np.int64)
     limit = rest_speed * rest_speed
     for i in range(particles.pos.shape[0]):
+        if not touched[i]:
+            particles.shear[i] = 0.0  # shear displacement builds up under a body only
         v = particles.vel
         resting = (particles.free[i] and not touched[i] and not hold
                    and v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2] < limit)
