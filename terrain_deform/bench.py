@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import os
 import pathlib
@@ -82,18 +83,32 @@ def _run_case(name, optimise, steps, queue):
                 if bomb.touches(sim):
                     sim.explode(bomb.position, bomb.tnt_mass_kg)
                     bomb.exploded = True
-    elif name == "rolling_1024" or name.startswith("vehicle_"):
+    elif name in ("rolling_1024", "wheel_cylinder_1024") or name.startswith("vehicle_"):
         cells = 4096 if name.endswith("4096") else 1024
         sim = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset("sand"), optimise=optimise)
-        # One sphere, or four in a vehicle's layout (1.2 m wheelbase, 1.0 m track), rolling at 2 m/s.
-        wheels = [(2.0, 10.24)] if name == "rolling_1024" else [(2.0 + 1.2 * (i // 2), 9.74 + 1.0 * (i % 2))
-                                                               for i in range(4)]
+        # One wheel, or four in a vehicle's layout (1.2 m wheelbase, 1.0 m track), rolling at 2 m/s:
+        # 0.3 m spheres, or cylinders 0.3 m in radius and 0.2 m wide.
+        single = name in ("rolling_1024", "wheel_cylinder_1024")
+        wheels = [(2.0, 10.24)] if single else [(2.0 + 1.2 * (i // 2), 9.74 + 1.0 * (i % 2)) for i in range(4)]
+        shape = "cylinder" if "cylinder" in name else "sphere"
         for i, (x, y) in enumerate(wheels):
-            sim.add_body(RigidBody(f"wheel{i}", 0.3, 45.0, position=(x, y, 0.3)))
+            sim.add_body(RigidBody(f"wheel{i}", 0.3, 45.0, position=(x, y, 0.3), shape=shape, width=0.2))
             sim.place_body(f"wheel{i}", (x, y, 0.3), (2.0, 0.0, 0.0), angular_velocity=(0.0, 2.0 / 0.3, 0.0))
 
         def before_step(k):
             pass
+    elif name == "box_foot_1024":
+        # A walking robot's foot, 0.25 m x 0.15 m: pressed 3 cm in, lifted and set down 0.3 m on,
+        # twice a second.
+        sim = TerrainSimulator(GridGeometry(1024, 1024, 0.02), material_preset("sand"), optimise=optimise)
+        sim.add_body(RigidBody("foot", 0.1, 20.0, mode="kinematic", shape="box", size=(0.25, 0.15, 0.05),
+                               position=(2.0, 10.24, 0.1)))
+
+        def before_step(k):
+            phase = (k % 30) / 30.0
+            x = 2.0 + 0.3 * (k // 30)
+            z = 0.025 - 0.03 * math.sin(math.pi * phase / 0.5) if phase < 0.5 else 0.1
+            sim.set_body_pose("foot", (x, 10.24, z))
     else:
         raise ValueError(name)
     step_times, free_counts = [], []
@@ -427,7 +442,7 @@ def _table(records):
 # ~300 substeps of its first steps.
 REPEATS = 3
 CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 300, "vehicle_1024": 300,
-         "vehicle_4096": 300}
+         "vehicle_4096": 300, "wheel_cylinder_1024": 300, "box_foot_1024": 300, "vehicle_4_cylinders_1024": 300}
 
 
 def main(argv=None) -> int:

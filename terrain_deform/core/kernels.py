@@ -492,6 +492,10 @@ def _euler_update(model, particles, work, h):
             _clamp_speed(vel, i)
             for d in range(3):
                 pos[i, d] += h * vel[i, d]
+            # A hardening column that was not at its yield bears its load elastically: its rest
+            # height stays (the next force evaluation caps its support and flags it flowing).
+            if damping[i] >= 0.0 and particles.bekker_k[i] > 0.0:
+                continue
             limit = pos[i, 2] + _yield_limit(model, particles, i)
             if z_rest[i] > limit:
                 z_rest[i] = limit
