@@ -20,6 +20,7 @@ from numba import njit
 from .neighbors import STENCIL
 
 RUT_TOLERANCE = 1e-3  # m: a column this far below its undisturbed surface is part of a rut
+MIN_DROP = 1e-6  # m a step: smaller plastic drops (the creep of a loaded column) stay compaction
 
 
 @njit(cache=True, inline="always")
@@ -56,6 +57,19 @@ def _aside(home_xy, direction, outward, i, j):
     return True
 
 
+BLOCKED = 0
+PASSES = 1  # under the body or in a rut: the soil moves on through it
+RECEIVES = 2
+
+
+@njit(cache=True, inline="always")
+def _way(free, pos, z_virgin, j, home_xy, direction, away, touched, yielded, i):
+    """What neighbour j (-1: none) is to soil leaving i: BLOCKED, PASSES or RECEIVES."""
+    if j < 0 or not free[j] or not _aside(home_xy, direction, away, i, j):
+        return BLOCKED
+    return RECEIVES if _receives(pos, z_virgin, touched, yielded, j) else PASSES
+
+
 @njit(cache=True)
 def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displaced_share, straight_step, sweeps):
     """Move the displaced share of this step's plastic drops to berms. heading (n, 2): unit plan
@@ -80,7 +94,7 @@ def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displ
     for i in range(n):
         if free[i]:
             drop = z_rest_before[i] - z_rest[i]
-            if drop > 0.0 and touched[i]:
+            if drop > MIN_DROP and touched[i]:
                 # Loose soil above the undisturbed surface (a berm run over) is pushed on whole.
                 loose = max(0.0, z_rest_before[i] - max(z_rest[i], z_virgin[i]))
                 carry[i] = loose + displaced_share * (drop - loose)
@@ -112,30 +126,30 @@ def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displ
             if c <= 0.0:
                 continue
             # Receivers (_receives) beside the body's heading; through the others it passes on.
+            # Soil passing through goes on whole to the passer farthest out (one path, not a
+            # spreading front), so a sweep costs what the sources are, not the patch.
             receivers = 0
-            passers = 0
+            best = -1
+            best_out = -np.inf
             for k in range(STENCIL.shape[0]):
                 j = neighbour[i, k]
-                if j < 0 or not free[j]:
-                    continue
-                if not _aside(home_xy, direction, away, i, j):
-                    continue
-                if _receives(pos, z_virgin, touched, yielded, j):
+                way = _way(free, pos, z_virgin, j, home_xy, direction, away, touched, yielded, i)
+                if way == RECEIVES:
                     receivers += 1
-                else:
-                    passers += 1
-            if receivers == 0 and passers == 0:
+                elif way == PASSES:
+                    out = (home_xy[j, 0] - home_xy[i, 0]) * away[i, 0] + (home_xy[j, 1] - home_xy[i, 1]) * away[i, 1]
+                    if out > best_out:
+                        best_out = out
+                        best = k
+            if receivers == 0 and best < 0:
                 stuck += c  # nowhere to go: back to where it came from
                 continue
-            share = c / (receivers if receivers else passers)
+            share = c / receivers if receivers else c
             for k in range(STENCIL.shape[0]):
                 j = neighbour[i, k]
-                if j < 0 or not free[j]:
-                    continue
-                if not _aside(home_xy, direction, away, i, j):
-                    continue
-                receiving = _receives(pos, z_virgin, touched, yielded, j)
-                if receivers and not receiving:
+                way = _way(free, pos, z_virgin, j, home_xy, direction, away, touched, yielded, i)
+                receiving = way == RECEIVES
+                if way == BLOCKED or (receivers and not receiving) or (not receivers and k != best):
                     continue
                 rest = share
                 if receiving:

@@ -78,6 +78,7 @@ MAX_QUEUED_BLASTS = 64
 BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
 MAX_BERM_SWEEPS = 64  # most cells displaced soil travels from the column it left
+BERM_MARGIN_CELLS = 4  # ... beyond the widest contact patch
 SLUMP_SWEEPS = 4  # relaxation sweeps of the berms a step (they settle over a few steps)
 STAGES = ("activation", "broad_phase", "neighbours", "substeps", "write_back", "retirement")
 
@@ -544,8 +545,8 @@ class TerrainSimulator:
         off_centre = distance > 1e-9
         outward[under[off_centre]] = offset[off_centre] / distance[off_centre, None]
         step = math.tan(math.radians(self.material.angle_of_repose_deg)) * self.geometry.resolution
-        # Displaced soil travels at most about a body's size: out of the contact patch, not across the map.
-        sweeps = int(min(MAX_BERM_SWEEPS, 1.5 * float(b.bound.max()) / self.geometry.resolution + 1))
+        # Displaced soil travels out of the contact patch and a little beyond, not across the map.
+        sweeps = int(min(MAX_BERM_SWEEPS, float(distance.max()) / self.geometry.resolution + BERM_MARGIN_CELLS))
         push_aside(particles, self.neighbours.bonds, z_rest_before, pressed, heading, outward, share, step, sweeps)
         slump(particles, self.neighbours.bonds, pressed, step, SLUMP_SWEEPS)
 
