@@ -64,6 +64,7 @@ COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
 REST_SPEED_RATIO = 0.25  # particle at rest below this many grid spacings per second
 RETIRE_AFTER_STEPS = 4  # steps at rest before a particle returns to the grid
 COMPACT_EVERY_STEPS = 10
+BERM_PERIOD_STEPS = 5  # berms are updated every this many steps (COMPACT_EVERY_STEPS is a multiple)
 # Particles are freed around a body with this much slack (grid spacings), and freed again only
 # when the body has used half of it: the particle set, and so the neighbour list, changes
 # every few steps rather than every step.
@@ -207,6 +208,8 @@ class TerrainSimulator:
         # (crater, ejecta) volume in m^3 of the last blast patch that ended.
         self.last_crater_volumes: tuple[float, float] = (0.0, 0.0)
         self._held = np.zeros(0, dtype=np.int64)
+        self._berm_mark = np.zeros(0)  # rest heights at the last berm update, per particle
+        self._berm_pressed = np.zeros(0, dtype=np.bool_)  # pressed by a body since then
         self._kin_target = np.array([b.position for b in self.bodies], dtype=np.float64).reshape(-1, 3)
         self._body_arrays()
         self.timers.reset()
@@ -495,11 +498,10 @@ class TerrainSimulator:
             particles = self.store.live
             totals = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
                                np.zeros(len(particles.pos), dtype=np.bool_))
-            z_rest_before = particles.z_rest.copy()
             if len(particles.pos) or n_bodies:  # an idle terrain skips even the call
                 kernels.run_substeps(n_sub, self.dt / n_sub, self.model, particles, self.neighbours.bonds, blast,
                                      samples, bodies, totals)
-            pressed = totals.touched.copy()  # the columns a body pressed on
+            self._note_pressed(totals.touched)  # the columns a body pressed on
             totals.touched[self._held] = True  # and those it holds free (not retired under it)
         self.time += self.dt
         self.timers.steps += 1
@@ -507,26 +509,44 @@ class TerrainSimulator:
         mark = bool(self.bodies)  # only bodies query the BVH: a patch refits it whole when one comes
         size_x = self.geometry.size_x
         with clock("write_back"):
-            if n_bodies and not blast_on:
-                self._push_aside(particles, z_rest_before, pressed)
+            if n_bodies and not blast_on and self.timers.steps % BERM_PERIOD_STEPS == 0:
+                self._push_aside(particles)
             self._guard_finite()
             changed = _box(write_surface(particles, self._surface, self.bvh.dirty, mark, size_x))
         with clock("retirement"):
             retired = _box(retire(particles, totals.touched, blast_on, self.rest_speed, RETIRE_AFTER_STEPS,
                                   self._heights, self._surface, self.bvh.dirty, mark, size_x))
-            # Dropping unused pinned particles forces a neighbour rebuild: do it now and then.
+            # Dropping unused pinned particles forces a neighbour rebuild: do it now and then, on a
+            # berm update's step (it reorders the particles the berm marks follow).
             if self.timers.steps % COMPACT_EVERY_STEPS == 0:
                 self._compact()
+                self._berm_mark = self.store.live.z_rest.copy()
+                self._berm_pressed = np.zeros(self.store.count, dtype=np.bool_)
         changed = union_box(union_box(changed, retired), patch_box)
         reports = self._body_reports(totals, impulses)
         free = self.store.live.free
         return StepReport(self.time, n_sub, int(np.count_nonzero(free)), len(free),
                           self.timers.neighbour_builds, reports, detonations, changed, teleported)
 
-    def _push_aside(self, particles: Particles, z_rest_before: np.ndarray, pressed: np.ndarray) -> None:
-        """Berms: the uncompacted share of what the columns under bodies lost (bulldozing.py),
-        pushed ahead of and beside the body nearest to each column, relaxed towards the angle
-        of repose."""
+    def _note_pressed(self, pressed: np.ndarray) -> None:
+        """Mark the columns bodies pressed since the last berm update, and give particles created
+        since then their rest height as it was (they have lost nothing yet)."""
+        n = len(pressed)
+        if len(self._berm_mark) < n:
+            # A new particle started at its column's static height (and may have yielded since).
+            rows, cols = np.divmod(self.store.live.home[len(self._berm_mark):n], self.geometry.size_x)
+            self._berm_mark = np.concatenate([self._berm_mark, self._heights[rows, cols].astype(np.float64)])
+            self._berm_pressed = np.concatenate([self._berm_pressed, np.zeros(n - len(self._berm_pressed), bool)])
+        self._berm_pressed[:n] |= pressed
+
+    def _push_aside(self, particles: Particles) -> None:
+        """Berms, every BERM_PERIOD_STEPS steps: the uncompacted share of what the columns under
+        bodies lost since the last time (bulldozing.py), pushed beside the body nearest to each
+        column, relaxed towards the angle of repose. Compaction, which reorders the particles,
+        runs only on these steps, after it."""
+        z_rest_before, pressed = self._berm_mark, self._berm_pressed
+        self._berm_mark = particles.z_rest.copy()
+        self._berm_pressed = np.zeros(len(particles.z_rest), dtype=np.bool_)
         share = 1.0 - self.material.compaction_fraction
         if share <= 0.0 or not np.any(pressed):
             return
@@ -549,6 +569,7 @@ class TerrainSimulator:
         sweeps = int(min(MAX_BERM_SWEEPS, float(distance.max()) / self.geometry.resolution + BERM_MARGIN_CELLS))
         push_aside(particles, self.neighbours.bonds, z_rest_before, pressed, heading, outward, share, step, sweeps)
         slump(particles, self.neighbours.bonds, pressed, step, SLUMP_SWEEPS)
+        self._berm_mark[:] = particles.z_rest
 
     def _blast_field(self) -> BlastField:
         b = self.blasts
