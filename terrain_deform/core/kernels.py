@@ -221,17 +221,16 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
         out_force[i, 2] = fz
 
 
-# The same kernel twice: threads pay off from about a thousand particles (four wheels' worth);
-# below that, launching them costs more than the loop.
+# The same kernel twice: threads pay off for blasts (10^4 particles and more); for four wheels'
+# thousand particles on two cores the substep loop measured slower threaded than serial.
 particle_forces, particle_forces_serial = threaded_and_serial(_particle_forces)
-FORCES_PARALLEL_MIN_PARTICLES = 4000
-PARALLEL_MIN_PARTICLES = 4000  # for the light RK4 loops, launched nine times a substep
+PARALLEL_MIN_PARTICLES = 4000  # for the forces and the RK4 loops alike
 
 
 @njit(cache=True)
 def _forces(model, particles, pos, vel, bonds, blast, force, damping):
     """Threaded for large sets, serial for small ones."""
-    if pos.shape[0] >= FORCES_PARALLEL_MIN_PARTICLES:
+    if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
         particle_forces(model, particles, pos, vel, bonds, blast, force, damping)
     else:
         particle_forces_serial(model, particles, pos, vel, bonds, blast, force, damping)

@@ -263,10 +263,6 @@ class TerrainSimulator:
         return _read_only(self._initial)
 
     @property
-    def support_k(self) -> float:
-        return self.model.support_k
-
-    @property
     def charges_pending(self) -> int:
         """Charges accepted and not detonated yet (they go off at the next step)."""
         return len(self._queued)
