@@ -6,10 +6,16 @@ VENV := $(CURDIR)/.venv
 PY := $(VENV)/bin/python
 BUILD := $(CURDIR)/build
 MSG_SOURCES := $(shell find msg_defs -type f)
+# Interface packages the node needs that the wheels lack: a compatible copy of each is built into
+# the venv only where none is importable (compat_interfaces/README.md).
+COMPAT_PACKAGES := tf2_msgs grid_map_msgs
+COMPAT_SOURCES := $(shell find compat_interfaces -mindepth 2 -type f) tools/compat_interfaces.py
 PKG_SOURCES := setup.py setup.cfg package.xml resource/terrain_deform $(wildcard config/*.yaml) \
     $(shell find terrain_deform -name '*.py')
 
-# The venv is the ROS prefix: the wheels install their share/ and lib/ into it.
+# The venv is the ROS prefix: the wheels install their share/ and lib/ into it. A sourced ROS
+# install's prefixes are still looked at for the compat_interfaces/ packages.
+export HOST_AMENT_PREFIX_PATH := $(AMENT_PREFIX_PATH)
 export AMENT_PREFIX_PATH := $(VENV)
 export CMAKE_PREFIX_PATH := $(VENV)
 
@@ -39,7 +45,26 @@ $(VENV)/.msgs.stamp: $(VENV)/.deps.stamp $(MSG_SOURCES)
 	cmake --install $(BUILD)/terrain_deform_msgs > /dev/null
 	touch $@
 
-$(VENV)/.pkg.stamp: $(VENV)/.msgs.stamp $(PKG_SOURCES)
+# For each of COMPAT_PACKAGES: the installed one where importable, else (or where the importable
+# one is our earlier copy) compat_interfaces/<pkg> built and installed into the venv.
+$(VENV)/.compat.stamp: $(VENV)/.deps.stamp $(COMPAT_SOURCES)
+	@mkdir -p $(BUILD)
+	@for pkg in $(COMPAT_PACKAGES); do \
+	    status=0; $(PY) tools/compat_interfaces.py $$pkg $(VENV) || status=$$?; \
+	    case $$status in 0) continue ;; 3) ;; *) exit 1 ;; esac; \
+	    command -v cmake >/dev/null && command -v c++ >/dev/null || \
+	        { echo "make setup needs cmake and a C/C++ compiler to build compat_interfaces/$$pkg (apt-get install cmake g++)"; exit 1; }; \
+	    PATH="$(VENV)/bin:$$PATH" cmake -S compat_interfaces/$$pkg -B $(BUILD)/compat/$$pkg \
+	        -DCMAKE_INSTALL_PREFIX=$(VENV) -DPython3_EXECUTABLE=$(PY) -DBUILD_TESTING=OFF \
+	        > $(BUILD)/compat-$$pkg-configure.log 2>&1 || \
+	        { cat $(BUILD)/compat-$$pkg-configure.log; exit 1; }; \
+	    PATH="$(VENV)/bin:$$PATH" cmake --build $(BUILD)/compat/$$pkg -j 2 > $(BUILD)/compat-$$pkg-build.log 2>&1 || \
+	        { tail -n 50 $(BUILD)/compat-$$pkg-build.log; exit 1; }; \
+	    cmake --install $(BUILD)/compat/$$pkg > /dev/null || exit 1; \
+	done
+	touch $@
+
+$(VENV)/.pkg.stamp: $(VENV)/.msgs.stamp $(VENV)/.compat.stamp $(PKG_SOURCES)
 	$(PY) -m pip install -q --no-deps --no-build-isolation .
 	touch $@
 

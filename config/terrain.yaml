@@ -13,6 +13,7 @@ terrain_deform:
     heightmap_full_period_s: 1.0  # Least time between full heightmaps after the first (0: every publication); a new subscriber gets one at once [0, 3600] (run time)
     mesh_rate_hz: 2.0  # Most mesh publications per second (changed tiles only) [0, 100] (run time)
     diagnostics_rate_hz: 1.0  # Diagnostics publications per second [0.1, 100] (run time)
+    tf_lookup_delay_s: 0.05  # Bodies on tf take their pose from this long before the step time, so that transforms still in flight have arrived and poses are interpolated between samples rather than held at the newest, s [0, 1] (run time)
     grid:
       size_x: 256  # Grid columns (nodes along +x) [2, 8192]
       size_y: 256  # Grid rows (nodes along +y) [2, 8192]
@@ -33,6 +34,12 @@ terrain_deform:
       max_body_speed_mps: 30.0  # A kinematic pose implying a faster motion teleports the body (no swept contact, counted as teleported.<name>), m/s [0.001, 1e+06] (run time)
       max_charge_depth_m: 5.0  # Deepest accepted charge below the local ground, m [0, 1e+06] (run time)
       max_future_stamp_s: 1.0  # A stamped pose or charge further ahead of the node clock than this is refused (as is a pose stamped before the last one; 0 stamps mean now), s [0, 1e+09] (run time)
+      max_tf_age_s: 0.25  # A body's tf chain with no sample this close to the step time is stale (rejected.stale_tf; the body holds its last pose), s [0, 1e+06] (run time)
+    traversability:
+      max_slope_deg: 30.0  # Slope of the footprint's best-fit plane beyond which a cell is lethal, deg [0.1, 89.9] (run time)
+      max_step_m: 0.1  # Height jump within the footprint, beyond its plane, beyond which a cell is lethal, m [0.001, 100] (run time)
+      footprint_radius_m: 0.3  # Half-width of the square window slope, step and roughness are measured over, m [0.001, 100] (run time)
+      period_s: 1.0  # Least time between traversability publications (only when the terrain changed); 0: off [0, 3600] (run time)
     persistence:
       directory: "~/.ros/terrain_deform"  # Maps are saved to and loaded from inside this directory only (~/save, ~/load, autosave)
       autosave_name: autosave  # Map directory the autosave writes, inside persistence.directory
@@ -45,7 +52,8 @@ terrain_deform:
         width: 0.2  # Width of a cylinder along its axis, m [0.001, 10000]
         size: [0.3, 0.2, 0.1]  # Edges of a box along the body's x, y, z, m
         mass: 45.0  # Mass, kg [1e-06, 1e+12]
-        mode: dynamic  # 'kinematic' (pose from bodies/<name>/pose) or 'dynamic' (integrated)
+        mode: dynamic  # 'kinematic' (pose from bodies/<name>/pose or tf) or 'dynamic' (integrated)
+        frame: ""  # tf frame of a kinematic body (e.g. rover/wheel_fl), looked up in the terrain frame through /tf and /tf_static each step; '': pose topics only
         initial_position: [2.0, 6.4, 0.3]  # Initial position [x, y, z], m, terrain frame
         initial_velocity: [1.0, 0.0, 0.0]  # Initial velocity [vx, vy, vz], m/s
         restitution: 0.3  # Restitution of the contact (sets its damping) [0.01, 1]

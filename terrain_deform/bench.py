@@ -358,6 +358,68 @@ def _run_node_blast(name, queue):
         })
 
 
+# Traversability cost map on a grid (nodes per side, at 2 cm) with a settled 20 kg crater: the
+# first full update, then incremental updates over the boxes the stack's publications bring.
+TRAVERSABILITY_CASES = {"traversability_1024": 1024}
+TRAVERSABILITY_TARGETS_MS = {"full": 1000.0, "incremental": 5.0}
+# One 0.2 s publication period of a wheel at 1 m/s: 0.2 m of travel plus the contact patch along
+# x, the 0.3 m footprint and a berm of 4 nodes either side across it (rows, cols).
+RUT_BOX_NODES = (23, 14)
+CRATER_BOX_NODES = 125  # a 2.5 m square, a 20 kg crater and its ejecta
+TRAVERSABILITY_REPEATS = 30
+
+
+def _run_traversability_case(name, queue):
+    from .core import GridGeometry, TerrainSimulator, material_preset
+    from .core.traversability import TraversabilityMap
+    from .core.warmup import warm_up
+    warm_up()
+    cells = TRAVERSABILITY_CASES[name]
+    g = GridGeometry(cells, cells, 0.02)
+    sim = TerrainSimulator(g, material_preset("sand"))
+    centre = 0.5 * cells * g.resolution
+    sim.explode((centre, centre, 0.0), 20.0)
+    for _ in range(300):
+        sim.step()
+        if sim.settled:
+            break
+    surface = sim.surface
+    costs = TraversabilityMap(g)
+    t0 = time.perf_counter()
+    costs.update(surface)
+    full_ms = (time.perf_counter() - t0) * 1e3
+    full_again = []
+    for _ in range(5):
+        costs.set_limits(costs.max_slope_deg, costs.max_step_m, costs.footprint_radius_m)
+        t0 = time.perf_counter()
+        costs.update(surface)
+        full_again.append(time.perf_counter() - t0)
+    rows, cols = RUT_BOX_NODES
+    mid = cells // 2
+    # A wheel's strip moving on by its length each period, along a row beside the crater.
+    rut_boxes = [(mid // 2, 20 + k * cols, mid // 2 + rows - 1, 20 + (k + 1) * cols - 1)
+                 for k in range(TRAVERSABILITY_REPEATS)]
+    half = CRATER_BOX_NODES // 2
+    crater_boxes = [(mid - half, mid - half, mid + half, mid + half)] * TRAVERSABILITY_REPEATS
+    timings = {}
+    for label, boxes in (("rut", rut_boxes), ("crater", crater_boxes)):
+        samples = []
+        for box in boxes:
+            t0 = time.perf_counter()
+            costs.update(surface, box)
+            samples.append(time.perf_counter() - t0)
+        timings[label] = _percentiles(samples)
+    queue.put({
+        "case": name, "nodes": cells * cells, "window_half_width": costs.window_half_width,
+        "full_first_ms": full_ms, "full_ms_median": float(np.median(full_again) * 1e3),
+        "rut_box_nodes": list(RUT_BOX_NODES), "rut_ms_median": timings["rut"][0], "rut_ms_p90": timings["rut"][1],
+        "crater_box_nodes": [CRATER_BOX_NODES] * 2, "crater_ms_median": timings["crater"][0],
+        "crater_ms_p90": timings["crater"][1], "repeats": TRAVERSABILITY_REPEATS,
+        "lethal_share": float(np.mean(costs.cost == 100)),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    })
+
+
 def _in_process(target, *args):
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
@@ -435,6 +497,18 @@ def _table(records):
                          f"core {r['core_ms_median']:.2f} ms (p90 {r['core_ms_p90']:.2f}), ROS overhead "
                          f"{r['ros_overhead_ms_median']:.2f} ms (p90 {r['ros_overhead_ms_p90']:.2f}); "
                          f"real-time factor {r['real_time_factor']:.2f}; overruns {r['overruns']}{saves}")
+    for r in records:
+        if r["case"] in TRAVERSABILITY_CASES:
+            target = TRAVERSABILITY_TARGETS_MS
+            lines.append("")
+            lines.append(f"{r['case']}, cost map with a {r['window_half_width']}-node half-width window: first full "
+                         f"update {r['full_first_ms']:.1f} ms (again {r['full_ms_median']:.1f}; target "
+                         f"{target['full']:.0f})")
+            for label, box in (("rut", "rut_box_nodes"), ("crater", "crater_box_nodes")):
+                rows, cols = r[box]
+                lines.append(f"  incremental, {label} box {rows} x {cols}: median {r[label + '_ms_median']:.2f} ms, "
+                             f"p90 {r[label + '_ms_p90']:.2f} ms over {r['repeats']} (target "
+                             f"{target['incremental']:.1f})")
     return "\n".join(lines)
 
 
@@ -450,7 +524,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
     parser.add_argument("--cases", nargs="*",
                         default=list(CASES) + list(BLAST_CASES) + list(MAP_CASES) + list(NODE_SHELL_CASES)
-                        + list(NODE_BLAST_CASES))
+                        + list(NODE_BLAST_CASES) + list(TRAVERSABILITY_CASES))
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
@@ -461,6 +535,8 @@ def main(argv=None) -> int:
             records.append(_in_process(_run_map_case, name))
         elif name in NODE_BLAST_CASES:
             records.append(_in_process(_run_node_blast, name))
+        elif name in TRAVERSABILITY_CASES:
+            records.append(_in_process(_run_traversability_case, name))
         elif name in BLAST_CASES:
             variants = (True,) if args.quick else (True, False)
             records.extend(_in_process(_run_blast_case, name, optimise) for optimise in variants)
@@ -484,7 +560,8 @@ def main(argv=None) -> int:
             "targets_ms": TARGETS_MS, "rk4_target_ms": RK4_TARGET_MS, "blast_targets_ms": BLAST_TARGETS_MS,
             "memory_target_mb": MEMORY_TARGET_MB, "map_start_target_s": MAP_START_TARGET_S,
             "map_bytes_per_node_target": MAP_BYTES_PER_NODE_TARGET,
-            "first_heightmap_target_ms": FIRST_HEIGHTMAP_TARGET_MS}
+            "first_heightmap_target_ms": FIRST_HEIGHTMAP_TARGET_MS,
+            "traversability_targets_ms": TRAVERSABILITY_TARGETS_MS}
     (OUT / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=2))
     (OUT / "table.txt").write_text(table + "\n")
     print(f"\nwrote {OUT / 'results.json'}")

@@ -16,7 +16,7 @@ from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .cdr import triangle_list_markers
-from .core.bodies import BodyReport
+from .core.bodies import BodyReport, quaternion_matrix
 from .core.grid import GridGeometry
 
 
@@ -90,14 +90,85 @@ def apply_update(grid: np.ndarray, update: HeightMapUpdate) -> None:
     grid[update.y:update.y + update.height, update.x:update.x + update.width] = patch
 
 
+GRID_MAP_LAYERS = ("elevation", "deformation", "sinkage_load")
+
+
+def grid_map_msg(geometry: GridGeometry, layers: dict[str, np.ndarray], box, frame_id: str, stamp: Time):
+    """grid_map_msgs/GridMap of the (row0, col0, row1, col1) box of the grid (all of it when
+    box is None), one float32 layer per entry of `layers` (each the box's (rows, cols) values in
+    the HeightMap's order).
+
+    grid_map's conventions differ from OccupancyGrid's (and HeightMap's): info.pose is the centre
+    of the map, not the corner of cell (0, 0); each layer is an Eigen column-major matrix whose
+    row index i runs along -x from the +x edge and column index j along -y from the +y edge, so
+    cell (i, j) is data[j * size_x + i] = heights[size_y - 1 - j, size_x - 1 - i], the heightmap
+    flipped in both axes (grid_map_ros's toOccupancyGrid reverses the cell order for the same
+    reason). The layout labels say it: dim[0] "column_index" (size_y), dim[1] "row_index" (size_x).
+    """
+    from grid_map_msgs.msg import GridMap
+    from std_msgs.msg import Float32MultiArray, MultiArrayDimension
+    g = geometry
+    r0, c0, r1, c1 = box if box is not None else (0, 0, g.size_y - 1, g.size_x - 1)
+    rows, cols = r1 - r0 + 1, c1 - c0 + 1
+    msg = GridMap()
+    msg.header = header(frame_id, stamp)
+    msg.info.resolution = float(g.resolution)
+    msg.info.length_x = cols * float(g.resolution)
+    msg.info.length_y = rows * float(g.resolution)
+    msg.info.pose.position.x = float(g.origin_x + (c0 + 0.5 * cols) * g.resolution)
+    msg.info.pose.position.y = float(g.origin_y + (r0 + 0.5 * rows) * g.resolution)
+    msg.info.pose.orientation.w = 1.0
+    msg.layers = list(layers)
+    msg.basic_layers = ["elevation"] if "elevation" in layers else []
+    for values in layers.values():
+        array_msg = Float32MultiArray()
+        array_msg.layout.dim = [
+            MultiArrayDimension(label="column_index", size=rows, stride=rows * cols),
+            MultiArrayDimension(label="row_index", size=cols, stride=cols)]
+        array_msg.data = float32_sequence(values[::-1, ::-1])
+        msg.data.append(array_msg)
+    return msg
+
+
+def grid_map_arrays(msg) -> dict[str, np.ndarray]:
+    """The layers of a GridMap (no circular-buffer offset) as (rows along +y, cols along +x)
+    float32 arrays in the HeightMap's order."""
+    if msg.outer_start_index or msg.inner_start_index:
+        raise ValueError("GridMap with a circular-buffer start index: not a map this node publishes")
+    out = {}
+    for name, data in zip(msg.layers, msg.data):
+        ny, nx = data.layout.dim[0].size, data.layout.dim[1].size
+        if data.layout.dim[0].label != "column_index":
+            raise ValueError(f"layer {name}: row-major GridMap layouts are not read here")
+        out[name] = np.frombuffer(memoryview(data.data), dtype=np.float32).reshape(ny, nx)[::-1, ::-1].copy()
+    return out
+
+
+def grid_map_corner(msg) -> tuple[float, float]:
+    """(x, y) of the corner of a GridMap's cell nearest -x, -y (the HeightMap's origin)."""
+    return (msg.info.pose.position.x - 0.5 * msg.info.length_x, msg.info.pose.position.y - 0.5 * msg.info.length_y)
+
+
+def occupancy_grid_msg(geometry: GridGeometry, cost: np.ndarray, frame_id: str, stamp: Time, out=None):
+    """nav_msgs/OccupancyGrid of an int8 (rows, cols) cost grid, the HeightMap's layout."""
+    from nav_msgs.msg import OccupancyGrid
+    msg = OccupancyGrid() if out is None else out
+    msg.header = header(frame_id, stamp)
+    msg.info = map_metadata(geometry, stamp)
+    data = array.array("b")
+    data.frombytes(np.ascontiguousarray(cost, dtype=np.int8).data.cast("B"))
+    msg.data = data
+    return msg
+
+
+def occupancy_grid_array(msg) -> np.ndarray:
+    """The data of an OccupancyGrid as an int8 (height, width) array (row along +y)."""
+    return np.frombuffer(memoryview(msg.data), dtype=np.int8).reshape(msg.info.height, msg.info.width).copy()
+
+
 def _rotate_inverse(q_wxyz, v):
     """v expressed in the frame rotated by q (i.e. R(q)^T v)."""
-    w, x, y, z = q_wxyz
-    r = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return r.T @ np.asarray(v)
+    return quaternion_matrix(q_wxyz).T @ np.asarray(v)
 
 
 def _set_header(msg, frame_id: str, stamp: Time) -> None:
@@ -146,6 +217,15 @@ def contact_msg(report: BodyReport, frame_id: str, stamp: Time, out: BodyContact
     msg.sinkage_m = float(report.sinkage)
     msg.contact_area_m2 = float(report.contact_area)
     _set_wrench(msg.wrench, report)
+    msg.normal_load_n = float(report.normal_load)
+    wheel = report.wheel
+    nan = float("nan")
+    msg.slip_ratio = wheel.slip_ratio if wheel else nan
+    msg.slip_angle_rad = wheel.slip_angle if wheel else nan
+    msg.drawbar_pull_n = wheel.drawbar_pull if wheel else nan
+    msg.rolling_resistance_torque_nm = wheel.rolling_resistance_torque if wheel else nan
+    msg.forward_speed_mps = wheel.forward_speed if wheel else nan
+    msg.wheel_spin_rad_s = wheel.spin_rate if wheel else nan
     return msg
 
 

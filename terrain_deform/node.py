@@ -18,8 +18,8 @@ from collections import Counter, deque
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped, WrenchStamped
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -35,10 +35,13 @@ from . import convert
 from .core import StepReport, TerrainSimulator
 from .core.grid import union_box
 from .core.persistence import MapError, PathError, load_initial_surface
+from .core.traversability import TraversabilityMap
 from .core.warmup import warm_up
 from .input_guard import InputGuard
 from .map_store import MapStore
-from .params import declare_all, read_limits
+from .params import declare_all, read_limits, read_traversability
+from .tf_input import make_tf_input
+from .tf_tree import StaleTransform, TransformGap, angular_velocity
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
@@ -49,6 +52,8 @@ TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
 MAX_CATCH_UP = 15  # most steps one timer callback takes to catch up with the clock (0.25 s at 60 Hz)
 HEAP_TRIM_PERIOD_S = 30.0
 MESH_TILES_PER_MESSAGE = 8  # about 2 MB at 32 x 32 cells a tile
+TWIST_HOLD_S = 0.5  # a body's twist message sets its spin for this long; after it, poses do
+TF_SPIN_WINDOW_S = 0.05  # a tf body's angular velocity: its turn over this long before the step
 
 
 def _load_libc():
@@ -136,11 +141,21 @@ class TerrainShell(Node):
         self.heightmap_pub = self._publisher(HeightMap, "terrain/heightmap", LATCHED)
         self._elevation = convert.elevation_buffer(cfg.geometry)  # reused by every full HeightMap
         self.update_pub = self._publisher(HeightMapUpdate, "terrain/heightmap_updates", STREAM)
+        from grid_map_msgs.msg import GridMap  # built in the venv where the ROS install lacks it
+        self.grid_map_pub = self._publisher(GridMap, "terrain/grid_map", LATCHED)
+        self.grid_map_update_pub = self._publisher(GridMap, "terrain/grid_map_updates", STREAM)
+        self.traversability_pub = self._publisher(OccupancyGrid, "terrain/traversability", LATCHED)
+        trav = cfg.traversability
+        self.traversability = TraversabilityMap(cfg.geometry, trav.max_slope_deg, trav.max_step_m,
+                                                trav.footprint_radius_m)
         self.mesh_pub = self._publisher(MarkerArray, "terrain/mesh", STREAM)
         self.diag_pub = self._publisher(DiagnosticArray, "/diagnostics", STREAM)
         self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
         self._pending_pose: dict[str, tuple] = {}
         self._last_pose_stamp: dict[str, float] = {}
+        self._applied_orientation: dict[str, tuple[float, np.ndarray]] = {}  # sim time, quaternion
+        self._twist_spin: dict[str, tuple[float, np.ndarray]] = {}  # node time, angular velocity (world)
+        self.body_frames = dict(cfg.body_frames)
         self.explosions_accepted = 0
         self.received: Counter = Counter()  # messages per subscribed topic kind, good or bad
         entities: list[Subscription | Service] = [
@@ -155,6 +170,13 @@ class TerrainShell(Node):
                 self.odom_pubs[n] = self._publisher(Odometry, f"bodies/{n}/odom", STREAM)
             entities.append(self.create_subscription(PoseStamped, f"bodies/{n}/pose",
                                                      functools.partial(self._on_pose, n), STREAM))
+            if body.mode == "kinematic":
+                entities.append(self.create_subscription(TwistStamped, f"bodies/{n}/twist",
+                                                         functools.partial(self._on_twist, n), STREAM))
+        self.tf_input = None
+        if self.body_frames:
+            self.tf_input = make_tf_input(self, on_bad=lambda detail: self.guard.reject("bad_tf", detail))
+        tf_path = self.tf_input.path if self.tf_input else "none (no body names a frame)"
         self.config_body_names = {b.name for b in cfg.bodies}
         entities += [
             self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM),
@@ -168,11 +190,14 @@ class TerrainShell(Node):
 
         # State of the publication schedule.
         self._dirty_box: tuple[int, int, int, int] | None = None
+        self._layer_box: tuple[int, int, int, int] | None = None  # GridMap layers changed (heights, loads)
+        self._traversability_box: tuple[int, int, int, int] | None = None  # heights changed since the costs
+        self._last_traversability = -math.inf
         self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
-        self._heightmap_due = True
         self._last_heightmap = -math.inf
         self._last_full_heightmap = -math.inf
         self._heightmap_subscribers = 0
+        self._grid_map_subscribers = 0
         self._heightmap_publish_ms: list[float] = []  # full HeightMap build + publish, the first ones
         self._last_mesh = -math.inf
         self._mesh_subscribers = 0
@@ -187,7 +212,7 @@ class TerrainShell(Node):
         self._last_report: StepReport | None = None
         self.get_logger().info(
             f"terrain {cfg.geometry.size_x} x {cfg.geometry.size_y} at {cfg.geometry.resolution} m, "
-            f"material {cfg.material.name}, {len(cfg.bodies)} bodies, frame {cfg.frame_id!r}")
+            f"material {cfg.material.name}, {len(cfg.bodies)} bodies, frame {cfg.frame_id!r}, tf input: {tf_path}")
 
     def _start(self) -> None:
         """Step and publish; the clock restarts, so a pause is not caught up afterwards."""
@@ -198,6 +223,7 @@ class TerrainShell(Node):
         self._set_timer("heap_trim", HEAP_TRIM_PERIOD_S, trim_heap)
         self._schedule_autosave()
         self._publish_heightmap(force=True)
+        self._publish_traversability(force=True)
 
     def _stop(self) -> None:
         self.active = False
@@ -216,7 +242,11 @@ class TerrainShell(Node):
             else:
                 self.destroy_subscription(entity)
         self._terrain_entities = []
-        for pub in [self.heightmap_pub, self.update_pub, self.mesh_pub, self.diag_pub,
+        if self.tf_input is not None:
+            self.tf_input.close()
+            self.tf_input = None
+        for pub in [self.heightmap_pub, self.update_pub, self.mesh_pub, self.diag_pub, self.grid_map_pub,
+                    self.grid_map_update_pub, self.traversability_pub,
                     *self.wrench_pubs.values(), *self.contact_pubs.values(), *self.odom_pubs.values()]:
             self.destroy_publisher(pub)
         self.sim = None  # type: ignore[assignment]
@@ -280,6 +310,16 @@ class TerrainShell(Node):
             self.guard.set_limits(read_limits(self))
             self.sim.max_body_speed = self.guard.limits.max_body_speed_mps
             self.get_logger().info(f"limits now {self.guard.limits}")
+        if any(p.name.startswith("traversability.") for p in params):
+            t = read_traversability(self)
+            try:
+                self.traversability.set_limits(t.max_slope_deg, t.max_step_m, t.footprint_radius_m)
+            except ValueError as error:  # a footprint below a cell, say: keep the costs as they were
+                self.get_logger().warning(f"traversability limits refused: {error}")
+            else:
+                self._last_traversability = -math.inf
+                if self.active:
+                    self._publish_traversability(force=True)
         if not self.active:  # _start creates the timers from the current values
             return
         if any(p.name == "diagnostics_rate_hz" for p in params):
@@ -301,6 +341,65 @@ class TerrainShell(Node):
         self.received["pose"] += 1
         p, q = msg.pose.position, msg.pose.orientation
         self._accept_pose(name, msg.header, (p.x, p.y, p.z), (q.w, q.x, q.y, q.z))
+
+    def _on_twist(self, name: str, msg: TwistStamped) -> None:
+        """bodies/<name>/twist: the body's angular velocity (a wheel's spin), in the terrain frame
+        or, when header.frame_id names the body (or its tf frame), in the body's own axes."""
+        self.received["twist"] += 1
+        w = msg.twist.angular
+        omega = np.array([w.x, w.y, w.z])
+        if not np.all(np.isfinite(omega)):
+            self.guard.reject("not_finite", f"twist of {name!r} with NaN or inf")
+            return
+        frame = msg.header.frame_id
+        if frame in (name, self.body_frames.get(name)):
+            omega = convert.quaternion_matrix(self.sim.body_state(name).orientation) @ omega
+        elif self.guard.check_frame(frame, f"twist of {name!r}"):
+            return
+        self._twist_spin[name] = (self._now_s(), omega)
+
+    def _poses_from_tf(self, step_time: float) -> None:
+        """Each tf body's pose in the terrain frame at the step's time (node clock); a stale or
+        broken chain is counted and the body keeps its last pose."""
+        max_age = self.guard.limits.max_tf_age_s
+        frame = self.config.frame_id
+        tf_input = self.tf_input
+        assert tf_input is not None
+        for name, body_frame in self.body_frames.items():
+            try:
+                pose = tf_input.lookup(frame, body_frame, step_time, max_age)
+            except StaleTransform as error:
+                self.guard.reject("stale_tf", f"body {name!r} holds its pose: {error}")
+                continue
+            except TransformGap as error:
+                self.guard.reject("tf_gap", f"body {name!r} holds its pose: {error}")
+                continue
+            index = self.sim.body_index(name)
+            if self.guard.check_pose(frame, pose.translation, pose.rotation, self.sim.body_positions[index]):
+                continue
+            self.received["tf_pose"] += 1
+            spin = tf_input.spin(frame, body_frame, step_time, TF_SPIN_WINDOW_S)
+            self._pending_pose[name] = (tuple(pose.translation), tuple(pose.rotation), step_time, spin)
+
+    def _spin_of(self, name: str, orientation, sample_time: float | None, spin) -> np.ndarray | None:
+        """Angular velocity for a body's new pose: its twist while fresh, else tf's (spin), else
+        the turn from the last pose applied over the time between the two (their stamps; the
+        simulated time where a pose is unstamped). None: keep the one it has."""
+        twist = self._twist_spin.get(name)
+        if twist is not None and self._now_s() - twist[0] <= TWIST_HOLD_S:
+            return twist[1]
+        if spin is not None:
+            return spin
+        t = self.sim.time if sample_time is None else sample_time
+        q = np.asarray(orientation, dtype=np.float64)
+        q = q / np.linalg.norm(q)
+        last = self._applied_orientation.get(name)
+        if last is not None and t <= last[0]:
+            return None
+        self._applied_orientation[name] = (t, q)
+        if last is None:
+            return None
+        return angular_velocity(last[1], q, t - last[0])
 
     def _on_transform(self, msg: TransformStamped) -> None:
         """bodies/transforms: any body's pose, named by child_frame_id (as tf carries it)."""
@@ -326,7 +425,7 @@ class TerrainShell(Node):
         if stamp != 0.0:
             self._last_pose_stamp[name] = stamp
         # Latest wins: a flood of poses costs nothing but the conversion.
-        self._pending_pose[name] = (position, orientation)
+        self._pending_pose[name] = (position, orientation, stamp if stamp != 0.0 else None, None)
 
     def _accept_explosion(self, header, position, tnt_mass_kg: float) -> tuple[bool, str, float]:
         if not self.active:
@@ -406,8 +505,12 @@ class TerrainShell(Node):
         self.maps.terrain_replaced(self.sim.surface)
         g = self.config.geometry
         self._dirty_box = (0, 0, g.size_y - 1, g.size_x - 1)
+        self._layer_box = self._dirty_box
+        self._traversability_box = self._dirty_box
         self._dirty_tiles = set(range(self.tiler.tile_count))
+        self._applied_orientation.clear()
         self._publish_heightmap(force=True)
+        self._publish_traversability(force=True)
 
     # ----------------------------------------------------------------- stepping
     def _restart_clock(self) -> None:
@@ -432,15 +535,18 @@ class TerrainShell(Node):
             self._steps_since_origin += due - MAX_CATCH_UP
             due = MAX_CATCH_UP
         for _ in range(due):
-            self._step_once()
             self._steps_since_origin += 1
+            self._step_once(self._clock_origin + self._steps_since_origin * dt)
         # Sampled after catching up, so the ratio is exact to one step over the window.
         self._rtf_window.append((now, self.sim.time))
 
-    def _step_once(self) -> None:
+    def _step_once(self, step_time: float) -> None:
+        """One step that ends at step_time on the node clock."""
         t0 = time.perf_counter()
-        for name, (position, orientation) in self._pending_pose.items():
-            self.sim.set_body_pose(name, position, orientation)
+        if self.tf_input is not None:
+            self._poses_from_tf(step_time - self._param("tf_lookup_delay_s"))
+        for name, (position, orientation, stamp, spin) in self._pending_pose.items():
+            self.sim.set_body_pose(name, position, orientation, self._spin_of(name, orientation, stamp, spin))
         self._pending_pose.clear()
         t_core = time.perf_counter()
         try:
@@ -464,8 +570,10 @@ class TerrainShell(Node):
         if report.changed_box is not None:
             self.maps.note_change(report.changed_box)
             self._dirty_box = union_box(self._dirty_box, report.changed_box)
+            self._traversability_box = union_box(self._traversability_box, report.changed_box)
             self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
-            self._heightmap_due = True
+        if report.changed_box is not None or report.loaded_box is not None:
+            self._layer_box = union_box(union_box(self._layer_box, report.changed_box), report.loaded_box)
         stamp = self._stamp()
         frame = self.config.frame_id
         for body in report.bodies:
@@ -476,6 +584,7 @@ class TerrainShell(Node):
                 self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, stamp, odometry))
         self._publish_heightmap()
         self._publish_mesh()
+        self._publish_traversability()
         total_ms = (time.perf_counter() - t0) * 1e3
         self._step_ms.append(core_ms)
         self._ros_ms.append(total_ms - core_ms)
@@ -483,30 +592,64 @@ class TerrainShell(Node):
     def _publish_heightmap(self, force: bool = False) -> None:
         """The changed sub-rectangle on terrain/heightmap_updates; the full map (latched) with it
         when forced, when a new subscriber came, or heightmap_full_period_s after the last one,
-        so that a 16M-node map is not copied whole at the heightmap rate."""
+        so that a 16M-node map is not copied whole at the heightmap rate. The GridMap follows the
+        same schedule on terrain/grid_map and terrain/grid_map_updates; its layers change where
+        heights or contact loads changed, and are built only while someone subscribes."""
         now = time.monotonic()
         subscribers = self.heightmap_pub.get_subscription_count()
-        newcomer = subscribers > self._heightmap_subscribers
+        grid_map_subscribers = self.grid_map_pub.get_subscription_count()
+        newcomer = subscribers > self._heightmap_subscribers or grid_map_subscribers > self._grid_map_subscribers
         self._heightmap_subscribers = subscribers
+        self._grid_map_subscribers = grid_map_subscribers
         rate = self._param("heightmap_rate_hz")
-        if not (force or newcomer) and (not self._heightmap_due or rate <= 0.0
-                                        or now - self._last_heightmap < 1.0 / rate):
+        changed = self._dirty_box is not None or self._layer_box is not None
+        if not (force or newcomer) and (not changed or rate <= 0.0 or now - self._last_heightmap < 1.0 / rate):
             return
         stamp = self._stamp()
         frame = self.config.frame_id
-        full_due = now - self._last_full_heightmap >= self._param("heightmap_full_period_s")
-        if force or newcomer or (self._heightmap_due and full_due):
+        full = force or newcomer or now - self._last_full_heightmap >= self._param("heightmap_full_period_s")
+        if full and (force or newcomer or self._dirty_box is not None):
             t0 = time.perf_counter()
             self.heightmap_pub.publish(convert.heightmap_msg(self.config.geometry, self.sim.surface, frame, stamp,
                                                              self._elevation))
             if len(self._heightmap_publish_ms) < STEP_HISTORY:
                 self._heightmap_publish_ms.append((time.perf_counter() - t0) * 1e3)
             self._last_full_heightmap = now
+        if full and grid_map_subscribers:
+            self.grid_map_pub.publish(convert.grid_map_msg(self.config.geometry, self._grid_map_layers(None),
+                                                           None, frame, stamp))
+            self._last_full_heightmap = now
         if self._dirty_box is not None:
             self.update_pub.publish(convert.heightmap_update_msg(self.sim.surface, self._dirty_box, frame, stamp))
+        if self._layer_box is not None and self.grid_map_update_pub.get_subscription_count():
+            self.grid_map_update_pub.publish(convert.grid_map_msg(
+                self.config.geometry, self._grid_map_layers(self._layer_box), self._layer_box, frame, stamp))
         self._dirty_box = None
-        self._heightmap_due = False
+        self._layer_box = None
         self._last_heightmap = now
+
+    def _grid_map_layers(self, box) -> dict[str, np.ndarray]:
+        """The GridMap layers over a node box (None: the whole grid), HeightMap order."""
+        g = self.config.geometry
+        r0, c0, r1, c1 = box if box is not None else (0, 0, g.size_y - 1, g.size_x - 1)
+        elevation = self.sim.surface[r0:r1 + 1, c0:c1 + 1]
+        return {"elevation": elevation,
+                "deformation": elevation - self.sim.initial_heights[r0:r1 + 1, c0:c1 + 1],
+                "sinkage_load": self.sim.contact_pressure((r0, c0, r1, c1))}
+
+    def _publish_traversability(self, force: bool = False) -> None:
+        """The cost layer, latched, at most every traversability.period_s and only when the
+        heights changed; the costs are recomputed only around what changed."""
+        period = self._param("traversability.period_s")
+        now = time.monotonic()
+        if not force and (period <= 0.0 or self._traversability_box is None
+                          or now - self._last_traversability < period):
+            return
+        self.traversability.update(self.sim.surface, self._traversability_box)
+        self._traversability_box = None
+        self._last_traversability = now
+        self.traversability_pub.publish(convert.occupancy_grid_msg(self.config.geometry, self.traversability.cost,
+                                                                   self.config.frame_id, self._stamp()))
 
     def _publish_mesh(self) -> None:
         now = time.monotonic()
@@ -549,6 +692,7 @@ class TerrainShell(Node):
             "autosave_failures": str(self.maps.autosave_failures),
             "autosaves_skipped": str(self.maps.autosaves_skipped),
             "autosave_snapshot_max_ms": f"{self.maps.max_snapshot_ms:.3f}",
+            "tf_input": self.tf_input.path if self.tf_input else "none",
         }
         for reason, count in sorted(self.guard.rejected.items()):
             values[f"rejected.{reason}"] = str(count)

@@ -21,6 +21,7 @@ from .settings import (
     NodeSettings,
     PersistenceSettings,
     Spec,
+    TraversabilitySettings,
     declared_fields,
     default_of,
     parameters,
@@ -54,9 +55,11 @@ class NodeConfig:
     grid: GridSettings
     mesh: MeshSettings
     persistence: PersistenceSettings
+    traversability: TraversabilitySettings
     geometry: GridGeometry
     material: Material
     bodies: list[RigidBody]
+    body_frames: dict[str, str]  # body name: its tf frame, for the bodies that have one
 
     @property
     def frame_id(self) -> str:
@@ -97,7 +100,7 @@ def declare_all(node: Node) -> NodeConfig:
     grid = settings["grid."]
     geometry = GridGeometry(grid.size_x, grid.size_y, grid.resolution, grid.origin_x, grid.origin_y)
     names = node.get_parameter_or(BODY_NAMES, Parameter(BODY_NAMES, value=[])).value or []
-    bodies = []
+    bodies, frames = [], {}
     for name in names:
         prefix = f"bodies.{name}."
         for f in declared_fields(BodySettings):
@@ -106,16 +109,26 @@ def declare_all(node: Node) -> NodeConfig:
         b = read_group(node, BodySettings, prefix)
         if b.mode not in ("kinematic", "dynamic"):
             raise ValueError(f"{prefix}mode must be 'kinematic' or 'dynamic', got {b.mode!r}")
+        if b.frame:
+            if b.mode != "kinematic":
+                raise ValueError(f"{prefix}frame is set: the pose comes from tf, so the mode must be 'kinematic'")
+            frames[name] = b.frame.lstrip("/")  # tf2 frame ids carry no leading slash
         bodies.append(RigidBody(name=name, radius=b.radius, mass=b.mass, mode=b.mode, shape=b.shape,
                                 width=b.width, size=tuple(b.size), position=tuple(b.initial_position),
                                 velocity=tuple(b.initial_velocity), restitution=b.restitution,
                                 blast_exposure=b.blast_exposure))
     return NodeConfig(node=settings[""], grid=grid, mesh=settings["mesh."], persistence=settings["persistence."],
-                      geometry=geometry, material=material, bodies=bodies)
+                      traversability=settings["traversability."], geometry=geometry, material=material,
+                      bodies=bodies, body_frames=frames)
 
 
 def read_limits(node: Node) -> Limits:
     return read_group(node, Limits, "limits.")
 
 
-__all__ = ["Limits", "NodeConfig", "declare_all", "descriptor", "dynamic_parameters", "read_limits"]
+def read_traversability(node: Node) -> TraversabilitySettings:
+    return read_group(node, TraversabilitySettings, "traversability.")
+
+
+__all__ = ["Limits", "NodeConfig", "declare_all", "descriptor", "dynamic_parameters", "read_limits",
+           "read_traversability"]

@@ -53,6 +53,9 @@ class NodeSettings:
     mesh_rate_hz: float = setting(2.0, "Most mesh publications per second (changed tiles only)", 0.0, 100.0,
                                   dynamic=True)
     diagnostics_rate_hz: float = setting(1.0, "Diagnostics publications per second", 0.1, 100.0, dynamic=True)
+    tf_lookup_delay_s: float = setting(0.05, "Bodies on tf take their pose from this long before the step time, so "
+                                       "that transforms still in flight have arrived and poses are interpolated "
+                                       "between samples rather than held at the newest, s", 0.0, 1.0, dynamic=True)
 
 
 @dataclass(frozen=True)
@@ -91,9 +94,25 @@ class Limits:
     max_future_stamp_s: float = setting(1.0, "A stamped pose or charge further ahead of the node clock than this "
                                         "is refused (as is a pose stamped before the last one; 0 stamps mean "
                                         "now), s", 0.0, 1e9, dynamic=True)
+    max_tf_age_s: float = setting(0.25, "A body's tf chain with no sample this close to the step time is stale "
+                                  "(rejected.stale_tf; the body holds its last pose), s", 0.0, 1e6, dynamic=True)
     # Fixed rules, not parameters.
     max_charge_height_m: float = 1000.0  # above the local ground
     charge_margin_m: float = 10.0  # how far outside the grid a charge may sit
+
+
+@dataclass(frozen=True)
+class TraversabilitySettings:
+    """The terrain/traversability cost layer (an OccupancyGrid, 0 free ... 100 lethal)."""
+
+    max_slope_deg: float = setting(30.0, "Slope of the footprint's best-fit plane beyond which a cell is lethal, "
+                                   "deg", 0.1, 89.9, dynamic=True)
+    max_step_m: float = setting(0.1, "Height jump within the footprint, beyond its plane, beyond which a cell is "
+                                "lethal, m", 1e-3, 100.0, dynamic=True)
+    footprint_radius_m: float = setting(0.3, "Half-width of the square window slope, step and roughness are "
+                                        "measured over, m", 1e-3, 100.0, dynamic=True)
+    period_s: float = setting(1.0, "Least time between traversability publications (only when the terrain "
+                              "changed); 0: off", 0.0, 3600.0, dynamic=True)
 
 
 @dataclass(frozen=True)
@@ -115,7 +134,9 @@ class BodySettings:
     width: float = setting(0.2, "Width of a cylinder along its axis, m", 1e-3, 1e4)
     size: list = setting([0.3, 0.2, 0.1], "Edges of a box along the body's x, y, z, m")
     mass: float = setting(45.0, "Mass, kg", 1e-6, 1e12)
-    mode: str = setting("dynamic", "'kinematic' (pose from bodies/<name>/pose) or 'dynamic' (integrated)")
+    mode: str = setting("dynamic", "'kinematic' (pose from bodies/<name>/pose or tf) or 'dynamic' (integrated)")
+    frame: str = setting("", "tf frame of a kinematic body (e.g. rover/wheel_fl), looked up in the terrain frame "
+                         "through /tf and /tf_static each step; '': pose topics only")
     initial_position: list = setting([0.0, 0.0, 1.0], "Initial position [x, y, z], m, terrain frame")
     initial_velocity: list = setting([0.0, 0.0, 0.0], "Initial velocity [vx, vy, vz], m/s")
     restitution: float = setting(0.3, "Restitution of the contact (sets its damping)", 0.01, 1.0)
@@ -123,7 +144,7 @@ class BodySettings:
 
 
 GROUPS: dict[str, type] = {"": NodeSettings, "grid.": GridSettings, "mesh.": MeshSettings, "limits.": Limits,
-                           "persistence.": PersistenceSettings}
+                           "traversability.": TraversabilitySettings, "persistence.": PersistenceSettings}
 BODY_NAMES = "bodies.names"
 BODY_NAMES_DESCRIPTION = "Names of the rigid bodies, each configured under bodies.<name>"
 

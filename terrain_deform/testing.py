@@ -9,6 +9,16 @@
 
 The harness owns a private rclpy Context, the node under test and a probe node in one
 executor; every wait is a bounded spin loop. Nothing here is a mock: it is real rclpy.
+
+A robot's tf tree, published from the probe on /tf and /tf_static as a robot_state_publisher
+would, and the maps read back as arrays:
+
+    tree = TfTreePublisher(h)
+    tree.set("map", "odom", (0, 0, 0), static=True)
+    tree.set("odom", "rover/base_link", (2.0, 1.0, 0.3))
+    h.spin_for(1.0, every=tree.publish)  # /tf stamped now, each spin
+    costs = occupancy_grid_array(h.wait_for_message(OccupancyGrid, "terrain/traversability", LATCHED))
+    layers = grid_map_layers(h.wait_for_message(GridMap, "terrain/grid_map", LATCHED))
 """
 from __future__ import annotations
 
@@ -21,9 +31,18 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from .convert import grid_map_arrays, grid_map_corner, heightmap_array, occupancy_grid_array
 from .node import LATCHED, STREAM, TerrainNode
+from .tf_input import TF_QOS, TF_STATIC_QOS
 
-__all__ = ["LATCHED", "STREAM", "TerrainHarness"]
+__all__ = ["LATCHED", "STREAM", "TerrainHarness", "TfTreePublisher", "grid_map_corner", "grid_map_layers",
+           "heightmap_array", "occupancy_grid_array"]
+
+
+def grid_map_layers(msg) -> dict:
+    """The layers of a grid_map_msgs/GridMap as float32 (rows along +y, cols along +x) arrays,
+    in the HeightMap's (and OccupancyGrid's) order; grid_map_corner(msg) is their origin."""
+    return grid_map_arrays(msg)
 
 
 class TerrainHarness:
@@ -67,9 +86,13 @@ class TerrainHarness:
             self.executor.spin_once(timeout_sec=step_s)
         return bool(condition())
 
-    def spin_for(self, seconds: float) -> None:
+    def spin_for(self, seconds: float, every=None) -> None:
+        """Spin for `seconds` of wall time, calling every() (e.g. TfTreePublisher.publish) before
+        each spin."""
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
+            if every is not None:
+                every()
             self.executor.spin_once(timeout_sec=0.01)
 
     def collect(self, msg_type, topic: str, qos: QoSProfile = STREAM) -> list:
@@ -108,3 +131,48 @@ class TerrainHarness:
         msg = self.wait_for_message(DiagnosticArray, "/diagnostics",
                                     predicate=lambda m: any(v.key == key for s in m.status for v in s.values))
         return next(v.value for s in msg.status for v in s.values if v.key == key)
+
+
+class TfTreePublisher:
+    """A tf tree published from the harness's probe: static links once on /tf_static (latched),
+    the dynamic ones on /tf stamped with the probe's clock at each publish()."""
+
+    def __init__(self, harness: TerrainHarness):
+        from tf2_msgs.msg import TFMessage
+        self._message_type = TFMessage
+        self._clock = harness.probe.get_clock()
+        self._tf = harness.probe.create_publisher(TFMessage, "/tf", TF_QOS)
+        self._static = harness.probe.create_publisher(TFMessage, "/tf_static", TF_STATIC_QOS)
+        self.links: dict[str, tuple] = {}  # child: (parent, translation, rotation (w, x, y, z), static)
+
+    def set(self, parent: str, child: str, translation=(0.0, 0.0, 0.0), rotation=(1.0, 0.0, 0.0, 0.0),
+            static: bool = False) -> None:
+        """Add or move the link parent -> child (a static one is published at once)."""
+        self.links[child] = (parent, tuple(translation), tuple(rotation), static)
+        if static:
+            self._static.publish(self._message(True, self._clock.now().to_msg()))
+
+    def remove(self, child: str) -> None:
+        """Stop publishing a link (its frame goes stale for the node)."""
+        self.links.pop(child, None)
+
+    def _message(self, static: bool, stamp):
+        from geometry_msgs.msg import TransformStamped
+        msg = self._message_type()
+        for child, (parent, t, q, is_static) in self.links.items():
+            if is_static != static:
+                continue
+            sample = TransformStamped()
+            sample.header.frame_id = parent
+            sample.header.stamp = stamp
+            sample.child_frame_id = child
+            sample.transform.translation.x, sample.transform.translation.y, sample.transform.translation.z = \
+                (float(v) for v in t)
+            r = sample.transform.rotation
+            r.w, r.x, r.y, r.z = (float(v) for v in q)
+            msg.transforms.append(sample)
+        return msg
+
+    def publish(self, stamp=None) -> None:
+        """The dynamic links on /tf, stamped now (or at `stamp`, a builtin_interfaces Time)."""
+        self._tf.publish(self._message(False, stamp if stamp is not None else self._clock.now().to_msg()))

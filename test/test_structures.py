@@ -210,7 +210,8 @@ def test_column_contact_matches_a_numpy_twin():
     bodies = Bodies(centre[None], body_vel, np.array([[1.0, 0, 0, 0]]), omega, np.zeros((1, 3)), np.zeros((1, 3)),
                     np.array([SPHERE]), np.array([[radius, 0.0, 0.0]]), np.array([radius]), np.array([45.0]),
                     np.ones((1, 3)), np.array([MODE_DYNAMIC]), np.array([0.3]), np.array([mu]), np.zeros(1))
-    body_contacts(model, particles, samples, bodies, part_force, StepLoads(force, torque, patch, touched), 1e-3)
+    loads = StepLoads(force, torque, patch, touched, np.zeros(n))
+    body_contacts(model, particles, samples, bodies, part_force, loads, 1e-3)
     f_sum, t_sum = np.zeros(3), np.zeros(3)
     expected_particles = np.zeros((n, 3))
     for i in range(n):

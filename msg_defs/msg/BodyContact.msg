@@ -22,3 +22,33 @@ float64 contact_area_m2
 # What the terrain exerts on the body: force in N, torque in N*m about the body
 # origin, both in header.frame_id.
 geometry_msgs/Wrench wrench
+
+# Vertical (+z of header.frame_id) part of the contact force: the load the soil carries the
+# body with, N (>= 0).
+float64 normal_load_n
+
+# Wheel terms: for cylinder bodies (axle along the body's y axis, as ROS wheels), NaN for other
+# shapes. The heading is the horizontal direction the wheel rolls to when it spins positively
+# about its axle (axle x up: +x for an axle along +y). v is the body's velocity along the
+# heading, w its angular velocity about the axle (> 0 rolls it forward), r its radius.
+
+# Slip ratio (r w - v) / max(|r w|, |v|), dimensionless, in [-1, 1]: > 0 driven (the rim is
+# faster than the ground; 1: spinning in place), < 0 braked (-1: locked), 0 rolling freely or
+# standing. Wong's i = 1 - v / (r w) when driven, r w / v - 1 when braked.
+float64 slip_ratio
+
+# Slip angle, rad, in [-pi/2, pi/2]: atan2(lateral velocity, |v|), > 0 when the wheel moves to
+# the left of its heading.
+float64 slip_angle_rad
+
+# Drawbar pull, N: the contact force along the heading (> 0 pushes the wheel forward, the net
+# traction; < 0 the soil holds it back).
+float64 drawbar_pull_n
+
+# Rolling-resistance torque, N*m: the soil's torque about the axle against the wheel's spin
+# (> 0 resists it): what a drive must supply to keep the wheel turning.
+float64 rolling_resistance_torque_nm
+
+# The v and w the slip was computed from: m/s along the heading, rad/s about the axle.
+float64 forward_speed_mps
+float64 wheel_spin_rad_s

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -130,6 +131,58 @@ class BodyReport:
     in_contact: bool
     contact_area: float = 0.0  # m^2, plan area of the soil columns pressing on the body
     blast_impulse: np.ndarray = field(default_factory=lambda: np.zeros(3))  # N s this step
+    normal_load: float = 0.0  # N, vertical (+z) part of the contact force
+    wheel: WheelTerms | None = None  # cylinders only
+
+
+class WheelTerms(NamedTuple):
+    """A cylinder's terramechanics in its own heading frame (see wheel_terms)."""
+
+    slip_ratio: float  # (r w - v) / max(|r w|, |v|): > 0 driven, < 0 braked, in [-1, 1]
+    slip_angle: float  # rad, atan2(lateral, |forward|) velocity over ground: > 0 moving to its left
+    drawbar_pull: float  # N, contact force along the heading
+    rolling_resistance_torque: float  # N m, soil torque about the axle against the spin
+    forward_speed: float  # m/s, velocity along the heading
+    spin_rate: float  # rad/s, angular velocity about the axle (> 0 rolls it forward)
+
+
+ROLLING_EPSILON = 1e-3  # m/s; slower than this over ground and at the rim, a wheel has no slip
+
+
+def wheel_terms(orientation, velocity, angular_velocity, force, torque, radius: float) -> WheelTerms:
+    """Slip and drawbar terms of a wheel whose axle is the body's y axis (as ROS wheels).
+
+    The heading is the horizontal direction the wheel rolls to when it spins positively about its
+    axle: axle x up (for an axle along +y, +x). Slip ratio (r w - v) / max(|r w|, |v|) is Wong's
+    driving slip 1 - v / (r w) when the rim is faster than the ground speed and his skid
+    r w / v - 1 when slower (a locked wheel -1, one spinning in place 1)."""
+    r = quaternion_matrix(orientation)
+    axle = r[:, 1]
+    heading = np.cross(axle, (0.0, 0.0, 1.0))
+    norm = float(np.linalg.norm(heading))
+    if norm < 1e-9:  # axle vertical: no rolling direction
+        return WheelTerms(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    heading /= norm
+    lateral = np.cross((0.0, 0.0, 1.0), heading)
+    v = float(np.dot(velocity, heading))
+    v_lat = float(np.dot(velocity, lateral))
+    spin = float(np.dot(angular_velocity, axle))
+    rim = radius * spin
+    scale = max(abs(rim), abs(v))
+    slip = (rim - v) / scale if scale > ROLLING_EPSILON else 0.0
+    angle = math.atan2(v_lat, abs(v)) if math.hypot(v, v_lat) > ROLLING_EPSILON else 0.0
+    axle_torque = float(np.dot(torque, axle))
+    resistance = -axle_torque if spin >= 0.0 else axle_torque
+    return WheelTerms(slip, angle, float(np.dot(force, heading)), resistance, v, spin)
+
+
+def quaternion_matrix(q) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z): body axes as columns."""
+    w, x, y, z = (float(c) for c in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 MIN_QUATERNION_NORM = 1e-6  # shorter than this, a quaternion is taken for an unset (zero) one

@@ -362,6 +362,7 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
             contact[j, 2] += w * push
             if w > 0.0:
                 loads.touched[j] = True
+                loads.push[j] -= w * push * h  # push is the downward force on the column
                 if bodies.bekker_k[ib] > 0.0:
                     particles.bekker_k[j] = bodies.bekker_k[ib]
                 particles.shear[j] += w * vt * h
@@ -601,7 +602,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
                      np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
                      np.empty((n_rk, 3)), np.empty((n_rk, 3)))
     loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
-                      totals.touched)
+                      totals.touched, totals.push)
     for s in range(n_sub):
         work.contact[:, :] = 0.0
         loads.force[:, :] = 0.0

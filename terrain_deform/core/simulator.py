@@ -26,7 +26,7 @@ import numpy as np
 
 from . import kernels
 from .activation import activate_nodes, add_halo, compact
-from .bodies import BodyReport, BodyState, RigidBody, unit_quaternion
+from .bodies import BodyReport, BodyState, RigidBody, unit_quaternion, wheel_terms
 from .broad_phase import all_free, cell_corners, cell_sample_pattern, cell_samples, node_samples, particles_of
 from .bulldozing import push_aside, slump
 from .bvh import TerrainBVH
@@ -53,6 +53,8 @@ from .state import (
     UndisturbedSurface,
     add_to_box,
     no_samples,
+    read_box,
+    set_at_nodes,
 )
 from .write_back import reset_non_finite, retire, write_surface
 
@@ -142,6 +144,7 @@ class StepReport:
     bodies: list[BodyReport] = field(default_factory=list)
     detonations: list[ActiveBlast] = field(default_factory=list)
     changed_box: tuple | None = None  # (row0, col0, row1, col1) of heights changed, inclusive
+    loaded_box: tuple | None = None  # nodes bodies pressed on this step (contact_pressure changed)
     teleported: list[str] = field(default_factory=list)  # kinematic bodies moved without a sweep
 
 
@@ -198,6 +201,7 @@ class TerrainSimulator:
         self.store = ParticleStore()
         self.nodes = NodeIndexMap(g.size_x, g.size_y)
         self.disturbance = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # blasts' change of the surface
+        self.pressure = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # last contact pressure a body put on a node
         self.neighbours = BondList()
         self._halo_needed = False
         self.bvh = TerrainBVH(g, self._surface, lazy=self.optimise)
@@ -276,7 +280,7 @@ class TerrainSimulator:
     def memory_bytes(self) -> int:
         """Bytes the terrain holds: height grids, node index, BVH and particles."""
         grids = self._heights.nbytes + self._surface.nbytes + self._initial.nbytes
-        maps = self.nodes.nbytes + self.disturbance.nbytes
+        maps = self.nodes.nbytes + self.disturbance.nbytes + self.pressure.nbytes
         return grids + maps + self.bvh.nbytes + sum(a.nbytes for a in self.store.buffer)
 
     def replace_terrain(self, heights: np.ndarray) -> None:
@@ -324,17 +328,26 @@ class TerrainSimulator:
         b = self.body_arrays
         return BodyState(b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(), b.omega[i].copy())
 
-    def set_body_pose(self, name: str, position, orientation=None) -> None:
-        """Target pose of a kinematic body at the end of the next step."""
+    def set_body_pose(self, name: str, position, orientation=None, angular_velocity=None) -> None:
+        """Target pose of a kinematic body at the end of the next step; its angular velocity
+        (rad/s, terrain frame: a wheel's spin, which sets its slip) when given."""
         i = self.body_index(name)
         if self.bodies[i].mode != "kinematic":
             raise ValueError(f"body {name!r} is {self.bodies[i].mode}; its pose is integrated, not set")
         p = np.asarray(position, dtype=np.float64)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError("position must be three finite numbers")
+        w = None
+        if angular_velocity is not None:
+            w = np.asarray(angular_velocity, dtype=np.float64)
+            if w.shape != (3,) or not np.all(np.isfinite(w)):
+                raise ValueError("angular velocity must be three finite numbers")
+        quat = unit_quaternion(orientation) if orientation is not None else None
         self._kin_target[i] = p
-        if orientation is not None:
-            self.body_arrays.quat[i] = unit_quaternion(orientation)
+        if quat is not None:
+            self.body_arrays.quat[i] = quat
+        if w is not None:
+            self.body_arrays.omega[i] = w
 
     def place_body(self, name: str, position, velocity=(0.0, 0.0, 0.0), angular_velocity=None) -> None:
         """Teleport a body (either mode) and set its velocity (and angular velocity, rad/s)."""
@@ -493,11 +506,12 @@ class TerrainSimulator:
             n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
             particles = self.store.live
             totals = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
-                               np.zeros(len(particles.pos), dtype=np.bool_))
+                               np.zeros(len(particles.pos), dtype=np.bool_), np.zeros(len(particles.pos)))
             if len(particles.pos) or n_bodies:  # an idle terrain skips even the call
                 kernels.run_substeps(n_sub, self.dt / n_sub, self.model, particles, self.neighbours.bonds, blast,
                                      samples, bodies, totals)
             self._note_pressed(totals.touched)  # the columns a body pressed on
+            loaded_box = self._note_pressure(particles, totals.push)
             totals.touched[self._held] = True  # and those it holds free (not retired under it)
         self.time += self.dt
         self.timers.steps += 1
@@ -522,7 +536,28 @@ class TerrainSimulator:
         reports = self._body_reports(totals, impulses)
         free = self.store.live.free
         return StepReport(self.time, n_sub, int(np.count_nonzero(free)), len(free),
-                          self.timers.neighbour_builds, reports, detonations, changed, teleported)
+                          self.timers.neighbour_builds, reports, detonations, changed, loaded_box, teleported)
+
+    def _note_pressure(self, particles: Particles, push: np.ndarray):
+        """Keep the mean pressure of this step on every node a body pressed (the sinkage_load
+        layer); returns the box of those nodes."""
+        loaded = np.nonzero(push > 0.0)[0]
+        if len(loaded) == 0:
+            return None
+        nodes = particles.home[loaded]
+        self.pressure.ensure_tiles(nodes)
+        set_at_nodes(self.pressure.index, nodes, push[loaded] / (self.dt * self.model.area))
+        rows, cols = np.divmod(nodes, self.geometry.size_x)
+        return int(rows.min()), int(cols.min()), int(rows.max()), int(cols.max())
+
+    def contact_pressure(self, box=None) -> np.ndarray:
+        """Last contact pressure bodies put on each node of the (row0, col0, row1, col1) box
+        (default: the whole grid), Pa, float32 (rows, cols); 0 where no body has pressed."""
+        g = self.geometry
+        r0, c0, r1, c1 = box if box is not None else (0, 0, g.size_y - 1, g.size_x - 1)
+        out = np.empty((r1 - r0 + 1, c1 - c0 + 1), dtype=np.float32)
+        read_box(self.pressure.index, r0, c0, out)
+        return out
 
     def _note_pressed(self, pressed: np.ndarray) -> None:
         """Mark the columns bodies pressed since the last berm update, and give particles created
@@ -710,10 +745,13 @@ class TerrainSimulator:
             point = totals.patch[i, :3] / weight if in_contact else np.array([b.pos[i, 0], b.pos[i, 1], lowest])
             ground = grounds[i]
             sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
+            wheel = wheel_terms(b.quat[i], b.vel[i], b.omega[i], force, torque, body.radius) \
+                if body.shape == "cylinder" else None
             reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
                                       b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),
                                       sinkage, bool(in_contact), contact_area=float(totals.patch[i, 4] / self.dt),
-                                      blast_impulse=impulses[i].copy()))
+                                      blast_impulse=impulses[i].copy(), normal_load=float(max(force[2], 0.0)),
+                                      wheel=wheel))
         return reports
 
     def _broad_phase(self) -> ContactSamples:

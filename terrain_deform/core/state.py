@@ -217,6 +217,25 @@ def add_to_box(field, row0, col0, delta):
             field.blocks[block, ((row & TILE_MASK) << TILE_SHIFT) | (col & TILE_MASK)] += delta[r, c]
 
 
+@njit(cache=True)
+def read_box(field, row0, col0, out):
+    """Copy a float TileMap's values from node (row0, col0) into a (rows, cols) array (0 where a
+    tile has no block)."""
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            out[r, c] = value_at(field, row0 + r, col0 + c)
+
+
+@njit(cache=True)
+def set_at_nodes(field, nodes, values):
+    """Write values at flat node indices of a float TileMap (their tiles exist)."""
+    for k in range(nodes.shape[0]):
+        row = nodes[k] // field.size_x
+        col = nodes[k] % field.size_x
+        block = field.tile_block[(row >> TILE_SHIFT) * field.tiles_x + (col >> TILE_SHIFT)]
+        field.blocks[block, ((row & TILE_MASK) << TILE_SHIFT) | (col & TILE_MASK)] = values[k]
+
+
 class UndisturbedSurface(NamedTuple):
     """The surface bodies' sinkage is measured from (Bekker's z): the initial heights, plus the
     change blasts made (a crater's floor is new, loose ground, not ground pressed down)."""
@@ -277,6 +296,7 @@ class StepLoads(NamedTuple):
     torque: np.ndarray  # (b, 3) N m s about the body origin
     patch: np.ndarray  # (b, 5) (sum f_n q, sum f_n, area in contact) s, for the centroid and area
     touched: np.ndarray  # (n,) bool
+    push: np.ndarray  # (n,) N s, downward force bodies pressed each particle's column with
 
 
 class ContactSamples(NamedTuple):

@@ -5,12 +5,13 @@ from .bodies import RigidBody
 from .grid import GridGeometry
 from .materials import material_preset
 from .simulator import TerrainSimulator
+from .traversability import TraversabilityMap
 
 
 def warm_up() -> None:
     """A tiny scene that takes every code path: contact (cell samples under the small body, node
-    samples under the large one), Euler, and a blast patch through RK4, ejecta and slope
-    relaxation."""
+    samples under the large one), Euler, a blast patch through RK4, ejecta and slope relaxation,
+    and the traversability costs of what that left."""
     sim = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
     sim.add_body(RigidBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
     sim.add_body(RigidBody("warmup_large", 0.35, 10.0, position=(0.4, 1.2, 0.35)))
@@ -20,3 +21,4 @@ def warm_up() -> None:
         sim.step()
         if not sim.blasts:
             break
+    TraversabilityMap(sim.geometry).update(sim.surface)
