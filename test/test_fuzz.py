@@ -114,7 +114,9 @@ def _check_outputs(h):
         f, t = m.wrench.force, m.wrench.torque
         assert _finite(f.x, f.y, f.z, t.x, t.y, t.z)
     for m in h.outputs["contact"]:
-        assert _finite(m.sinkage_m, m.contact_point.x, m.contact_point.y, m.contact_point.z)
+        assert _finite(m.sinkage_m, m.contact_point.x, m.contact_point.y, m.contact_point.z, m.normal_load_n,
+                       m.contact_area_m2)
+        assert math.isnan(m.slip_ratio)  # a sphere has no wheel terms
     for m in h.outputs["heightmap"]:
         assert np.all(np.isfinite(heightmap_array(m)))
     for m in h.outputs["update"]:

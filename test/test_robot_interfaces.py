@@ -282,3 +282,64 @@ def test_spin_given_on_the_twist_topic_sets_the_slip():
     measured, _, _, last = driven_wheel_run(1 / 0.7, via_twist=True)
     assert measured == pytest.approx(0.3, abs=0.05)
     assert math.isfinite(last.rolling_resistance_torque_nm)
+
+
+def test_malformed_and_flooding_tf_is_rejected_and_the_body_holds_its_pose():
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+
+    from terrain_deform.tf_input import TF_QOS
+    params = grid(40, 40, 0.05) + [Parameter("bodies.names", value=["wheel"])] + \
+        wheel("wheel", (1.0, 1.0, 0.5), frame="rover/wheel")
+    with TerrainHarness(parameter_overrides=params) as h:
+        pub = h.probe.create_publisher(TFMessage, "/tf", TF_QOS)
+        h.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+        rng = np.random.default_rng(7)
+        bad = [((math.nan, 0, 0), (1, 0, 0, 0), "map", "rover/wheel"),
+               ((0, 0, 0), (0, 0, 0, 0), "map", "rover/wheel"),
+               ((0, 0, 0), (2, 0, 0, 0), "map", "rover/wheel"),
+               ((0, 0, math.inf), (1, 0, 0, 0), "map", "rover/wheel"),
+               ((0, 0, 0), (1, 0, 0, 0), "", "rover/wheel"),
+               ((0, 0, 0), (1, 0, 0, 0), "rover/wheel", "rover/wheel"),
+               ((1e308, 0, 0), (1, 0, 0, 0), "m" * 10_000, "rover/wheel")]
+        sent = 0
+        for k in range(300):  # a flood, 20 transforms a message
+            msg = TFMessage()
+            for _ in range(20):
+                t, q, parent, child = bad[int(rng.integers(len(bad)))]
+                sample = TransformStamped()
+                sample.header.frame_id, sample.child_frame_id = parent, child
+                sample.header.stamp = h.node.get_clock().now().to_msg()
+                sample.transform.translation.x, sample.transform.translation.y, sample.transform.translation.z = t
+                r = sample.transform.rotation
+                r.w, r.x, r.y, r.z = (float(v) for v in q)
+                msg.transforms.append(sample)
+                sent += 1
+            pub.publish(msg)
+            h.executor.spin_once(timeout_sec=0.0)
+        h.spin_for(1.0)
+        rejected = h.node.guard.rejected
+        assert rejected["bad_tf"] > 0.5 * sent  # (the middleware may drop some of a flood)
+        # 1e308 m is a finite, normalised transform, so the tree takes it; the pose check refuses it.
+        assert rejected["pose_jump"] > 0 or rejected["tf_gap"] > 0
+        np.testing.assert_allclose(h.node.sim.body_state("wheel").position, (1.0, 1.0, 0.5))
+        assert h.node.step_errors == 0 and h.node.sim.time > 0.5
+
+
+def test_traversability_limits_change_at_run_time_and_republish():
+    from rcl_interfaces.srv import SetParameters
+    params = grid(60, 60, 0.02, **{"grid.initial_surface": "hills", "grid.hills_amplitude": 0.3})
+    with TerrainHarness(parameter_overrides=params) as h:
+        received = h.collect(OccupancyGrid, "terrain/traversability", LATCHED)
+        assert h.spin_until(lambda: len(received) >= 1, 5.0)
+        before = occupancy_grid_array(received[-1])
+        request = SetParameters.Request(parameters=[Parameter("traversability.max_slope_deg", value=2.0)
+                                                    .to_parameter_msg()])
+        result = h.call(SetParameters, "/terrain_deform/set_parameters", request)
+        assert result.results[0].successful
+        assert h.spin_until(lambda: len(received) >= 2, 5.0)
+        after = occupancy_grid_array(received[-1])
+        assert np.count_nonzero(after == 100) > np.count_nonzero(before == 100)
+        refused = SetParameters.Request(parameters=[Parameter("traversability.max_slope_deg", value=95.0)
+                                                    .to_parameter_msg()])
+        assert not h.call(SetParameters, "/terrain_deform/set_parameters", refused).results[0].successful
