@@ -16,7 +16,7 @@ would, and the maps read back as arrays:
     tree = TfTreePublisher(h)
     tree.set("map", "odom", (0, 0, 0), static=True)
     tree.set("odom", "rover/base_link", (2.0, 1.0, 0.3))
-    h.spin_for(1.0, every=tree.publish)  # /tf stamped now, each spin
+    h.spin_for(1.0, every=tree.tick)  # /tf stamped now, at tree.rate_hz
     costs = occupancy_grid_array(h.wait_for_message(OccupancyGrid, "terrain/traversability", LATCHED))
     layers = grid_map_layers(h.wait_for_message(GridMap, "terrain/grid_map", LATCHED))
 """
@@ -135,15 +135,19 @@ class TerrainHarness:
 
 class TfTreePublisher:
     """A tf tree published from the harness's probe: static links once on /tf_static (latched),
-    the dynamic ones on /tf stamped with the probe's clock at each publish()."""
+    the dynamic ones on /tf stamped with the probe's clock at each publish(), or at rate_hz with
+    tick() (as a robot_state_publisher does; publishing at every spin instead would queue faster
+    than the one executor takes messages, and the node would see ever older transforms)."""
 
-    def __init__(self, harness: TerrainHarness):
+    def __init__(self, harness: TerrainHarness, rate_hz: float = 100.0):
         from tf2_msgs.msg import TFMessage
         self._message_type = TFMessage
         self._clock = harness.probe.get_clock()
         self._tf = harness.probe.create_publisher(TFMessage, "/tf", TF_QOS)
         self._static = harness.probe.create_publisher(TFMessage, "/tf_static", TF_STATIC_QOS)
         self.links: dict[str, tuple] = {}  # child: (parent, translation, rotation (w, x, y, z), static)
+        self.rate_hz = rate_hz
+        self._next_tick = 0.0
 
     def set(self, parent: str, child: str, translation=(0.0, 0.0, 0.0), rotation=(1.0, 0.0, 0.0, 0.0),
             static: bool = False) -> None:
@@ -176,3 +180,12 @@ class TfTreePublisher:
     def publish(self, stamp=None) -> None:
         """The dynamic links on /tf, stamped now (or at `stamp`, a builtin_interfaces Time)."""
         self._tf.publish(self._message(False, stamp if stamp is not None else self._clock.now().to_msg()))
+
+    def tick(self) -> bool:
+        """publish() if 1 / rate_hz has passed since the last tick; True when it published."""
+        now = time.monotonic()
+        if now < self._next_tick:
+            return False
+        self._next_tick = max(self._next_tick + 1.0 / self.rate_hz, now)
+        self.publish()
+        return True

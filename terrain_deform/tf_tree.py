@@ -32,62 +32,76 @@ class StaleTransform(LookupError):
 
 @dataclass(frozen=True)
 class Transform:
-    """Maps points of a child frame into its parent: p_parent = R(rotation) p_child + translation."""
+    """Maps points of a child frame into its parent: p_parent = R(rotation) p_child + translation.
+    Plain float tuples: a lookup composes a handful of these per body and step, where numpy's
+    per-call overhead on 3- and 4-vectors would cost twenty times the arithmetic."""
 
-    translation: np.ndarray  # (3,) m
-    rotation: np.ndarray  # (4,) unit quaternion (w, x, y, z)
+    translation: tuple  # (x, y, z) m
+    rotation: tuple  # unit quaternion (w, x, y, z)
 
     def compose(self, inner: Transform) -> Transform:
         """self o inner: first inner (child -> middle), then self (middle -> parent)."""
-        return Transform(self.translation + rotate(self.rotation, inner.translation),
-                         quaternion_product(self.rotation, inner.rotation))
+        rx, ry, rz = rotate(self.rotation, inner.translation)
+        tx, ty, tz = self.translation
+        return Transform((tx + rx, ty + ry, tz + rz), quaternion_product(self.rotation, inner.rotation))
 
     def inverse(self) -> Transform:
-        conjugate = self.rotation * np.array([1.0, -1.0, -1.0, -1.0])
-        return Transform(-rotate(conjugate, self.translation), conjugate)
+        w, x, y, z = self.rotation
+        conjugate = (w, -x, -y, -z)
+        rx, ry, rz = rotate(conjugate, self.translation)
+        return Transform((-rx, -ry, -rz), conjugate)
 
 
-IDENTITY = Transform(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+IDENTITY = Transform((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
 
 
-def quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def quaternion_product(a, b) -> tuple:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw])
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
 
 
-def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    w = q[0]
-    u = q[1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+def rotate(q, v) -> tuple:
+    """R(q) v, as v + 2 w (u x v) + 2 u x (u x v)."""
+    w, ux, uy, uz = q
+    vx, vy, vz = v
+    tx = 2.0 * (uy * vz - uz * vy)
+    ty = 2.0 * (uz * vx - ux * vz)
+    tz = 2.0 * (ux * vy - uy * vx)
+    return (vx + w * tx + uy * tz - uz * ty,
+            vy + w * ty + uz * tx - ux * tz,
+            vz + w * tz + ux * ty - uy * tx)
 
 
-def slerp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    dot = float(np.dot(a, b))
+def slerp(a, b, s: float) -> tuple:
+    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
     if dot < 0.0:  # the shorter way round
-        b, dot = -b, -dot
+        b, dot = tuple(-c for c in b), -dot
     if dot > 0.9995:  # nearly equal: linear, renormalised
-        q = a + s * (b - a)
-        return q / np.linalg.norm(q)
+        q = [ca + s * (cb - ca) for ca, cb in zip(a, b)]
+        norm = math.sqrt(sum(c * c for c in q))
+        return tuple(c / norm for c in q)
     theta = math.acos(dot)
-    return (math.sin((1.0 - s) * theta) * a + math.sin(s * theta) * b) / math.sin(theta)
+    wa, wb = math.sin((1.0 - s) * theta), math.sin(s * theta)
+    st = math.sin(theta)
+    return tuple((wa * ca + wb * cb) / st for ca, cb in zip(a, b))
 
 
-def angular_velocity(q_from: np.ndarray, q_to: np.ndarray, dt: float) -> np.ndarray:
+def angular_velocity(q_from, q_to, dt: float) -> np.ndarray:
     """The constant angular velocity (rad/s, in the frame both orientations are given in) that
     turns q_from into q_to in dt seconds, the short way round."""
-    delta = quaternion_product(q_to, q_from * np.array([1.0, -1.0, -1.0, -1.0]))
+    w, x, y, z = q_from
+    delta = quaternion_product(q_to, (w, -x, -y, -z))
     if delta[0] < 0.0:
-        delta = -delta
-    s = float(np.linalg.norm(delta[1:]))
+        delta = tuple(-c for c in delta)
+    s = math.sqrt(delta[1] * delta[1] + delta[2] * delta[2] + delta[3] * delta[3])
     if s < 1e-12:
         return np.zeros(3)
     angle = 2.0 * math.atan2(s, delta[0])
-    return delta[1:] / s * (angle / dt)
+    return np.array(delta[1:]) / s * (angle / dt)
 
 
 class _Link:
@@ -124,7 +138,8 @@ class _Link:
             t0, t1 = stamps[k - 1], stamps[k]
             s = (t - t0) / (t1 - t0)
             a, b = self.samples[k - 1], self.samples[k]
-            return Transform(a.translation + s * (b.translation - a.translation), slerp(a.rotation, b.rotation, s))
+            translation = tuple(ca + s * (cb - ca) for ca, cb in zip(a.translation, b.translation))
+            return Transform(translation, slerp(a.rotation, b.rotation, s))
         nearest = 0 if k == 0 else len(stamps) - 1
         age = abs(t - stamps[nearest])
         if age > max_age_s:
@@ -138,10 +153,11 @@ class TransformTree:
     def __init__(self, cache_s: float = 10.0):
         self.cache_s = float(cache_s)
         self._links: dict[str, _Link] = {}
+        self._frames: set[str] = set()  # every frame named by a sample, as parent or child
 
     @property
     def frames(self) -> set[str]:
-        return set(self._links) | {link.parent for link in self._links.values()}
+        return set(self._frames)
 
     def set_transform(self, parent: str, child: str, stamp_s: float, translation, rotation_wxyz,
                       static: bool = False) -> None:
@@ -159,7 +175,8 @@ class TransformTree:
         link = self._links.get(child)
         if link is None or link.parent != parent or link.static != static:
             link = self._links[child] = _Link(parent, static)
-        link.add(float(stamp_s), Transform(t, q / norm), self.cache_s)
+            self._frames.update((parent, child))
+        link.add(float(stamp_s), Transform(tuple(t.tolist()), tuple((q / norm).tolist())), self.cache_s)
 
     def _chain(self, frame: str) -> list[str]:
         """frame, its parent, ... up to its root."""
@@ -179,9 +196,8 @@ class TransformTree:
 
     def _joined(self, target: str, source: str) -> tuple[list[str], list[str], str]:
         """Both frames' chains and their nearest common ancestor."""
-        known = self.frames
         for frame in (target, source):
-            if frame not in known:
+            if frame not in self._frames:
                 raise TransformGap(f"frame {frame!r} has never been published")
         source_chain = self._chain(source)
         target_chain = self._chain(target)

@@ -1,6 +1,7 @@
 """terrain_node in a robot's stack, in-process through real rclpy: bodies from a tf tree, per-wheel
 terramechanics out, the GridMap and the traversability costmap."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -74,10 +75,14 @@ def test_a_wheel_on_a_four_frame_tf_chain_feels_what_the_same_pose_topic_gives()
         pose_pub = h.publisher(PoseStamped, "bodies/via_pose/pose")
         tf_contacts, pose_contacts = contacts_of(h, "via_tf"), contacts_of(h, "via_pose")
         start = h.node.get_clock().now().nanoseconds * 1e-9
+        next_publish = [time.monotonic()]
 
         def publish():
+            if time.monotonic() < next_publish[0]:
+                return
+            next_publish[0] += 0.01  # 100 Hz, as a robot's tf
             t = h.node.get_clock().now().nanoseconds * 1e-9 - start
-            z = RADIUS - depth * min(t / 0.8, 1.0)
+            z = RADIUS - depth * min(t / 1.5, 1.0)
             # The wheel link is whatever makes map -> wheel the wanted pose.
             wanted = as_transform((*via_tf_xy, z), orientation)
             base_wheel = map_odom.compose(odom_base).inverse().compose(wanted)
@@ -92,7 +97,7 @@ def test_a_wheel_on_a_four_frame_tf_chain_feels_what_the_same_pose_topic_gives()
                 orientation
             pose_pub.publish(msg)
 
-        h.spin_for(1.6, every=publish)
+        h.spin_for(2.8, every=publish)
         assert h.node.guard.rejected["tf_gap"] == 0 and h.node.guard.rejected["stale_tf"] == 0
         state_tf, state_pose = h.node.sim.body_state("via_tf"), h.node.sim.body_state("via_pose")
         np.testing.assert_allclose(state_tf.position[:2], via_tf_xy, atol=1e-9)
@@ -102,7 +107,10 @@ def test_a_wheel_on_a_four_frame_tf_chain_feels_what_the_same_pose_topic_gives()
         late_pose = np.array([(c.wrench.force.x, c.wrench.force.y, c.wrench.force.z) for c in pose_contacts[-20:]])
         load = late_pose[:, 2].mean()
         assert load > 10.0
-        np.testing.assert_allclose(late_tf.mean(axis=0), late_pose.mean(axis=0), atol=0.03 * load)
+        # Within 8 % of the load: the soil yields plastically, so its force remembers the press's
+        # path, and the pose topic's latest-wins sampling (100 Hz poses, 60 Hz steps) presses in
+        # slightly uneven steps where tf interpolates; the rest is the same.
+        np.testing.assert_allclose(late_tf.mean(axis=0), late_pose.mean(axis=0), atol=0.08 * load)
 
 
 def test_stale_and_missing_transforms_are_counted_and_the_body_holds_its_pose():
@@ -123,7 +131,7 @@ def test_stale_and_missing_transforms_are_counted_and_the_body_holds_its_pose():
         assert int(h.diagnostics_value("rejected.stale_tf")) > 0
         assert int(h.diagnostics_value("rejected.tf_gap")) > 0
         # Fresh samples move it (the leading '/' of the frame parameter is tf1's, dropped).
-        h.spin_for(0.5, every=tree.publish)
+        h.spin_for(0.5, every=tree.tick)
         np.testing.assert_allclose(h.node.sim.body_state("late").position, (1.2, 1.4, 0.4), atol=1e-9)
 
 
@@ -243,8 +251,12 @@ def driven_wheel_run(spin_ratio: float, via_twist: bool = False):
         twist = h.publisher(TwistStamped, "bodies/wheel/twist") if via_twist else None
         omega = spin_ratio * speed / RADIUS
         start = h.node.get_clock().now().nanoseconds * 1e-9
+        next_publish = [time.monotonic()]
 
         def publish():
+            if time.monotonic() < next_publish[0]:
+                return
+            next_publish[0] += 0.01  # 100 Hz, as a robot's tf
             now = h.node.get_clock().now()
             t = now.nanoseconds * 1e-9 - start
             tree.set("odom", "rover/base_link", (0.3 + speed * t, 0.3, RADIUS - depth + 0.1))
