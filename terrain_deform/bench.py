@@ -243,29 +243,37 @@ def _run_map_case(name, queue):
     })
 
 
-NODE_SHELL_CASES = {"node_shell_1024": 0.0, "node_shell_autosave_1024": 1.0}  # autosave period, s
+# (autosave period s, wheels from tf): poses on topics, with the autosave, or four cylinder wheels
+# looked up through a map -> odom -> base_link -> wheel tree on /tf.
+NODE_SHELL_CASES = {"node_shell_1024": (0.0, False), "node_shell_autosave_1024": (1.0, False),
+                    "node_tf_rover_1024": (0.0, True)}
 
 
 def _run_node_shell(name, steps, queue):
     """The ROS shell on a 1024 x 1024 grid: heightmap build + publish, and a 60 Hz loop with four
     kinematic bodies, ROS overhead per step beside the core's; with or without the background
-    autosave (its snapshot is the only part the step waits for)."""
+    autosave (its snapshot is the only part the step waits for), or with four cylinder wheels on
+    tf instead of pose topics (lookups, spin, wheel terms)."""
     import tempfile
 
     from geometry_msgs.msg import PoseStamped
     from rclpy.parameter import Parameter
 
     from . import convert
-    from .testing import TerrainHarness
+    from .testing import TerrainHarness, TfTreePublisher
     names = [f"wheel{i}" for i in range(4)]
     params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
               Parameter("grid.resolution", value=0.02), Parameter("bodies.names", value=names),
               Parameter("heightmap_rate_hz", value=5.0), Parameter("mesh_rate_hz", value=1.0),
               Parameter("persistence.directory", value=tempfile.mkdtemp(prefix="terrain_bench_")),
-              Parameter("persistence.autosave_period_s", value=NODE_SHELL_CASES[name])]
+              Parameter("persistence.autosave_period_s", value=NODE_SHELL_CASES[name][0])]
+    via_tf = NODE_SHELL_CASES[name][1]
     for i, n in enumerate(names):
         params += [Parameter(f"bodies.{n}.mode", value="kinematic"),
                    Parameter(f"bodies.{n}.initial_position", value=[2.0, 3.0 + 4.0 * i, 0.29])]
+        if via_tf:
+            params += [Parameter(f"bodies.{n}.shape", value="cylinder"), Parameter(f"bodies.{n}.width", value=0.2),
+                       Parameter(f"bodies.{n}.frame", value=f"rover/{n}")]
     with TerrainHarness(parameter_overrides=params) as h:
         node = h.node
         stamp = node.get_clock().now().to_msg()
@@ -279,6 +287,8 @@ def _run_node_shell(name, steps, queue):
             build.append(t1 - t0)
             publish.append(t2 - t1)
         pubs = [h.probe.create_publisher(PoseStamped, f"bodies/{n}/pose", 10) for n in names]
+        tree = TfTreePublisher(h)
+        tree.set("map", "odom", static=True)
         h.spin_for(0.5)
         node.reset_stats()
         sim_t0, wall_t0 = node.sim.time, time.monotonic()
@@ -290,6 +300,16 @@ def _run_node_shell(name, steps, queue):
         while node.sim.timers.steps < steps + 30 and time.monotonic() - wall_t0 < 60:
             if time.monotonic() >= next_pose:
                 next_pose += 1.0 / 60.0
+                if via_tf:  # the rover's base moves; the wheels hang off it and spin to roll
+                    x = 2.0 + 1.0 * node.sim.time
+                    tree.set("odom", "rover/base_link", (x, 0.0, 0.29))
+                    angle = x / 0.3
+                    for i, n in enumerate(names):
+                        tree.set("rover/base_link", f"rover/{n}", (0.0, 3.0 + 4.0 * i, 0.0),
+                                 (math.cos(angle / 2), 0.0, math.sin(angle / 2), 0.0))
+                    tree.publish()
+                    h.executor.spin_once(timeout_sec=0.002)
+                    continue
                 for i, pub in enumerate(pubs):
                     pose.pose.position.x = 2.0 + 1.0 * node.sim.time
                     pose.pose.position.y = 3.0 + 4.0 * i
@@ -491,7 +511,8 @@ def _table(records):
             saves = (f"; {r['autosaves']} autosaves, snapshot at most {r['autosave_snapshot_max_ms']:.2f} ms"
                      if r["autosaves"] else "")
             lines.append("")
-            lines.append(f"{r['case']}, four kinematic bodies at 60 Hz: heightmap build "
+            bodies = "four cylinder wheels on tf" if NODE_SHELL_CASES[r["case"]][1] else "four kinematic bodies"
+            lines.append(f"{r['case']}, {bodies} at 60 Hz: heightmap build "
                          f"{r['heightmap_build_ms_median']:.2f} ms + publish "
                          f"{r['heightmap_publish_ms_median']:.2f} ms; "
                          f"core {r['core_ms_median']:.2f} ms (p90 {r['core_ms_p90']:.2f}), ROS overhead "

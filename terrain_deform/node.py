@@ -33,7 +33,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import convert
 from .core import StepReport, TerrainSimulator
-from .core.grid import union_box
+from .core.grid import add_box, union_box
 from .core.persistence import MapError, PathError, load_initial_surface
 from .core.traversability import TraversabilityMap
 from .core.warmup import warm_up
@@ -54,6 +54,7 @@ HEAP_TRIM_PERIOD_S = 30.0
 MESH_TILES_PER_MESSAGE = 8  # about 2 MB at 32 x 32 cells a tile
 TWIST_HOLD_S = 0.5  # a body's twist message sets its spin for this long; after it, poses do
 TF_SPIN_WINDOW_S = 0.05  # a tf body's angular velocity: its turn over this long before the step
+NOT_TURNING = np.zeros(3)
 
 
 def _load_libc():
@@ -153,7 +154,7 @@ class TerrainShell(Node):
         self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
         self._pending_pose: dict[str, tuple] = {}
         self._last_pose_stamp: dict[str, float] = {}
-        self._applied_orientation: dict[str, tuple[float, np.ndarray]] = {}  # sim time, quaternion
+        self._applied_orientation: dict[str, tuple[float, tuple]] = {}  # sample time, quaternion
         self._twist_spin: dict[str, tuple[float, np.ndarray]] = {}  # node time, angular velocity (world)
         self.body_frames = dict(cfg.body_frames)
         self.explosions_accepted = 0
@@ -191,7 +192,7 @@ class TerrainShell(Node):
         # State of the publication schedule.
         self._dirty_box: tuple[int, int, int, int] | None = None
         self._layer_box: tuple[int, int, int, int] | None = None  # GridMap layers changed (heights, loads)
-        self._traversability_box: tuple[int, int, int, int] | None = None  # heights changed since the costs
+        self._traversability_boxes: list[tuple] = []  # heights changed since the costs, apart where apart
         self._last_traversability = -math.inf
         self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
         self._last_heightmap = -math.inf
@@ -391,15 +392,16 @@ class TerrainShell(Node):
         if spin is not None:
             return spin
         t = self.sim.time if sample_time is None else sample_time
-        q = np.asarray(orientation, dtype=np.float64)
-        q = q / np.linalg.norm(q)
         last = self._applied_orientation.get(name)
         if last is not None and t <= last[0]:
             return None
-        self._applied_orientation[name] = (t, q)
+        self._applied_orientation[name] = (t, orientation)
         if last is None:
             return None
-        return angular_velocity(last[1], q, t - last[0])
+        if last[1] == orientation:  # not turning (the common case for a pose topic's bodies)
+            return NOT_TURNING
+        norm = math.sqrt(sum(c * c for c in orientation))  # the guard has checked it is not ~0
+        return angular_velocity(last[1], tuple(c / norm for c in orientation), t - last[0])
 
     def _on_transform(self, msg: TransformStamped) -> None:
         """bodies/transforms: any body's pose, named by child_frame_id (as tf carries it)."""
@@ -506,7 +508,7 @@ class TerrainShell(Node):
         g = self.config.geometry
         self._dirty_box = (0, 0, g.size_y - 1, g.size_x - 1)
         self._layer_box = self._dirty_box
-        self._traversability_box = self._dirty_box
+        self._traversability_boxes = [self._dirty_box]
         self._dirty_tiles = set(range(self.tiler.tile_count))
         self._applied_orientation.clear()
         self._publish_heightmap(force=True)
@@ -570,7 +572,8 @@ class TerrainShell(Node):
         if report.changed_box is not None:
             self.maps.note_change(report.changed_box)
             self._dirty_box = union_box(self._dirty_box, report.changed_box)
-            self._traversability_box = union_box(self._traversability_box, report.changed_box)
+            self._traversability_boxes = add_box(self._traversability_boxes, report.changed_box,
+                                                 self.traversability.window_half_width)
             self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
         if report.changed_box is not None or report.loaded_box is not None:
             self._layer_box = union_box(union_box(self._layer_box, report.changed_box), report.loaded_box)
@@ -642,11 +645,14 @@ class TerrainShell(Node):
         heights changed; the costs are recomputed only around what changed."""
         period = self._param("traversability.period_s")
         now = time.monotonic()
-        if not force and (period <= 0.0 or self._traversability_box is None
+        if not force and (period <= 0.0 or not self._traversability_boxes
                           or now - self._last_traversability < period):
             return
-        self.traversability.update(self.sim.surface, self._traversability_box)
-        self._traversability_box = None
+        if not self._traversability_boxes:
+            self.traversability.update(self.sim.surface)  # the first time: everything; else nothing
+        for box in self._traversability_boxes:
+            self.traversability.update(self.sim.surface, box)
+        self._traversability_boxes = []
         self._last_traversability = now
         self.traversability_pub.publish(convert.occupancy_grid_msg(self.config.geometry, self.traversability.cost,
                                                                    self.config.frame_id, self._stamp()))

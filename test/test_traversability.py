@@ -259,3 +259,19 @@ def test_a_shallow_rut_stays_cheap(rut):
     full = TraversabilityMap(sim.geometry)
     full.update(sim.surface)
     assert np.array_equal(costs.cost, full.cost)
+
+
+def test_changed_boxes_apart_stay_apart_and_overlapping_ones_merge():
+    from terrain_deform.core.grid import MAX_SEPARATE_BOXES, add_box
+    boxes = []
+    for wheel in range(4):  # four wheels two metres apart at 2 cm
+        boxes = add_box(boxes, (10, 100 * wheel, 20, 100 * wheel + 10), margin=15)
+    assert len(boxes) == 4
+    boxes = add_box(boxes, (15, 5, 25, 30), margin=15)  # the first wheel again, a little further
+    assert len(boxes) == 4 and (10, 0, 25, 30) in boxes
+    boxes = add_box(boxes, (0, 0, 30, 400), margin=0)  # a crater over all of them
+    assert boxes == [(0, 0, 30, 400)]
+    many = []
+    for k in range(MAX_SEPARATE_BOXES + 1):
+        many = add_box(many, (0, 100 * k, 1, 100 * k + 1))
+    assert len(many) == 1 and many[0] == (0, 0, 1, 100 * MAX_SEPARATE_BOXES + 1)

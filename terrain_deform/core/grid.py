@@ -218,3 +218,29 @@ def union_box(a, b):
     if b is None:
         return a
     return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
+MAX_SEPARATE_BOXES = 16
+
+
+def add_box(boxes: list, box, margin: int = 0) -> list:
+    """Boxes that hold `box` too: merged into one it overlaps (within margin nodes) or kept apart,
+    so that four wheels metres apart stay four small boxes rather than one that spans them.
+    Past MAX_SEPARATE_BOXES they merge into one."""
+    if box is None:
+        return boxes
+    merged = box
+    kept = []
+    for other in boxes:
+        if (other[0] - margin <= merged[2] and merged[0] - margin <= other[2]
+                and other[1] - margin <= merged[3] and merged[1] - margin <= other[3]):
+            merged = union_box(merged, other)
+        else:
+            kept.append(other)
+    kept.append(merged)
+    if len(kept) > MAX_SEPARATE_BOXES:
+        whole = kept[0]
+        for other in kept[1:]:
+            whole = union_box(whole, other)
+        return [whole]
+    return kept
