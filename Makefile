@@ -19,7 +19,7 @@ export HOST_AMENT_PREFIX_PATH := $(AMENT_PREFIX_PATH)
 export AMENT_PREFIX_PATH := $(VENV)
 export CMAKE_PREFIX_PATH := $(VENV)
 
-.PHONY: setup test demo bench soak clean
+.PHONY: setup test demo demo-rover bench soak clean
 .DEFAULT_GOAL := setup
 
 setup: $(VENV)/.pkg.stamp
@@ -73,6 +73,9 @@ test: setup
 
 demo: setup
 	$(PY) -m terrain_deform.demo
+
+demo-rover: setup
+	$(PY) -m terrain_deform.rover_demo
 
 bench: setup
 	$(PY) -m terrain_deform.bench

@@ -25,6 +25,7 @@ setup(
             f"terrain_node = {package_name}.node:main",
             f"terrain_lifecycle_node = {package_name}.lifecycle_node:main",
             f"terrain_demo = {package_name}.demo:main",
+            f"terrain_rover_demo = {package_name}.rover_demo:main",
         ],
     },
 )

@@ -29,7 +29,7 @@ def _seconds(stamp) -> float:
 
 def _transform_of(msg) -> Transform:
     t, q = msg.transform.translation, msg.transform.rotation
-    return Transform(np.array([t.x, t.y, t.z]), np.array([q.w, q.x, q.y, q.z]))
+    return Transform((t.x, t.y, t.z), (q.w, q.x, q.y, q.z))
 
 
 class TreeInput:

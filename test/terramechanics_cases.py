@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
 
 PLATE_THICKNESS = 0.04
 
@@ -48,18 +49,6 @@ def plate_test(material, width, spacing, path, speed=0.02, hold_s=0.3):
             step()
         held.append(float(np.mean(pressures[-5:])))
     return np.array(sinkages), np.array(pressures), np.array(held)
-
-
-def rigid_wheel_sinkage_closed_form(material: str, load: float, diameter: float, width: float,
-                                    at_rest: bool = False) -> float:
-    """Bekker's sinkage of a rolling rigid wheel, z0 = (3 W / ((3 - n)(k_c + b k_phi) sqrt D))^(2/(2n+1)),
-    from the pressure on the front half of its contact (the rear unloads). At rest both halves
-    bear it, which halves W in the formula."""
-    m = material_preset(material)
-    n = m.bekker_n
-    stiffness = (3.0 - n) * (m.bekker_kc + width * m.bekker_kphi) * math.sqrt(diameter)
-    bearing = load / 2.0 if at_rest else load
-    return (3.0 * bearing / stiffness) ** (2.0 / (2.0 * n + 1.0))
 
 
 def wheel(name="wheel", radius=0.3, width=0.2, load=500.0, mode="rig", position=(0.0, 0.0, 0.3)):

@@ -315,9 +315,9 @@ def test_malformed_and_flooding_tf_is_rejected_and_the_body_holds_its_pose():
                ((0, 0, 0), (1, 0, 0, 0), "rover/wheel", "rover/wheel"),
                ((1e308, 0, 0), (1, 0, 0, 0), "m" * 10_000, "rover/wheel")]
         sent = 0
-        for k in range(300):  # a flood, 20 transforms a message
+        for _ in range(300):  # a flood, 20 transforms a message
             msg = TFMessage()
-            for _ in range(20):
+            for _sample in range(20):
                 t, q, parent, child = bad[int(rng.integers(len(bad)))]
                 sample = TransformStamped()
                 sample.header.frame_id, sample.child_frame_id = parent, child

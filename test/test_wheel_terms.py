@@ -107,3 +107,9 @@ def last_box(sim, report):
     c0, c1 = int((x - RADIUS) / g.resolution), int((x + RADIUS) / g.resolution)
     r0, r1 = int((y - 0.05) / g.resolution), int((y + 0.05) / g.resolution)
     return r0, c0, r1, c1
+
+
+def test_slip_beyond_one_only_when_rim_and_ground_move_opposite_ways():
+    sliding_back = wheel_terms(yaw(0.0), (-0.2, 0, 0), (0, 0.2 / RADIUS, 0), np.zeros(3), np.zeros(3), RADIUS)
+    assert sliding_back.slip_ratio == pytest.approx(2.0)  # Wong's 1 - v / (r w) = 1 - (-1)
+    assert abs(wheel_terms(yaw(0.0), (0.3, 0, 0), (0, 2.0, 0), np.zeros(3), np.zeros(3), RADIUS).slip_ratio) <= 1.0

@@ -32,9 +32,10 @@ float64 normal_load_n
 # about its axle (axle x up: +x for an axle along +y). v is the body's velocity along the
 # heading, w its angular velocity about the axle (> 0 rolls it forward), r its radius.
 
-# Slip ratio (r w - v) / max(|r w|, |v|), dimensionless, in [-1, 1]: > 0 driven (the rim is
-# faster than the ground; 1: spinning in place), < 0 braked (-1: locked), 0 rolling freely or
-# standing. Wong's i = 1 - v / (r w) when driven, r w / v - 1 when braked.
+# Slip ratio (r w - v) / max(|r w|, |v|), dimensionless: > 0 driven (the rim is faster than the
+# ground; 1: spinning in place), < 0 braked (-1: locked), 0 rolling freely or standing. Wong's
+# i = 1 - v / (r w) when driven, r w / v - 1 when braked. In [-1, 1] while rim and ground move the
+# same way; up to +-2 when they move opposite ways (spinning forward while sliding back: > 1).
 float64 slip_ratio
 
 # Slip angle, rad, in [-pi/2, pi/2]: atan2(lateral velocity, |v|), > 0 when the wheel moves to

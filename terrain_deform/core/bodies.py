@@ -138,7 +138,7 @@ class BodyReport:
 class WheelTerms(NamedTuple):
     """A cylinder's terramechanics in its own heading frame (see wheel_terms)."""
 
-    slip_ratio: float  # (r w - v) / max(|r w|, |v|): > 0 driven, < 0 braked, in [-1, 1]
+    slip_ratio: float  # (r w - v) / max(|r w|, |v|): > 0 driven, < 0 braked; |.| <= 2
     slip_angle: float  # rad, atan2(lateral, |forward|) velocity over ground: > 0 moving to its left
     drawbar_pull: float  # N, contact force along the heading
     rolling_resistance_torque: float  # N m, soil torque about the axle against the spin
@@ -155,7 +155,8 @@ def wheel_terms(orientation, velocity, angular_velocity, force, torque, radius: 
     The heading is the horizontal direction the wheel rolls to when it spins positively about its
     axle: axle x up (for an axle along +y, +x). Slip ratio (r w - v) / max(|r w|, |v|) is Wong's
     driving slip 1 - v / (r w) when the rim is faster than the ground speed and his skid
-    r w / v - 1 when slower (a locked wheel -1, one spinning in place 1)."""
+    r w / v - 1 when slower (a locked wheel -1, one spinning in place 1); beyond +-1 only when rim
+    and ground move opposite ways (a wheel spun forward while it slides back)."""
     r = quaternion_matrix(orientation)
     axle = r[:, 1]
     heading = np.cross(axle, (0.0, 0.0, 1.0))

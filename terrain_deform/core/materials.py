@@ -228,3 +228,16 @@ def material_preset(name: str, **overrides) -> Material:
     if name not in PRESETS:
         raise ValueError(f"unknown material {name!r}; presets: {sorted(PRESETS)}")
     return PRESETS[name].with_overrides(**overrides) if overrides else PRESETS[name]
+
+
+def rigid_wheel_sinkage_closed_form(material: str | Material, load: float, diameter: float, width: float,
+                                    at_rest: bool = False) -> float:
+    """Bekker's sinkage of a rolling rigid wheel, z0 = (3 W / ((3 - n)(k_c + b k_phi) sqrt D))^(2/(2n+1)),
+    from the pressure on the front half of its contact (the rear unloads). At rest both halves
+    bear it, which halves W in the formula. Metres, below the undisturbed surface; `material`
+    is a preset's name or a Material."""
+    m = material_preset(material) if isinstance(material, str) else material
+    n = m.bekker_n
+    stiffness = (3.0 - n) * (m.bekker_kc + width * m.bekker_kphi) * math.sqrt(diameter)
+    bearing = load / 2.0 if at_rest else load
+    return (3.0 * bearing / stiffness) ** (2.0 / (2.0 * n + 1.0))
