@@ -29,12 +29,32 @@ MIN_HEADING_CHANGE_DEG = 5.0
 MIN_REAL_TIME_FACTOR = 0.98  # the node steps on a wall-clock timer: 1.0 up to timer jitter
 
 
-def _config_path() -> pathlib.Path:
-    local = pathlib.Path(__file__).resolve().parents[1] / "config" / "paper_scene.yaml"
+def config_path(name: str) -> pathlib.Path:
+    """config/<name> of the source tree, or of the installed package's share directory."""
+    local = pathlib.Path(__file__).resolve().parents[1] / "config" / name
     if local.is_file():
         return local
     from ament_index_python.packages import get_package_share_directory
-    return pathlib.Path(get_package_share_directory("terrain_deform")) / "config" / "paper_scene.yaml"
+    return pathlib.Path(get_package_share_directory("terrain_deform")) / "config" / name
+
+
+def run_client_beside_node(params_file: pathlib.Path, client_module: str, out: pathlib.Path, seconds: float) -> int:
+    """terrain_node on params_file and `python -m client_module --out out --seconds seconds`, two
+    processes that talk only over ROS; the node is stopped with SIGINT when the client ends.
+    Returns the client's exit code."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    node = subprocess.Popen([sys.executable, "-m", "terrain_deform.node", "--ros-args", "--params-file",
+                             str(params_file), "--log-level", "warn"], env=env)
+    try:
+        client = subprocess.run([sys.executable, "-m", client_module, "--out", str(out), "--seconds", str(seconds)],
+                                env=env, timeout=600)
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            node.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            node.kill()
+    return client.returncode
 
 
 def _heading(path: np.ndarray, start: int, stop: int) -> float:
@@ -137,23 +157,12 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     t_start = time.monotonic()
     print(f"terrain_deform demo: the paper's scene, {args.seconds:g} s without and with a 5000 t bomb", flush=True)
-    node = subprocess.Popen([sys.executable, "-m", "terrain_deform.node", "--ros-args", "--params-file",
-                             str(_config_path()), "--log-level", "warn"], env=env)
-    try:
-        client = subprocess.run([sys.executable, "-m", "terrain_deform.demo_client", "--out", str(out),
-                                 "--seconds", str(args.seconds)], env=env, timeout=600)
-    finally:
-        node.send_signal(signal.SIGINT)
-        try:
-            node.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            node.kill()
-    if client.returncode != 0:
+    code = run_client_beside_node(config_path("paper_scene.yaml"), "terrain_deform.demo_client", out, args.seconds)
+    if code != 0:
         print("demo: the client failed", file=sys.stderr)
-        return client.returncode
+        return code
     data = dict(np.load(out / "run.npz"))
     info = json.loads((out / "client.json").read_text())
     print("timing the algorithm parts (paper's Figure 1) ...", flush=True)

@@ -15,6 +15,7 @@ import numpy as np
 
 from .core.bodies import unit_quaternion
 from .core.grid import GridGeometry
+from .core.simulator import MIN_TNT_MASS_KG
 from .settings import Limits
 
 log = logging.getLogger(__name__)
@@ -83,6 +84,9 @@ class InputGuard:
             return bad_frame
         if tnt_mass_kg <= 0.0:
             return self.reject("nonpositive_mass", f"tnt_mass_kg = {tnt_mass_kg} must be > 0")
+        if tnt_mass_kg < MIN_TNT_MASS_KG:
+            return self.reject("mass_below_limit", f"tnt_mass_kg = {tnt_mass_kg:g} below the model's "
+                                                   f"{MIN_TNT_MASS_KG:g} kg")
         if tnt_mass_kg > lim.max_tnt_mass_kg:
             return self.reject("mass_above_limit",
                                f"tnt_mass_kg = {tnt_mass_kg} above limits.max_tnt_mass_kg = {lim.max_tnt_mass_kg}")

@@ -11,10 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
-import signal
-import subprocess
 import sys
 import time
 
@@ -23,6 +20,7 @@ import numpy as np
 from .core.explosion import crater_width
 from .core.grid import GridGeometry, bilinear_heights
 from .core.measure import apparent_crater
+from .demo import config_path, run_client_beside_node
 from .rover_client import FRONT, WHEELS, RoverScene, RoverSpec, flat_sinkage_band
 from .rover_client import LEFT as LEFT_WHEELS
 
@@ -37,14 +35,6 @@ MAX_RUT_COST = 40  # the mean cost along the ruts on flat sand
 FLAT_CLEARANCE_M = 1.6  # a wheel this far from the crater's centre is on flat sand (the ejecta ends at ~1.3 m)
 UP_TO_SPEED_S = 1.2  # of driving: the ramp and the controller settled
 MIN_SLIP_SPEED = 0.15  # m/s of ground or rim speed below which the slip ratio is not plotted
-
-
-def _config_path() -> pathlib.Path:
-    local = pathlib.Path(__file__).resolve().parents[1] / "config" / "rover_scene.yaml"
-    if local.is_file():
-        return local
-    from ament_index_python.packages import get_package_share_directory
-    return pathlib.Path(get_package_share_directory("terrain_deform")) / "config" / "rover_scene.yaml"
 
 
 class Run:
@@ -403,25 +393,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     scene, spec = RoverScene(), RoverSpec()
     t_start = time.monotonic()
     print(f"terrain_deform rover demo: {spec.mass:g} kg four-wheel rover on sand, {scene.charge_kg:g} kg TNT beside "
           f"its path, {args.seconds:g} s of driving at {scene.speed:g} m/s", flush=True)
-    node = subprocess.Popen([sys.executable, "-m", "terrain_deform.node", "--ros-args", "--params-file",
-                             str(_config_path()), "--log-level", "warn"], env=env)
-    try:
-        client = subprocess.run([sys.executable, "-m", "terrain_deform.rover_client", "--out", str(out),
-                                 "--seconds", str(args.seconds)], env=env, timeout=600)
-    finally:
-        node.send_signal(signal.SIGINT)
-        try:
-            node.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            node.kill()
-    if client.returncode != 0:
+    code = run_client_beside_node(config_path("rover_scene.yaml"), "terrain_deform.rover_client", out, args.seconds)
+    if code != 0:
         print("rover demo: the client failed", file=sys.stderr)
-        return client.returncode
+        return code
     run = Run(out)
     summary, masks = analyse(run, scene, spec, args.seconds)
     summary["wall_s"] = time.monotonic() - t_start

@@ -245,7 +245,7 @@ explosion_fields = st.tuples(frames, stamps, st.tuples(*[nasty_floats] * 3), nas
 
 def _explosion_fields_bad(spec) -> bool:
     frame, stamp, (x, y, z), kg = spec
-    return not _finite(x, y, z, kg) or frame != "map" or kg <= 0.0 or kg > 1e7 or _future(stamp)
+    return not _finite(x, y, z, kg) or frame != "map" or kg < 1e-6 or kg > 1e7 or _future(stamp)
 
 
 def _fill_explosion(target, spec):

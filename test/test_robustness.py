@@ -80,3 +80,18 @@ def test_paper_scene_crater_changes_the_spheres_heading():
     assert bombed.predicted_width == pytest.approx(121.96, rel=0.02)
     assert bombed.sim.geometry.triangle_count == 2808
     assert (bombed.sim.initial_heights - bombed.sim.surface).max() > 15.0
+
+
+def test_a_charge_below_a_milligram_is_refused():
+    from terrain_deform.input_guard import InputGuard
+    from terrain_deform.settings import Limits
+    g = GridGeometry(20, 20, 0.1)
+    sim = TerrainSimulator(g, material_preset("sand"))
+    sim.add_body(RigidBody("ball", 0.2, 5.0, position=(1.0, 1.0, 0.2)))
+    for mass in (5e-324, 1e-9):  # a denormal mass made eq. 13's radius a division by zero
+        with pytest.raises(ValueError):
+            sim.explode((1.0, 1.0, 0.0), mass)
+        guard = InputGuard(g, "map", Limits())
+        assert guard.check_explosion("map", (1.0, 1.0, 0.0), mass, 0.0) == "mass_below_limit"
+    sim.explode((1.0, 1.0, 0.0), 1e-6)  # a milligram detonates
+    assert np.isfinite(sim.step().time) and np.all(np.isfinite(sim.surface))

@@ -78,6 +78,9 @@ CONTACT_LOAD_CAP = 4.0
 MAX_SAMPLES_PER_SIDE = 4  # contact samples per cell side where a body spans few columns
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 MAX_QUEUED_BLASTS = 64
+# A milligram of TNT: smaller charges are below the model's range (a denormal mass makes eq. 12's
+# pressure 0 and eq. 13's epicentre radius a division by zero).
+MIN_TNT_MASS_KG = 1e-6
 BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
 MAX_BERM_SWEEPS = 64  # most cells displaced soil travels from the column it left
@@ -383,8 +386,8 @@ class TerrainSimulator:
         m = float(tnt_mass_kg)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError("charge position must be three finite numbers")
-        if not (np.isfinite(m) and m > 0.0):
-            raise ValueError("tnt_mass_kg must be positive and finite")
+        if not (np.isfinite(m) and m >= MIN_TNT_MASS_KG):
+            raise ValueError(f"tnt_mass_kg must be finite and at least {MIN_TNT_MASS_KG:g} kg")
         if len(self._queued) >= MAX_QUEUED_BLASTS:
             raise ValueError("too many charges queued for one step")
         self._queued.append((p, m, None))
@@ -482,8 +485,9 @@ class TerrainSimulator:
         bodies = self.body_arrays
         with clock("activation"):
             impulses = np.zeros((n_bodies, 3))
-            detonations = [self._detonate(p, m, impulses, d) for p, m, d in self._queued]
-            self._queued.clear()
+            # Taken off the queue first: a charge that fails to detonate must not fail every step.
+            queued, self._queued = self._queued, []
+            detonations = [self._detonate(p, m, impulses, d) for p, m, d in queued]
             patch_box = self._advance_patches()
             if not self.blast_patches:
                 self.blasts = [b for b in self.blasts if b.ends_at > self.time]
