@@ -73,7 +73,13 @@ def test_node_declares_parameters_and_latches_a_flat_heightmap(harness):
     assert (msg.info.width, msg.info.height) == (64, 64)
     assert msg.info.resolution == pytest.approx(0.25)
     assert msg.header.frame_id == "map" and msg.info.origin.orientation.w == 1.0
-    assert len(msg.elevation) == 64 * 64 and max(abs(v) for v in msg.elevation) < 1e-3
+    assert len(msg.elevation) == 64 * 64
+    # Flat but where the dynamic ball (dropped at y = 12 m) may already have settled in: a new
+    # subscriber is sent the current map, and this one may have joined after the first steps.
+    heights = heightmap_array(msg)
+    ys = msg.info.origin.position.y + (np.arange(64) + 0.5) * msg.info.resolution
+    assert np.all(np.abs(heights[np.abs(ys - 12.0) > 1.5]) < 1e-3)
+    assert np.all(heights >= -0.05)
 
 
 def test_explosion_topic_carves_the_predicted_crater_under_the_charge(harness):
