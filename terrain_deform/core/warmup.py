@@ -11,7 +11,7 @@ from .traversability import TraversabilityMap
 def warm_up() -> None:
     """A tiny scene that takes every code path: contact (cell samples under the small body, node
     samples under the large one), Euler, a blast patch through RK4, ejecta and slope relaxation,
-    and the traversability costs of what that left."""
+    the traversability costs of what that left and a read of the contact pressures."""
     sim = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
     sim.add_body(RigidBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
     sim.add_body(RigidBody("warmup_large", 0.35, 10.0, position=(0.4, 1.2, 0.35)))
@@ -22,3 +22,4 @@ def warm_up() -> None:
         if not sim.blasts:
             break
     TraversabilityMap(sim.geometry).update(sim.surface)
+    sim.contact_pressure((0, 0, 3, 3))  # the GridMap's sinkage_load layer
