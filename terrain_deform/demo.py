@@ -38,6 +38,13 @@ def config_path(name: str) -> pathlib.Path:
     return pathlib.Path(get_package_share_directory("terrain_deform")) / "config" / name
 
 
+def report_checks(checks: list[tuple[str, bool, str]]) -> int:
+    """Print each (name, passed, detail) band; the exit code: 1 if any failed."""
+    for name, ok, detail in checks:
+        print(f"  {'ok  ' if ok else 'FAIL'} {name}: {detail}")
+    return 0 if all(ok for _, ok, _ in checks) else 1
+
+
 def run_client_beside_node(params_file: pathlib.Path, client_module: str, out: pathlib.Path, seconds: float) -> int:
     """terrain_node on params_file and `python -m client_module --out out --seconds seconds`, two
     processes that talk only over ROS; the node is stopped with SIGINT when the client ends.
@@ -220,10 +227,7 @@ def main(argv=None) -> int:
     print(f"{'rejected inputs':<28} {summary['rejected_total']:>14d}")
     print(f"{'recorded messages':<28} {sum(info['recorded_messages'].values()):>14d}")
     print(f"wrote {out}/frames.png trajectory.png timing.png demo.mcap summary.json in {summary['wall_s']:.0f} s")
-    failed = [c for c in checks if not c[1]]
-    for name, ok, detail in checks:
-        print(f"  {'ok  ' if ok else 'FAIL'} {name}: {detail}")
-    return 1 if failed else 0
+    return report_checks(checks)
 
 
 if __name__ == "__main__":

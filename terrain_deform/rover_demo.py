@@ -20,7 +20,7 @@ import numpy as np
 from .core.explosion import crater_width
 from .core.grid import GridGeometry, bilinear_heights
 from .core.measure import apparent_crater
-from .demo import config_path, run_client_beside_node
+from .demo import config_path, report_checks, run_client_beside_node
 from .rover_client import FRONT, WHEELS, RoverScene, RoverSpec, flat_sinkage_band
 from .rover_client import LEFT as LEFT_WHEELS
 
@@ -439,10 +439,7 @@ def main(argv=None) -> int:
     print(f"{'recorded messages':<34} {sum(summary['recorded_messages'].values()):>10d}")
     print(f"wrote {out}/wheels.png chassis.png terrain.png traversability.png rover.mcap summary.json "
           f"in {summary['wall_s']:.0f} s")
-    failed = [c for c in checks if not c[1]]
-    for name, ok, detail in checks:
-        print(f"  {'ok  ' if ok else 'FAIL'} {name}: {detail}")
-    return 1 if failed else 0
+    return report_checks(checks)
 
 
 if __name__ == "__main__":

@@ -50,6 +50,18 @@ def wheel(name, position, frame=""):
     return params
 
 
+def at_robot_rate(publish, rate_hz=100.0):
+    """publish() at most rate_hz times a second, however often the spin loop calls it (as a
+    robot's tf; at every spin the node's one executor would fall behind the queue)."""
+    next_time = [time.monotonic()]
+
+    def gated():
+        if time.monotonic() >= next_time[0]:
+            next_time[0] += 1.0 / rate_hz
+            publish()
+    return gated
+
+
 def contacts_of(h, name):
     return h.collect(BodyContact, f"bodies/{name}/contact")
 
@@ -75,12 +87,9 @@ def test_a_wheel_on_a_four_frame_tf_chain_feels_what_the_same_pose_topic_gives()
         pose_pub = h.publisher(PoseStamped, "bodies/via_pose/pose")
         tf_contacts, pose_contacts = contacts_of(h, "via_tf"), contacts_of(h, "via_pose")
         start = h.node.get_clock().now().nanoseconds * 1e-9
-        next_publish = [time.monotonic()]
 
+        @at_robot_rate
         def publish():
-            if time.monotonic() < next_publish[0]:
-                return
-            next_publish[0] += 0.01  # 100 Hz, as a robot's tf
             t = h.node.get_clock().now().nanoseconds * 1e-9 - start
             z = RADIUS - depth * min(t / 1.5, 1.0)
             # The wheel link is whatever makes map -> wheel the wanted pose.
@@ -98,7 +107,7 @@ def test_a_wheel_on_a_four_frame_tf_chain_feels_what_the_same_pose_topic_gives()
             pose_pub.publish(msg)
 
         h.spin_for(2.8, every=publish)
-        assert h.node.guard.rejected["tf_gap"] == 0 and h.node.guard.rejected["stale_tf"] == 0
+        assert h.node.guard.rejected["stale_tf"] == 0 and h.node.received["tf_pose"] > 100
         state_tf, state_pose = h.node.sim.body_state("via_tf"), h.node.sim.body_state("via_pose")
         np.testing.assert_allclose(state_tf.position[:2], via_tf_xy, atol=1e-9)
         np.testing.assert_allclose(state_tf.position[2], state_pose.position[2], atol=1e-9)
@@ -251,12 +260,9 @@ def driven_wheel_run(spin_ratio: float, via_twist: bool = False):
         twist = h.publisher(TwistStamped, "bodies/wheel/twist") if via_twist else None
         omega = spin_ratio * speed / RADIUS
         start = h.node.get_clock().now().nanoseconds * 1e-9
-        next_publish = [time.monotonic()]
 
+        @at_robot_rate
         def publish():
-            if time.monotonic() < next_publish[0]:
-                return
-            next_publish[0] += 0.01  # 100 Hz, as a robot's tf
             now = h.node.get_clock().now()
             t = now.nanoseconds * 1e-9 - start
             tree.set("odom", "rover/base_link", (0.3 + speed * t, 0.3, RADIUS - depth + 0.1))

@@ -121,6 +121,13 @@ def _box_sum(table, r0, c0, r1, c1):
     return table[r1 + 1, c1 + 1] - table[r0, c1 + 1] - table[r1 + 1, c0] + table[r0, c0]
 
 
+@njit(cache=True, inline="always")
+def _set_features(slope_deg, step_m, roughness_m, i, j, slope, step, roughness):
+    slope_deg[i, j] = slope
+    step_m[i, j] = step
+    roughness_m[i, j] = roughness
+
+
 @njit(cache=True)
 def strip_costs(heights, row0, col0, rows, cols, half, resolution, quantum, max_abs_height, max_slope_deg,
                 max_step_m, max_roughness_m, cost, with_features, slope_deg, step_m, roughness_m):
@@ -207,24 +214,18 @@ def strip_costs(heights, row0, col0, rows, cols, half, resolution, quantum, max_
             if count < 3:
                 cost[i, j] = 0
                 if with_features:
-                    slope_deg[i, j] = 0.0
-                    step_m[i, j] = 0.0
-                    roughness_m[i, j] = 0.0
+                    _set_features(slope_deg, step_m, roughness_m, i, j, 0.0, 0.0, 0.0)
                 continue
             if _box_sum(bad, r_lo, c_lo, r_hi, c_hi) > 0:
                 cost[i, j] = UNKNOWN
                 if with_features:
-                    slope_deg[i, j] = np.nan
-                    step_m[i, j] = np.nan
-                    roughness_m[i, j] = np.nan
+                    _set_features(slope_deg, step_m, roughness_m, i, j, np.nan, np.nan, np.nan)
                 continue
             relief = window_max[i, j] - window_min[i, j]
             if float(count) * float(relief) * float(max(relief, n_r, n_c)) >= EXACT_SUM_LIMIT:
                 cost[i, j] = LETHAL
                 if with_features:
-                    slope_deg[i, j] = np.inf
-                    step_m[i, j] = np.inf
-                    roughness_m[i, j] = np.inf
+                    _set_features(slope_deg, step_m, roughness_m, i, j, np.inf, np.inf, np.inf)
                 continue
             # Sums about the centre node's height and the window's centre: their true values are
             # small, so the wrapped differences are exact.
@@ -252,9 +253,7 @@ def strip_costs(heights, row0, col0, rows, cols, half, resolution, quantum, max_
             gb = b * gradient_scale
             slope = math.degrees(math.atan(math.sqrt(ga * ga + gb * gb)))
             if with_features:
-                slope_deg[i, j] = slope
-                step_m[i, j] = step
-                roughness_m[i, j] = roughness
+                _set_features(slope_deg, step_m, roughness_m, i, j, slope, step, roughness)
             if slope > max_slope_deg or step > max_step_m:
                 cost[i, j] = LETHAL
             else:
