@@ -1,5 +1,6 @@
-# One-stop entry points. The package is installed (not editable) so that console scripts land in
-# .venv/bin; setup.cfg's script_dir is what `ros2 run` needs under colcon.
+# One-stop entry points. The package is installed editable: .venv/bin's console scripts, the tests
+# and `python -m` all run the working tree, and share one numba cache (terrain_deform/**/__pycache__)
+# that `make setup` fills. setup.cfg's script_dir is what `ros2 run` needs under colcon.
 # `make setup` is idempotent: each stage reruns only when its inputs change.
 PYTHON ?= python3
 VENV := $(CURDIR)/.venv
@@ -8,7 +9,7 @@ BUILD := $(CURDIR)/build
 MSG_SOURCES := $(shell find msg_defs -type f)
 # Interface packages the node needs that the wheels lack: a compatible copy of each is built into
 # the venv only where none is importable (compat_interfaces/README.md).
-COMPAT_PACKAGES := tf2_msgs grid_map_msgs
+COMPAT_PACKAGES := tf2_msgs grid_map_msgs bond
 COMPAT_SOURCES := $(shell find compat_interfaces -mindepth 2 -type f) tools/compat_interfaces.py
 PKG_SOURCES := setup.py setup.cfg package.xml resource/terrain_deform $(wildcard config/*.yaml) \
     $(shell find terrain_deform -name '*.py')
@@ -19,10 +20,12 @@ export HOST_AMENT_PREFIX_PATH := $(AMENT_PREFIX_PATH)
 export AMENT_PREFIX_PATH := $(VENV)
 export CMAKE_PREFIX_PATH := $(VENV)
 
+CORE_SOURCES := $(shell find terrain_deform/core -name '*.py')
+
 .PHONY: setup test demo demo-rover bench soak clean
 .DEFAULT_GOAL := setup
 
-setup: $(VENV)/.pkg.stamp
+setup: $(VENV)/.kernels.stamp
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -64,8 +67,19 @@ $(VENV)/.compat.stamp: $(VENV)/.deps.stamp $(COMPAT_SOURCES)
 	done
 	touch $@
 
+# Editable installs leave out data_files: the ament index marker, package.xml and config/ are
+# copied where a ROS install puts them.
 $(VENV)/.pkg.stamp: $(VENV)/.msgs.stamp $(VENV)/.compat.stamp $(PKG_SOURCES)
-	$(PY) -m pip install -q --no-deps --no-build-isolation .
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	mkdir -p $(VENV)/share/ament_index/resource_index/packages $(VENV)/share/terrain_deform/config
+	cp resource/terrain_deform $(VENV)/share/ament_index/resource_index/packages/
+	cp package.xml $(VENV)/share/terrain_deform/
+	cp config/*.yaml $(VENV)/share/terrain_deform/config/
+	touch $@
+
+# The first start must not compile: every kernel into numba's cache now (about 90 s on 2 cores).
+$(VENV)/.kernels.stamp: $(VENV)/.pkg.stamp $(CORE_SOURCES)
+	$(PY) -m terrain_deform.core.warmup
 	touch $@
 
 test: setup

@@ -23,9 +23,12 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>tf2_ros</exec_depend>
+  <!-- The Python tf2_ros module; the package tf2_ros is the C++ library. -->
+  <exec_depend>tf2_ros_py</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>grid_map_msgs</exec_depend>
+  <exec_depend>bond</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

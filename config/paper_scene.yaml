@@ -1,7 +1,7 @@
 # The paper's §4 scene (docs/MODEL.md): 2808 triangles (37 x 40 nodes at 8 m), a 45 kg sphere of
 # 7.5 m radius rolling at 14 m/s. The 5000 t bomb is not a body here: a client drops it and sends
 # the explosion on `explosions` when it reaches the ground (make demo does exactly that).
-terrain_deform:
+/**:  # every node name and namespace: a key naming the node would not match under a namespace
   ros__parameters:
     frame_id: map
     grid:

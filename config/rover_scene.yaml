@@ -2,7 +2,7 @@
 # rim on sand. The wheels are kinematic cylinders whose poses come from the client's tf tree
 # (map -> odom -> rover/base_link -> rover/wheel_XX); the client integrates the chassis on the
 # wrenches this node returns. 8 m x 4 m at 2 cm.
-terrain_deform:
+/**:  # every node name and namespace: a key naming the node would not match under a namespace
   ros__parameters:
     frame_id: map
     material: sand

@@ -2,7 +2,10 @@
 # from terrain_deform/settings.py (edit there). Units are SI; positions are in the terrain frame (ENU).
 # Run: ros2 run terrain_deform terrain_node --ros-args --params-file config/terrain.yaml
 # Parameters marked (run time) may be set while the node runs; the others are read at start.
-terrain_deform:
+# The key /** matches the node under any name and namespace (-r __ns:=/sim, -r __node:=...):
+# rclpy matches a key against the node's fully qualified name, so `terrain_deform:` would only
+# reach a node at /terrain_deform.
+/**:
   ros__parameters:
     frame_id: map  # Terrain frame (ENU, metres): frame of every message in and out
     material: sand  # Material preset: mud, sand, wheat_field, asphalt, paper; material_constants.<name> overrides one constant of it
@@ -53,7 +56,7 @@ terrain_deform:
         size: [0.3, 0.2, 0.1]  # Edges of a box along the body's x, y, z, m
         mass: 45.0  # Mass, kg [1e-06, 1e+12]
         mode: dynamic  # 'kinematic' (pose from bodies/<name>/pose or tf) or 'dynamic' (integrated)
-        frame: ""  # tf frame of a kinematic body (e.g. rover/wheel_fl), looked up in the terrain frame through /tf and /tf_static each step; '': pose topics only
+        frame: ""  # tf frame of the body. Kinematic: the frame it follows (e.g. rover/wheel_fl), looked up in the terrain frame through /tf and /tf_static each step ('': pose topics only). Dynamic: the frame its odometry names and the node broadcasts on /tf ('': the body's name)
         initial_position: [2.0, 6.4, 0.3]  # Initial position [x, y, z], m, terrain frame
         initial_velocity: [1.0, 0.0, 0.0]  # Initial velocity [vx, vy, vz], m/s
         restitution: 0.3  # Restitution of the contact (sets its damping) [0.01, 1]

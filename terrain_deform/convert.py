@@ -9,7 +9,7 @@ import array
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, WrenchStamped
+from geometry_msgs.msg import Point, TransformStamped, WrenchStamped
 from nav_msgs.msg import MapMetaData, Odometry
 from std_msgs.msg import ColorRGBA, Header
 from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
@@ -195,16 +195,30 @@ def wrench_msg(report: BodyReport, frame_id: str, stamp: Time, out: WrenchStampe
     return msg
 
 
-def odometry_msg(report: BodyReport, frame_id: str, stamp: Time, out: Odometry | None = None) -> Odometry:
-    """Pose in the terrain frame; twist in the body frame (child_frame_id), as REP 105 has it."""
+def odometry_msg(report: BodyReport, frame_id: str, child_frame_id: str, stamp: Time,
+                 out: Odometry | None = None) -> Odometry:
+    """Pose in the terrain frame; twist in the body frame (child_frame_id, the body's tf frame),
+    as REP 105 has it."""
     msg = Odometry() if out is None else out
     _set_header(msg, frame_id, stamp)
-    msg.child_frame_id = report.name
+    msg.child_frame_id = child_frame_id
     _set_vector(msg.pose.pose.position, report.position)
     q = msg.pose.pose.orientation
     q.w, q.x, q.y, q.z = (float(c) for c in report.orientation)
     _set_vector(msg.twist.twist.linear, _rotate_inverse(report.orientation, report.velocity))
     _set_vector(msg.twist.twist.angular, _rotate_inverse(report.orientation, report.angular_velocity))
+    return msg
+
+
+def body_transform(report: BodyReport, frame_id: str, child_frame_id: str, stamp: Time,
+                   out: TransformStamped | None = None) -> TransformStamped:
+    """The body's pose as a tf transform frame_id -> child_frame_id (the same as its odometry)."""
+    msg = TransformStamped() if out is None else out
+    _set_header(msg, frame_id, stamp)
+    msg.child_frame_id = child_frame_id
+    _set_vector(msg.transform.translation, report.position)
+    q = msg.transform.rotation
+    q.w, q.x, q.y, q.z = (float(c) for c in report.orientation)
     return msg
 
 

@@ -3,7 +3,11 @@ services only, records every topic to MCAP and saves what the pictures need.
 
 Two runs of the same scene: first the sphere alone, then (after ~/reset) with the 5000 t bomb,
 which this client drops under gravity (RK4) and detonates through `explosions` when it reaches
-the ground. Simulated time is counted in the node's steps (one odometry message per step).
+the ground.
+
+The node runs on simulated time (use_sim_time) and this client owns /clock: it advances the clock
+by one step only once it holds that step's odometry, and no faster than the wall clock. So the
+run is the same on a busy machine, only slower; the real-time factor it reaches is reported.
 """
 from __future__ import annotations
 
@@ -21,7 +25,9 @@ from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
 from visualization_msgs.msg import MarkerArray
@@ -56,6 +62,7 @@ class DemoClient(Node):
             recorder.add_topic(topic, msg_type)
             self.create_subscription(msg_type, topic, functools.partial(self._record, topic), qos, raw=True)
         self.explosion_pub = self.create_publisher(Explosion, "/explosions", STREAM)
+        self.clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=1))
         self.reset_client = self.create_client(Trigger, f"/{NODE}/reset")
 
     def _record(self, topic: str, data: bytes) -> None:
@@ -79,11 +86,27 @@ class DemoClient(Node):
         return float(z[0]) if valid[0] else float("nan")
 
 
+    def publish_clock(self, seconds: float) -> None:
+        msg = Clock()
+        _set_time(msg.clock, seconds)
+        self.clock_pub.publish(msg)
+
+
+def _set_time(stamp, seconds: float) -> None:
+    ns = int(round(seconds * 1e9))
+    stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+
+
 def _spin_until(executor, condition, timeout_s):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and not condition():
         executor.spin_once(timeout_sec=0.01)
     return condition()
+
+
+CLOCK_START_S = 1.0  # simulated time 0 means "no clock yet" to ROS
+CLOCK_LEAD_S = 1e-6  # each tick passes the step's timer deadline for sure (rounding to ns)
+STEP_WAIT_S = 120.0  # one step's odometry, at worst: a blast step on a loaded machine
 
 
 def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
@@ -98,9 +121,15 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
     result: dict[str, object] = {"steps_per_run": steps, "dt": dt}
     try:
         ready = lambda: client.heightmap is not None and client.reset_client.service_is_ready()  # noqa: E731
-        if not _spin_until(executor, ready, 60.0):
-            print("demo client: terrain_node did not come up", file=sys.stderr)
-            return 1
+        waited = 0.0
+        while not _spin_until(executor, ready, 10.0):
+            waited += 10.0
+            if waited >= 600.0:
+                print("demo client: terrain_node did not come up in 10 minutes", file=sys.stderr)
+                return 1
+            print(f"  waiting for terrain_node ({waited:.0f} s; a first start compiles its kernels)", flush=True)
+        sim_clock = CLOCK_START_S
+        client.publish_clock(sim_clock)
         runs: dict[str, dict] = {}
         snapshots: list[dict] = []
         for label in ("without_bomb", "with_bomb"):
@@ -112,8 +141,12 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
             wanted = {1, int(1.5 * step_rate), steps}  # panels: start, bomb falling, end
             wall0 = time.monotonic()
             while done < steps:
-                if not _spin_until(executor, lambda done=done: len(client.odometry) > done, 10.0):
-                    print("demo client: odometry stopped", file=sys.stderr)
+                # Pace at real time where the machine can; wait for the step where it cannot.
+                time.sleep(max(0.0, wall0 + done * dt - time.monotonic()))
+                sim_clock += dt
+                client.publish_clock(sim_clock + CLOCK_LEAD_S)
+                if not _spin_until(executor, lambda done=done: len(client.odometry) > done, STEP_WAIT_S):
+                    print(f"demo client: no odometry for step {done + 1} in {STEP_WAIT_S:.0f} s", file=sys.stderr)
                     return 1
                 while done < len(client.odometry) and done < steps:
                     done += 1
@@ -122,7 +155,7 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
                         if bomb.position[2] - bomb.radius <= client.ground_at(*bomb.position[:2]):
                             msg = Explosion(tnt_mass_kg=PAPER_TNT_KG)
                             msg.header.frame_id = "map"
-                            msg.header.stamp = client.get_clock().now().to_msg()
+                            _set_time(msg.header.stamp, sim_clock)  # the node's clock is ours
                             msg.position.x, msg.position.y, msg.position.z = (float(v) for v in bomb.position)
                             client.explosion_pub.publish(msg)
                             bomb.exploded = True
@@ -136,13 +169,16 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
                     if done % int(step_rate) == 0:
                         d = client.diagnostics
                         print(f"  [{label}] sim {done * dt:5.1f} s   "
-                              f"real-time factor {d.get('real_time_factor', '?'):>5}   "
+                              f"real-time factor {done * dt / (time.monotonic() - wall0):5.2f}   "
                               f"particles {d.get('free_particles', '?'):>4}   "
                               f"step {d.get('step_time_median_ms', '?')} ms",
                               flush=True)
             runs[label] = {"path": np.array(client.odometry[:steps]), "bomb": np.array(bomb_path),
                            "detonated_at": detonated_at, "wall_s": time.monotonic() - wall0}
-        _spin_until(executor, lambda: False, 1.2)  # one more diagnostics message
+        for _ in range(2):  # the clock on by a second: one more diagnostics message (on the node clock)
+            sim_clock += 0.6
+            client.publish_clock(sim_clock)
+            _spin_until(executor, lambda: False, 0.6)
         assert client.heightmap is not None
         final = heightmap_array(client.heightmap).copy()
         info = client.heightmap.info

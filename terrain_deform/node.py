@@ -29,18 +29,20 @@ from rclpy.timer import Timer
 from std_srvs.srv import Trigger
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
 from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, SaveMap
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from . import convert
 from .core import StepReport, TerrainSimulator
-from .core.grid import add_box, union_box
+from .core.grid import add_box
 from .core.persistence import MapError, PathError, load_initial_surface
 from .core.traversability import TraversabilityMap
-from .core.warmup import warm_up
+from .core.warmup import uncompiled, warm_up
 from .input_guard import InputGuard
 from .map_store import MapStore
+from .shell.schedule import MapSchedule
 from .params import declare_all, read_limits, read_traversability
-from .tf_input import make_tf_input
+from .tf_input import TF_QOS, make_tf_input
 from .tf_tree import StaleTransform, TransformGap, angular_velocity
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -117,13 +119,19 @@ class TerrainShell(Node):
     def _publisher(self, msg_type, topic: str, qos):
         return self.create_publisher(msg_type, topic, qos)
 
+    def _destroy_publisher(self, publisher) -> None:
+        self.destroy_publisher(publisher)
+
     def _build(self) -> None:
         cfg = self.config
         grid = cfg.grid
         heights = load_initial_surface(cfg.geometry, grid.initial_surface, grid.height_scale, grid.hills_amplitude)
         t0 = time.perf_counter()
-        warm_up()
-        self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s")
+        warm_up(self.get_logger().info)
+        compiled = uncompiled()
+        self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s"
+                               + (f" ({len(compiled)} compiled: numba's cache was cold; `make setup` fills it)"
+                                  if compiled else " (from numba's cache)"))
         sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / cfg.node.step_rate_hz,
                                particle_mass=cfg.particle_mass, optimise=cfg.node.optimise,
                                max_body_speed=read_limits(self).max_body_speed_mps)
@@ -157,6 +165,10 @@ class TerrainShell(Node):
         self._applied_orientation: dict[str, tuple[float, tuple]] = {}  # sample time, quaternion
         self._twist_spin: dict[str, tuple[float, np.ndarray]] = {}  # node time, angular velocity (world)
         self.body_frames = dict(cfg.body_frames)
+        # Dynamic bodies' poses on /tf under their odometry's child frame, as a simulator's
+        # ground truth (tf2_ros's TransformBroadcaster QoS).
+        self._body_transforms = {name: TransformStamped() for name in cfg.dynamic_frames}
+        self.tf_pub = self._publisher(TFMessage, "/tf", TF_QOS) if cfg.dynamic_frames else None
         self.explosions_accepted = 0
         self.received: Counter = Counter()  # messages per subscribed topic kind, good or bad
         entities: list[Subscription | Service] = [
@@ -190,13 +202,10 @@ class TerrainShell(Node):
         self._terrain_entities = entities
 
         # State of the publication schedule.
-        self._dirty_box: tuple[int, int, int, int] | None = None
-        self._layer_box: tuple[int, int, int, int] | None = None  # GridMap layers changed (heights, loads)
+        self.map_schedule = MapSchedule()
         self._traversability_boxes: list[tuple] = []  # heights changed since the costs, apart where apart
         self._last_traversability = -math.inf
         self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
-        self._last_heightmap = -math.inf
-        self._last_full_heightmap = -math.inf
         self._heightmap_subscribers = 0
         self._grid_map_subscribers = 0
         self._heightmap_publish_ms: list[float] = []  # full HeightMap build + publish, the first ones
@@ -246,10 +255,12 @@ class TerrainShell(Node):
         if self.tf_input is not None:
             self.tf_input.close()
             self.tf_input = None
+        if self.tf_pub is not None:
+            self._destroy_publisher(self.tf_pub)
         for pub in [self.heightmap_pub, self.update_pub, self.mesh_pub, self.diag_pub, self.grid_map_pub,
                     self.grid_map_update_pub, self.traversability_pub,
                     *self.wrench_pubs.values(), *self.contact_pubs.values(), *self.odom_pubs.values()]:
-            self.destroy_publisher(pub)
+            self._destroy_publisher(pub)
         self.sim = None  # type: ignore[assignment]
 
     def _set_timer(self, name: str, period_s: float, callback) -> None:
@@ -506,9 +517,9 @@ class TerrainShell(Node):
         self._restart_clock()
         self.maps.terrain_replaced(self.sim.surface)
         g = self.config.geometry
-        self._dirty_box = (0, 0, g.size_y - 1, g.size_x - 1)
-        self._layer_box = self._dirty_box
-        self._traversability_boxes = [self._dirty_box]
+        whole = (0, 0, g.size_y - 1, g.size_x - 1)
+        self.map_schedule.replaced(whole)
+        self._traversability_boxes = [whole]
         self._dirty_tiles = set(range(self.tiler.tile_count))
         self._applied_orientation.clear()
         self._publish_heightmap(force=True)
@@ -571,20 +582,23 @@ class TerrainShell(Node):
                                        f"implied more than limits.max_body_speed_mps; no swept contact")
         if report.changed_box is not None:
             self.maps.note_change(report.changed_box)
-            self._dirty_box = union_box(self._dirty_box, report.changed_box)
             self._traversability_boxes = add_box(self._traversability_boxes, report.changed_box,
                                                  self.traversability.window_half_width)
             self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
-        if report.changed_box is not None or report.loaded_box is not None:
-            self._layer_box = union_box(union_box(self._layer_box, report.changed_box), report.loaded_box)
+        self.map_schedule.note_change(report.changed_box, report.loaded_box)
         stamp = self._stamp()
         frame = self.config.frame_id
+        transforms: list[TransformStamped] = []
         for body in report.bodies:
             wrench, contact, odometry = self._body_msgs[body.name]
             self.wrench_pubs[body.name].publish(convert.wrench_msg(body, frame, stamp, wrench))
             self.contact_pubs[body.name].publish(convert.contact_msg(body, frame, stamp, contact))
             if body.name in self.odom_pubs:
-                self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, stamp, odometry))
+                child = self.config.dynamic_frames[body.name]
+                self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, child, stamp, odometry))
+                transforms.append(convert.body_transform(body, frame, child, stamp, self._body_transforms[body.name]))
+        if transforms:
+            self.tf_pub.publish(TFMessage(transforms=transforms))
         self._publish_heightmap()
         self._publish_mesh()
         self._publish_traversability()
@@ -593,43 +607,37 @@ class TerrainShell(Node):
         self._ros_ms.append(total_ms - core_ms)
 
     def _publish_heightmap(self, force: bool = False) -> None:
-        """The changed sub-rectangle on terrain/heightmap_updates; the full map (latched) with it
-        when forced, when a new subscriber came, or heightmap_full_period_s after the last one,
-        so that a 16M-node map is not copied whole at the heightmap rate. The GridMap follows the
-        same schedule on terrain/grid_map and terrain/grid_map_updates; its layers change where
-        heights or contact loads changed, and are built only while someone subscribes."""
-        now = time.monotonic()
+        """Heightmap and GridMap topics on the schedule of shell.schedule.MapSchedule: updates of
+        the changed sub-rectangle at most heightmap_rate_hz, the latched full maps when forced, for
+        a new subscriber, and heightmap_full_period_s after the last one while they lag the
+        terrain (a 16M-node map is not copied whole at the update rate). GridMap messages are
+        built only while someone subscribes."""
         subscribers = self.heightmap_pub.get_subscription_count()
         grid_map_subscribers = self.grid_map_pub.get_subscription_count()
         newcomer = subscribers > self._heightmap_subscribers or grid_map_subscribers > self._grid_map_subscribers
         self._heightmap_subscribers = subscribers
         self._grid_map_subscribers = grid_map_subscribers
-        rate = self._param("heightmap_rate_hz")
-        changed = self._dirty_box is not None or self._layer_box is not None
-        if not (force or newcomer) and (not changed or rate <= 0.0 or now - self._last_heightmap < 1.0 / rate):
+        due = self.map_schedule.due(time.monotonic(), self._param("heightmap_rate_hz"),
+                                    self._param("heightmap_full_period_s"), force, newcomer)
+        if due is None:
             return
         stamp = self._stamp()
         frame = self.config.frame_id
-        full = force or newcomer or now - self._last_full_heightmap >= self._param("heightmap_full_period_s")
-        if full and (force or newcomer or self._dirty_box is not None):
+        geometry = self.config.geometry
+        if due.full_heightmap:
             t0 = time.perf_counter()
-            self.heightmap_pub.publish(convert.heightmap_msg(self.config.geometry, self.sim.surface, frame, stamp,
+            self.heightmap_pub.publish(convert.heightmap_msg(geometry, self.sim.surface, frame, stamp,
                                                              self._elevation))
             if len(self._heightmap_publish_ms) < STEP_HISTORY:
                 self._heightmap_publish_ms.append((time.perf_counter() - t0) * 1e3)
-            self._last_full_heightmap = now
-        if full and grid_map_subscribers:
-            self.grid_map_pub.publish(convert.grid_map_msg(self.config.geometry, self._grid_map_layers(None),
-                                                           None, frame, stamp))
-            self._last_full_heightmap = now
-        if self._dirty_box is not None:
-            self.update_pub.publish(convert.heightmap_update_msg(self.sim.surface, self._dirty_box, frame, stamp))
-        if self._layer_box is not None and self.grid_map_update_pub.get_subscription_count():
-            self.grid_map_update_pub.publish(convert.grid_map_msg(
-                self.config.geometry, self._grid_map_layers(self._layer_box), self._layer_box, frame, stamp))
-        self._dirty_box = None
-        self._layer_box = None
-        self._last_heightmap = now
+        if due.full_grid_map and grid_map_subscribers:
+            self.grid_map_pub.publish(convert.grid_map_msg(geometry, self._grid_map_layers(None), None, frame, stamp))
+        if due.heightmap_update is not None:
+            self.update_pub.publish(convert.heightmap_update_msg(self.sim.surface, due.heightmap_update, frame, stamp))
+        if due.grid_map_update is not None and self.grid_map_update_pub.get_subscription_count():
+            box = due.grid_map_update
+            self.grid_map_update_pub.publish(convert.grid_map_msg(geometry, self._grid_map_layers(box), box, frame,
+                                                                  stamp))
 
     def _grid_map_layers(self, box) -> dict[str, np.ndarray]:
         """The GridMap layers over a node box (None: the whole grid), HeightMap order."""
@@ -706,7 +714,8 @@ class TerrainShell(Node):
             values[f"received.{kind}"] = str(count)
         for name, count in sorted(self.teleported.items()):
             values[f"teleported.{name}"] = str(count)
-        status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id=self.get_fully_qualified_name())
+        # diagnostic_updater's conventions: "<node name>: <task>", and "none" for what is no device.
+        status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id="none")
         if self.step_errors:
             status.level, status.message = DiagnosticStatus.ERROR, "steps failed (see the log)"
         elif self._overruns and rtf < 0.95:

@@ -59,7 +59,10 @@ class NodeConfig:
     geometry: GridGeometry
     material: Material
     bodies: list[RigidBody]
-    body_frames: dict[str, str]  # body name: its tf frame, for the bodies that have one
+    body_frames: dict[str, str]  # kinematic body name: the tf frame it follows, for those that have one
+    # dynamic body name: its frame (bodies.<name>.frame, else its name), the child frame of its
+    # odometry and of the transform the node broadcasts on /tf for it
+    dynamic_frames: dict[str, str]
 
     @property
     def frame_id(self) -> str:
@@ -100,7 +103,7 @@ def declare_all(node: Node) -> NodeConfig:
     grid = settings["grid."]
     geometry = GridGeometry(grid.size_x, grid.size_y, grid.resolution, grid.origin_x, grid.origin_y)
     names = node.get_parameter_or(BODY_NAMES, Parameter(BODY_NAMES, value=[])).value or []
-    bodies, frames = [], {}
+    bodies, frames, dynamic_frames = [], {}, {}
     for name in names:
         prefix = f"bodies.{name}."
         for f in declared_fields(BodySettings):
@@ -109,17 +112,18 @@ def declare_all(node: Node) -> NodeConfig:
         b = read_group(node, BodySettings, prefix)
         if b.mode not in ("kinematic", "dynamic"):
             raise ValueError(f"{prefix}mode must be 'kinematic' or 'dynamic', got {b.mode!r}")
-        if b.frame:
-            if b.mode != "kinematic":
-                raise ValueError(f"{prefix}frame is set: the pose comes from tf, so the mode must be 'kinematic'")
-            frames[name] = b.frame.lstrip("/")  # tf2 frame ids carry no leading slash
+        frame = b.frame[1:] if b.frame.startswith("/") else b.frame  # tf2's stripSlash: one leading '/'
+        if b.mode == "dynamic":
+            dynamic_frames[name] = frame or name
+        elif frame:
+            frames[name] = frame
         bodies.append(RigidBody(name=name, radius=b.radius, mass=b.mass, mode=b.mode, shape=b.shape,
                                 width=b.width, size=tuple(b.size), position=tuple(b.initial_position),
                                 velocity=tuple(b.initial_velocity), restitution=b.restitution,
                                 blast_exposure=b.blast_exposure))
     return NodeConfig(node=settings[""], grid=grid, mesh=settings["mesh."], persistence=settings["persistence."],
                       traversability=settings["traversability."], geometry=geometry, material=material,
-                      bodies=bodies, body_frames=frames)
+                      bodies=bodies, body_frames=frames, dynamic_frames=dynamic_frames)
 
 
 def read_limits(node: Node) -> Limits:

@@ -135,8 +135,9 @@ class BodySettings:
     size: list = setting([0.3, 0.2, 0.1], "Edges of a box along the body's x, y, z, m")
     mass: float = setting(45.0, "Mass, kg", 1e-6, 1e12)
     mode: str = setting("dynamic", "'kinematic' (pose from bodies/<name>/pose or tf) or 'dynamic' (integrated)")
-    frame: str = setting("", "tf frame of a kinematic body (e.g. rover/wheel_fl), looked up in the terrain frame "
-                         "through /tf and /tf_static each step; '': pose topics only")
+    frame: str = setting("", "tf frame of the body. Kinematic: the frame it follows (e.g. rover/wheel_fl), looked "
+                         "up in the terrain frame through /tf and /tf_static each step ('': pose topics only). "
+                         "Dynamic: the frame its odometry names and the node broadcasts on /tf ('': the body's name)")
     initial_position: list = setting([0.0, 0.0, 1.0], "Initial position [x, y, z], m, terrain frame")
     initial_velocity: list = setting([0.0, 0.0, 0.0], "Initial velocity [vx, vy, vz], m/s")
     restitution: float = setting(0.3, "Restitution of the contact (sets its damping)", 0.01, 1.0)
@@ -174,7 +175,12 @@ YAML_HEADER = """\
 # from terrain_deform/settings.py (edit there). Units are SI; positions are in the terrain frame (ENU).
 # Run: ros2 run terrain_deform terrain_node --ros-args --params-file config/terrain.yaml
 # Parameters marked (run time) may be set while the node runs; the others are read at start.
+# The key /** matches the node under any name and namespace (-r __ns:=/sim, -r __node:=...):
+# rclpy matches a key against the node's fully qualified name, so `terrain_deform:` would only
+# reach a node at /terrain_deform.
 """
+# The parameters file's node key: rcl's wildcard for every node.
+PARAMS_KEY = "/**"
 
 
 def _yaml_value(value) -> str:
@@ -196,7 +202,7 @@ def _yaml_comment(spec: Spec) -> str:
 
 def yaml_text() -> str:
     """config/terrain.yaml: every parameter at its default, one example body."""
-    lines = [YAML_HEADER.rstrip("\n"), "terrain_deform:", "  ros__parameters:"]
+    lines = [YAML_HEADER.rstrip("\n"), f"{PARAMS_KEY}:", "  ros__parameters:"]
     nested: dict[str, list[str]] = {}
     for name, default, spec in parameters():
         group, _, key = name.rpartition(".")

@@ -53,7 +53,7 @@ DOMAIN_ID = 58
 
 def _params(out: pathlib.Path) -> pathlib.Path:
     lines = [
-        "terrain_deform:", "  ros__parameters:",
+        "/**:", "  ros__parameters:",
         f"    grid: {{size_x: {GRID_CELLS}, size_y: {GRID_CELLS}, resolution: {RESOLUTION}}}",
         "    material: sand", "    heightmap_rate_hz: 5.0", "    mesh_rate_hz: 2.0",
         f"    persistence: {{directory: \"{out / 'maps'}\", autosave_period_s: 10.0}}",

@@ -1,4 +1,5 @@
-"""A shortened `make demo` (one simulated second per run): every file appears, the recording decodes."""
+"""A shortened `make demo` (one simulated second per run) beside a process that keeps a core busy:
+it passes, every file appears, the recording decodes."""
 import json
 import os
 import subprocess
@@ -13,9 +14,15 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def test_short_demo_writes_every_file_and_a_decodable_recording(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID="57", PYTHONPATH=REPO)
     env.setdefault("AMENT_PREFIX_PATH", os.path.dirname(os.path.dirname(sys.executable)))
-    result = subprocess.run([sys.executable, "-m", "terrain_deform.demo", "--seconds", "1", "--out", str(tmp_path)],
-                            cwd=REPO, env=env, capture_output=True, text=True, timeout=230)
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])  # a laptop's other load
+    try:
+        result = subprocess.run([sys.executable, "-m", "terrain_deform.demo", "--seconds", "1", "--out",
+                                 str(tmp_path)], cwd=REPO, env=env, capture_output=True, text=True, timeout=230)
+    finally:
+        hog.kill()
+        hog.wait()
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "real time held" in result.stdout or "real time not held" in result.stdout
     for name in ("frames.png", "trajectory.png", "timing.png", "demo.mcap", "summary.json"):
         path = tmp_path / name
         assert path.is_file() and path.stat().st_size > 0, name

@@ -497,7 +497,7 @@ def test_the_node_process_memory_stays_flat_through_the_replayed_fuzz(tmp_path):
     if not all(RECORDED.values()):
         pytest.skip("runs after the in-process suites of this module, whose messages it replays")
     params = tmp_path / "params.yaml"
-    params.write_text("""terrain_deform:
+    params.write_text("""/**:
   ros__parameters:
     grid: {size_x: 32, size_y: 32, resolution: 0.25}
     diagnostics_rate_hz: 10.0

@@ -24,7 +24,7 @@ pytestmark = pytest.mark.skipif(not os.path.exists(EXE), reason="terrain_node is
 
 def _params_file(tmp_path, size, resolution, autosave_period_s, initial_surface="flat"):
     path = tmp_path / f"params-{time.monotonic_ns()}.yaml"
-    path.write_text(f"""terrain_deform:
+    path.write_text(f"""/**:
   ros__parameters:
     grid: {{size_x: {size}, size_y: {size}, resolution: {resolution}, initial_surface: "{initial_surface}"}}
     material: sand

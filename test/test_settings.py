@@ -23,7 +23,7 @@ def test_the_readme_table_is_the_generated_one():
 
 
 def test_the_yaml_holds_every_default_and_the_node_declares_exactly_these(tmp_path):
-    values = yaml.safe_load(settings.yaml_text())["terrain_deform"]["ros__parameters"]
+    values = yaml.safe_load(settings.yaml_text())[settings.PARAMS_KEY]["ros__parameters"]
 
     def lookup(name):
         node = values

@@ -762,7 +762,6 @@ class TerrainSimulator:
         """Free the particles under each body's swept box; the contact samples of its cells."""
         g = self.geometry
         b = self.body_arrays
-        index = self.nodes.index
         held, samples = [], []
         for i in range(len(self.bodies)):
             pos = b.pos[i]
@@ -782,10 +781,10 @@ class TerrainSimulator:
                 continue
             # The wide box can miss nodes whose height was outside it; free them too.
             corners = cell_corners(cells, g.size_x)
-            if not all_free(index, self.store.live.free, corners):
+            # free_nodes may grow the node index and the particle store: read both afresh.
+            if not all_free(self.nodes.index, self.store.live.free, corners):
                 self.free_nodes(corners)
-                index = self.nodes.index
-            held.append(particles_of(index, corners))
+            held.append(particles_of(self.nodes.index, corners))
             samples.append(self._contact_samples(cells, corners, i))
         # Nodes under a body stay free while it is there: retiring them would only re-free them.
         if not held:
