@@ -6,8 +6,6 @@ velocity in the target frame over the window before t (or before the chain's new
 that is older), None when the history is shorter."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -61,9 +59,10 @@ class TreeInput:
         return self.tree.lookup(target, source, time_s, max_age_s)
 
     def spin(self, target: str, source: str, time_s: float, window_s: float) -> np.ndarray | None:
-        newest = min(time_s, self.tree.latest_time(target, source))
-        if not math.isfinite(newest):  # all static: not turning
+        latest = self.tree.latest_common_time(target, source)
+        if latest == 0.0:  # all static: not turning
             return np.zeros(3)
+        newest = min(time_s, latest)
         try:
             before = self.tree.lookup(target, source, newest - window_s, 0.0)
             after = self.tree.lookup(target, source, newest, 0.0)

@@ -1,15 +1,25 @@
 """A transform tree over /tf and /tf_static samples, for where tf2_ros does not import (ROS-free).
 
-tf's conventions: a sample (parent, child, stamp, translation, rotation) maps points of the child
-frame into the parent frame; each frame has one parent (the newest sample's), static samples hold
-for all time, dynamic ones are kept for `cache_s` and interpolated between (linear in translation,
-spherical in rotation). `lookup(target, source, t)` chains the links from both frames up to their
-nearest common ancestor, e.g. map <- odom <- base_link <- wheel, and returns the source frame's
-pose in the target frame at t.
+It follows tf2's BufferCore (geometry2, jazzy) rule for rule, so that the node resolves a body the
+same way on both of its tf paths:
+- a sample (parent, child, stamp, translation, rotation) maps points of the child frame into the
+  parent frame; frame ids lose one leading '/' (tf2's stripSlash) when stored;
+- a sample is refused for an empty or self parent, NaN, or a rotation with | |q|^2 - 1 | >= 0.01
+  (tf2's QUATERNION_NORMALIZATION_TOLERANCE); accepted rotations are normalised here (tf2 keeps
+  them as sent, which scales rotated vectors by up to 1 %);
+- every sample keeps its own parent, so a frame that is reparented keeps its history; a lookup
+  between two samples with different parents takes the older one, without interpolation;
+- dynamic samples are kept for cache_s after the newest (older arrivals are refused), static ones
+  hold for all time; a frame switching between static and dynamic starts a new history;
+- between two samples: linear in translation, spherical in rotation; outside them, and at any
+  time other than its stamp for a frame with one sample, ExtrapolationError;
+- time 0 means the latest time all links between the two frames have in common.
 
-A link whose samples do not cover t is stale unless its nearest sample is within max_age_s of t
-(a publisher's newest pose is always a little behind the step that asks for it); frames without
-a chain between them are a gap. Both raise, and the caller keeps what it had.
+`lookup_transform(target, source, t)` is BufferCore's lookup. `lookup(target, source, t,
+max_age_s)` is the node's policy on top, the same for tf2_ros (tf_input.Tf2RosInput): at t where
+the links cover it, else at their latest common time if that is within max_age_s of t (a
+publisher's newest pose is always a little behind the step that asks for it), else
+StaleTransform. Frames without a chain between them are a TransformGap.
 """
 from __future__ import annotations
 
@@ -104,49 +114,68 @@ def angular_velocity(q_from, q_to, dt: float) -> np.ndarray:
     return np.array(delta[1:]) / s * (angle / dt)
 
 
-class _Link:
-    """The samples of one child frame: one static transform, or a time series."""
+class ExtrapolationError(StaleTransform):
+    """The links do not cover the requested time (tf2's ExtrapolationException)."""
 
-    def __init__(self, parent: str, static: bool):
-        self.parent = parent
+
+QUATERNION_TOLERANCE = 1e-2  # on | |q|^2 - 1 |, as tf2's setTransform
+
+
+def strip_slash(frame: str) -> str:
+    """tf2's stripSlash: one leading '/' is dropped."""
+    return frame[1:] if frame.startswith("/") else frame
+
+
+class _Link:
+    """The samples of one child frame, each with its parent: one static sample, or a time series."""
+
+    def __init__(self, static: bool):
         self.static = static
         self.stamps: list[float] = []
-        self.samples: list[Transform] = []
+        self.samples: list[tuple[str, Transform]] = []  # (parent, transform), in stamp order
 
-    def add(self, stamp: float, transform: Transform, cache_s: float) -> None:
+    def add(self, stamp: float, parent: str, transform: Transform, cache_s: float) -> None:
         if self.static:
-            self.stamps, self.samples = [stamp], [transform]
+            self.stamps, self.samples = [stamp], [(parent, transform)]
             return
+        if self.stamps and stamp < self.stamps[-1] - cache_s:
+            raise ValueError(f"sample at {stamp:.3f} s is older than the cache ({cache_s:g} s behind the newest, "
+                             f"{self.stamps[-1]:.3f} s)")
         k = bisect.bisect_right(self.stamps, stamp)
         if k > 0 and self.stamps[k - 1] == stamp:  # the same instant again: the newer value wins
-            self.samples[k - 1] = transform
+            self.samples[k - 1] = (parent, transform)
         else:
             self.stamps.insert(k, stamp)
-            self.samples.insert(k, transform)
+            self.samples.insert(k, (parent, transform))
         cut = bisect.bisect_left(self.stamps, self.stamps[-1] - cache_s)
         if cut:
             del self.stamps[:cut], self.samples[:cut]
 
-    def at(self, t: float, max_age_s: float, child: str) -> Transform:
+    @property
+    def latest(self) -> tuple[float, str]:
+        """(stamp of the newest sample, 0 for a static link; its parent)."""
+        return (0.0 if self.static else self.stamps[-1]), self.samples[-1][0]
+
+    def at(self, t: float, child: str) -> tuple[str, Transform]:
+        """(parent, transform) at t; t == 0: the newest."""
         if self.static:
             return self.samples[0]
         stamps = self.stamps
+        if t == 0.0:
+            return self.samples[-1]
         k = bisect.bisect_left(stamps, t)
         if k < len(stamps) and stamps[k] == t:
             return self.samples[k]
         if 0 < k < len(stamps):
-            t0, t1 = stamps[k - 1], stamps[k]
-            s = (t - t0) / (t1 - t0)
-            a, b = self.samples[k - 1], self.samples[k]
+            (parent_a, a), (parent_b, b) = self.samples[k - 1], self.samples[k]
+            if parent_a != parent_b:  # reparented between the two: the older sample, as tf2
+                return parent_a, a
+            s = (t - stamps[k - 1]) / (stamps[k] - stamps[k - 1])
             translation = tuple(ca + s * (cb - ca) for ca, cb in zip(a.translation, b.translation))
-            return Transform(translation, slerp(a.rotation, b.rotation, s))
-        nearest = 0 if k == 0 else len(stamps) - 1
-        age = abs(t - stamps[nearest])
-        if age > max_age_s:
-            side = "older" if k == len(stamps) else "newer"
-            raise StaleTransform(f"{self.parent} -> {child}: the nearest sample is {age:.3f} s {side} than the "
-                                 f"requested time (limit {max_age_s:g} s)")
-        return self.samples[nearest]
+            return parent_a, Transform(translation, slerp(a.rotation, b.rotation, s))
+        side = "past" if k == 0 else "future"
+        raise ExtrapolationError(f"lookup of {child!r} at {t:.3f} s would require extrapolation into the {side}: "
+                                 f"samples cover {stamps[0]:.3f} to {stamps[-1]:.3f} s")
 
 
 class TransformTree:
@@ -161,67 +190,112 @@ class TransformTree:
 
     def set_transform(self, parent: str, child: str, stamp_s: float, translation, rotation_wxyz,
                       static: bool = False) -> None:
-        """Add one sample; ValueError (nothing stored) when it is not a usable transform."""
+        """Add one sample; ValueError (nothing stored) when tf2 would refuse it."""
+        parent, child = strip_slash(parent), strip_slash(child)
         if not parent or not child or parent == child:
             raise ValueError(f"transform {parent!r} -> {child!r}: both frames must be named and differ")
-        t = np.asarray(translation, dtype=np.float64)
-        q = np.asarray(rotation_wxyz, dtype=np.float64)
-        if t.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))
-                                                       and math.isfinite(stamp_s)):
+        t = tuple(float(c) for c in translation)
+        q = tuple(float(c) for c in rotation_wxyz)
+        if len(t) != 3 or len(q) != 4 or not all(map(math.isfinite, (*t, *q, stamp_s))):
             raise ValueError(f"transform {parent!r} -> {child!r}: NaN or inf")
-        norm = float(np.linalg.norm(q))
-        if abs(norm - 1.0) > 1e-3:  # tf2 refuses unnormalised rotations too
-            raise ValueError(f"transform {parent!r} -> {child!r}: rotation has length {norm:.4g}, not 1")
+        norm2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
+        if not abs(norm2 - 1.0) < QUATERNION_TOLERANCE:
+            raise ValueError(f"transform {parent!r} -> {child!r}: rotation has squared length {norm2:.4g}, "
+                             f"more than {QUATERNION_TOLERANCE:g} from 1")
         link = self._links.get(child)
-        if link is None or link.parent != parent or link.static != static:
-            link = self._links[child] = _Link(parent, static)
-            self._frames.update((parent, child))
-        link.add(float(stamp_s), Transform(tuple(t.tolist()), tuple((q / norm).tolist())), self.cache_s)
+        if link is None or link.static != static:
+            link = _Link(static)
+        norm = math.sqrt(norm2)
+        link.add(float(stamp_s), parent, Transform(t, tuple(c / norm for c in q)), self.cache_s)
+        self._links[child] = link
+        self._frames.update((parent, child))
 
-    def _chain(self, frame: str) -> list[str]:
-        """frame, its parent, ... up to its root."""
-        chain = [frame]
-        while chain[-1] in self._links:
-            chain.append(self._links[chain[-1]].parent)
-            if len(chain) > MAX_DEPTH:
-                raise TransformGap(f"the parents of {frame!r} form a cycle")
-        return chain
+    def _walk(self, frame: str, t: float) -> tuple[list[tuple[str, Transform | None]], ExtrapolationError | None]:
+        """[(frame, its transform into the next one)...] up to its root or the first link that does
+        not cover t (the last entry has None), and that link's error if one stopped the walk."""
+        walked: list[tuple[str, Transform | None]] = []
+        while True:
+            link = self._links.get(frame)
+            if link is None:
+                walked.append((frame, None))
+                return walked, None
+            try:
+                parent, transform = link.at(t, frame)
+            except ExtrapolationError as error:
+                walked.append((frame, None))
+                return walked, error
+            walked.append((frame, transform))
+            frame = parent
+            if len(walked) > MAX_DEPTH:
+                raise TransformGap(f"the parents of {walked[0][0]!r} form a cycle")
 
-    def _to_ancestor(self, chain: list[str], ancestor: str, t: float, max_age_s: float) -> Transform:
-        """Pose of chain[0] in `ancestor` (a member of the chain)."""
-        pose = IDENTITY
-        for child in chain[:chain.index(ancestor)]:
-            pose = self._links[child].at(t, max_age_s, child).compose(pose)
-        return pose
-
-    def _joined(self, target: str, source: str) -> tuple[list[str], list[str], str]:
-        """Both frames' chains and their nearest common ancestor."""
+    def _check_frames(self, target: str, source: str) -> None:
         for frame in (target, source):
             if frame not in self._frames:
-                raise TransformGap(f"frame {frame!r} has never been published")
-        source_chain = self._chain(source)
-        target_chain = self._chain(target)
-        in_target = set(target_chain)
-        common = next((f for f in source_chain if f in in_target), None)
+                raise TransformGap(f"frame {frame!r} does not exist")
+
+    def lookup_transform(self, target: str, source: str, time_s: float) -> tuple[Transform, float]:
+        """tf2's lookupTransform: (pose of source in target, the time it is for); time 0: the
+        latest common time. ExtrapolationError, TransformGap."""
+        if source == target:
+            return IDENTITY, time_s
+        self._check_frames(target, source)
+        if time_s == 0.0:
+            time_s = self.latest_common_time(target, source)
+        up, up_error = self._walk(source, time_s)
+        down, down_error = self._walk(target, time_s)
+        in_down = {frame: k for k, (frame, _) in enumerate(down)}
+        common = next((k for k, (frame, _) in enumerate(up) if frame in in_down), None)
         if common is None:
-            raise TransformGap(f"no chain of transforms joins {source!r} (root {source_chain[-1]!r}) and "
-                               f"{target!r} (root {target_chain[-1]!r})")
-        return target_chain, source_chain, common
+            error = up_error or down_error
+            if error is not None:
+                raise error
+            raise TransformGap(f"no chain of transforms joins {source!r} (root {up[-1][0]!r}) and "
+                               f"{target!r} (root {down[-1][0]!r})")
+        source_in_common = IDENTITY
+        for _, transform in up[:common]:
+            assert transform is not None
+            source_in_common = transform.compose(source_in_common)
+        target_in_common = IDENTITY
+        for _, transform in down[:in_down[up[common][0]]]:
+            assert transform is not None
+            target_in_common = transform.compose(target_in_common)
+        return target_in_common.inverse().compose(source_in_common), time_s
+
+    def latest_common_time(self, target: str, source: str) -> float:
+        """tf2's getLatestCommonTime: the newest time every dynamic link between the two frames
+        has (0 when all are static)."""
+        if source == target:
+            return 0.0
+        self._check_frames(target, source)
+
+        def newest_up(frame: str) -> list[tuple[str, float]]:
+            out = []
+            while frame in self._links and len(out) <= MAX_DEPTH:
+                stamp, parent = self._links[frame].latest
+                out.append((frame, stamp))
+                frame = parent
+            out.append((frame, 0.0))
+            return out
+
+        up, down = newest_up(source), newest_up(target)
+        in_down = {frame: k for k, (frame, _) in enumerate(down)}
+        common = next((k for k, (frame, _) in enumerate(up) if frame in in_down), None)
+        if common is None:
+            raise TransformGap(f"no chain of transforms joins {source!r} and {target!r}")
+        stamps = [stamp for _, stamp in up[:common]] + [stamp for _, stamp in down[:in_down[up[common][0]]]]
+        dynamic = [stamp for stamp in stamps if stamp != 0.0]
+        return min(dynamic) if dynamic else 0.0
 
     def lookup(self, target: str, source: str, time_s: float, max_age_s: float) -> Transform:
-        """Pose of the source frame in the target frame at time_s (maps source points into target)."""
-        if source == target:
-            return IDENTITY
-        target_chain, source_chain, common = self._joined(target, source)
-        source_in_common = self._to_ancestor(source_chain, common, time_s, max_age_s)
-        target_in_common = self._to_ancestor(target_chain, common, time_s, max_age_s)
-        return target_in_common.inverse().compose(source_in_common)
-
-    def latest_time(self, target: str, source: str) -> float:
-        """The newest time every dynamic link between the frames has a sample for (inf: all static)."""
-        if source == target:
-            return math.inf
-        target_chain, source_chain, common = self._joined(target, source)
-        links = [self._links[f] for f in source_chain[:source_chain.index(common)]]
-        links += [self._links[f] for f in target_chain[:target_chain.index(common)]]
-        return min((link.stamps[-1] for link in links if not link.static), default=math.inf)
+        """The node's policy (module docstring): at time_s, or at the links' latest common time
+        when that is at most max_age_s away."""
+        try:
+            return self.lookup_transform(target, source, time_s)[0]
+        except ExtrapolationError as error:
+            latest = self.latest_common_time(target, source)
+            age = time_s - latest
+            if abs(age) > max_age_s:
+                raise StaleTransform(f"{target} -> {source}: the newest common transform is {age:.3f} s older "
+                                     f"than the requested time (limit {max_age_s:g} s); {error}") from None
+            return self.lookup_transform(target, source, latest)[0]

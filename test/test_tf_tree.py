@@ -4,7 +4,14 @@ import math
 import numpy as np
 import pytest
 
-from terrain_deform.tf_tree import StaleTransform, Transform, TransformGap, TransformTree, angular_velocity
+from terrain_deform.tf_tree import (
+    ExtrapolationError,
+    StaleTransform,
+    Transform,
+    TransformGap,
+    TransformTree,
+    angular_velocity,
+)
 
 
 def yaw(angle):
@@ -128,3 +135,132 @@ def test_transform_inverse_and_compose():
     ident = a.compose(a.inverse())
     np.testing.assert_allclose(ident.translation, 0.0, atol=1e-12)
     np.testing.assert_allclose(abs(ident.rotation[0]), 1.0, atol=1e-12)
+
+
+# tf2's own rules (geometry2 jazzy, BufferCore and TimeCache), case by case. TransformTree is the
+# node's tf path in the venv; where tf2_ros imports, tf2's BufferCore answers the same cases.
+def buffers():
+    yield "tree", TransformTree()
+    try:
+        import tf2_ros  # noqa: F401
+    except ImportError:
+        return
+    yield "tf2", Tf2Core()
+
+
+class Tf2Core:
+    """tf2's BufferCore behind TransformTree's calls (only where tf2_ros imports)."""
+
+    def __init__(self):
+        import tf2_py
+        self.core = tf2_py.BufferCore()
+
+    def set_transform(self, parent, child, stamp, translation, rotation, static=False):
+        from geometry_msgs.msg import TransformStamped
+        msg = TransformStamped()
+        msg.header.frame_id, msg.child_frame_id = parent, child
+        ns = int(round(stamp * 1e9))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
+        t = msg.transform.translation
+        t.x, t.y, t.z = translation
+        q = msg.transform.rotation
+        q.w, q.x, q.y, q.z = rotation
+        if static:
+            self.core.set_transform_static(msg, "test")
+        else:
+            self.core.set_transform(msg, "test")
+
+    def lookup_transform(self, target, source, t):
+        import tf2_py
+        from builtin_interfaces.msg import Time
+        ns = int(round(t * 1e9))
+        try:
+            try:
+                msg = self.core.lookup_transform_core(target, source, Time(sec=ns // 10 ** 9, nanosec=ns % 10 ** 9))
+            except TypeError:  # a binding that takes rclpy's Time
+                from rclpy.time import Time as RclpyTime
+                msg = self.core.lookup_transform_core(target, source, RclpyTime(nanoseconds=ns))
+        except tf2_py.ExtrapolationException as error:
+            raise ExtrapolationError(str(error)) from None
+        except (tf2_py.LookupException, tf2_py.ConnectivityException) as error:
+            raise TransformGap(str(error)) from None
+        tr, q = msg.transform.translation, msg.transform.rotation
+        return Transform((tr.x, tr.y, tr.z), (q.w, q.x, q.y, q.z)), msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+@pytest.fixture(params=[name for name, _ in buffers()])
+def buffer(request):
+    return dict(buffers())[request.param]
+
+
+def test_interpolates_and_refuses_to_extrapolate(buffer):
+    buffer.set_transform("map", "base", 0.8, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("base", "wheel", 0.8, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("base", "wheel", 0.9, (0.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    pose, _ = buffer.lookup_transform("map", "wheel", 0.85)
+    np.testing.assert_allclose(pose.translation, (0.25, 1.5, 0.0), atol=1e-9)
+    with pytest.raises(ExtrapolationError):  # the wheel's link ends at 0.9 s
+        buffer.lookup_transform("map", "wheel", 1.0)
+    with pytest.raises(ExtrapolationError):
+        buffer.lookup_transform("map", "wheel", 0.7)
+
+
+def test_time_zero_is_the_latest_common_time(buffer):
+    buffer.set_transform("map", "base", 0.9, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("base", "wheel", 0.8, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("base", "wheel", 0.9, (0.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    pose, stamp = buffer.lookup_transform("map", "wheel", 0.0)
+    assert stamp == pytest.approx(0.9)
+    np.testing.assert_allclose(pose.translation, (0.0, 2.0, 0.0), atol=1e-9)  # both links at 0.9 s
+
+
+def test_a_single_sample_answers_only_its_own_stamp(buffer):
+    buffer.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    assert buffer.lookup_transform("map", "base", 1.0)[0].translation == pytest.approx((1.0, 0.0, 0.0))
+    with pytest.raises(ExtrapolationError):
+        buffer.lookup_transform("map", "base", 1.01)
+
+
+def test_a_leading_slash_is_stripped_on_storing(buffer):
+    buffer.set_transform("map", "/odom", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), True)
+    buffer.set_transform("/odom", "base", 1.0, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0), True)
+    assert buffer.lookup_transform("map", "base", 1.0)[0].translation == pytest.approx((1.0, 1.0, 0.0))
+
+
+def test_the_quaternion_tolerance_is_on_the_squared_length(buffer):
+    nearly = math.sqrt(1.004)  # |q|^2 = 1.004: accepted
+    buffer.set_transform("map", "a", 1.0, (0.0, 0.0, 0.0), (nearly, 0.0, 0.0, 0.0), True)
+    assert buffer.lookup_transform("map", "a", 1.0)[0].translation == pytest.approx((0.0, 0.0, 0.0))
+    try:  # |q|^2 = 1.0201: refused (tf2 logs it, the tree raises), and the frame is not there
+        buffer.set_transform("map", "b", 1.0, (0.0, 0.0, 0.0), (1.01, 0.0, 0.0, 0.0), True)
+    except ValueError:
+        pass
+    with pytest.raises(TransformGap):
+        buffer.lookup_transform("a", "b", 1.0)
+
+
+def test_reparenting_keeps_the_history_with_each_samples_parent(buffer):
+    buffer.set_transform("map", "odom", 0.0001, (10.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), True)
+    buffer.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("map", "base", 2.0, (2.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("odom", "base", 3.0, (3.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    assert buffer.lookup_transform("map", "base", 1.5)[0].translation == pytest.approx((1.5, 0.0, 0.0))
+    # Between samples of two parents: the older one, not interpolated.
+    assert buffer.lookup_transform("map", "base", 2.5)[0].translation == pytest.approx((2.0, 0.0, 0.0))
+    assert buffer.lookup_transform("map", "base", 3.0)[0].translation == pytest.approx((13.0, 0.0, 0.0))
+
+
+def test_the_nodes_policy_takes_the_latest_common_time_within_the_age_limit():
+    tree = TransformTree()
+    tree.set_transform("map", "base", 0.9, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    tree.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    tree.set_transform("base", "wheel", 0.8, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    tree.set_transform("base", "wheel", 0.9, (0.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    # At 1.0 s the wheel's link has nothing: both links at their common 0.9 s, as tf2_ros's path
+    # (lookup at Time() after the ExtrapolationException) gives, not base at 1.0 and wheel at 0.9.
+    pose = tree.lookup("map", "wheel", 1.0, 0.25)
+    np.testing.assert_allclose(pose.translation, (0.0, 2.0, 0.0), atol=1e-9)
+    with pytest.raises(StaleTransform):
+        tree.lookup("map", "wheel", 1.2, 0.25)
