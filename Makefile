@@ -82,8 +82,16 @@ $(VENV)/.kernels.stamp: $(VENV)/.pkg.stamp $(CORE_SOURCES)
 	$(PY) -m terrain_deform.core.warmup
 	touch $@
 
+# The ROS-free core tests again with numba's bounds checks (an index past an array that has grown
+# is an IndexError instead of a read of foreign memory), compiled into a cache of their own.
+BOUNDSCHECK_TESTS := test/test_many_bodies.py test/test_large_deformation.py test/test_bodies.py \
+    test/test_craters.py test/test_crater_resolution.py test/test_explosion_equations.py \
+    test/test_lennard_jones.py test/test_persistence.py test/test_robustness.py test/test_structures.py \
+    test/test_terramechanics.py test/test_traversability.py test/test_wheel_terms.py
+
 test: setup
 	$(PY) -m pytest test
+	NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=$(VENV)/numba-boundscheck $(PY) -m pytest -q $(BOUNDSCHECK_TESTS)
 
 demo: setup
 	$(PY) -m terrain_deform.demo

@@ -25,6 +25,7 @@ import numpy as np
 
 OUT = pathlib.Path("out/bench")
 TARGETS_MS = {"paper_scene": 0.3, "paper_scene_fine": 1.0, "rolling_1024": 0.7, "vehicle_1024": 2.0,
+              "wheels_16_2048": 1000.0 / 60.0, "wheels_64_2048": 40.0,
               "vehicle_4096": 2.4}
 RK4_TARGET_MS = 20.0
 BLAST_TARGETS_MS = {"mean": 1000.0 / 60.0, "max": 100.0}  # real time through a blast
@@ -94,6 +95,12 @@ def _run_case(name, optimise, steps, queue):
         for i, (x, y) in enumerate(wheels):
             sim.add_body(RigidBody(f"wheel{i}", 0.3, 45.0, position=(x, y, 0.3), shape=shape, width=0.2))
             sim.place_body(f"wheel{i}", (x, y, 0.3), (2.0, 0.0, 0.0), angular_velocity=(0.0, 2.0 / 0.3, 0.0))
+
+        def before_step(k):
+            pass
+    elif name in WHEELS_CASES:
+        from .core.scenes import wheel_square
+        sim = wheel_square(WHEELS_CASES[name], 2048, 0.02, optimise=optimise)
 
         def before_step(k):
             pass
@@ -537,7 +544,10 @@ def _table(records):
 # ~300 substeps of its first steps.
 REPEATS = 3
 CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 300, "vehicle_1024": 300,
-         "vehicle_4096": 300, "wheel_cylinder_1024": 300, "box_foot_1024": 300, "vehicle_4_cylinders_1024": 300}
+         "vehicle_4096": 300, "wheel_cylinder_1024": 300, "box_foot_1024": 300, "vehicle_4_cylinders_1024": 300,
+         "wheels_16_2048": 120, "wheels_64_2048": 60}
+# Rig cylinder wheels 2.5 m apart on 2048 x 2048 at 2 cm (core.scenes.wheel_square).
+WHEELS_CASES = {"wheels_16_2048": 16, "wheels_64_2048": 64}
 
 
 def main(argv=None) -> int:

@@ -694,6 +694,8 @@ class TerrainShell(Node):
             "step_time_median_ms": f"{stats['step_time_median_ms']:.3f}",
             "step_time_p90_ms": f"{stats['step_time_p90_ms']:.3f}",
             "ros_overhead_median_ms": f"{stats['ros_overhead_median_ms']:.3f}",
+            "bodies": str(len(self.sim.bodies)),
+            "step_time_per_body_ms": f"{stats['step_time_median_ms'] / max(len(self.sim.bodies), 1):.3f}",
             "real_time_factor": f"{rtf:.3f}",
             "free_particles": str(report.free_particles if report else 0),
             "total_particles": str(report.total_particles if report else 0),

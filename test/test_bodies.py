@@ -131,3 +131,26 @@ def test_a_kinematic_pose_with_a_huge_quaternion_steps_normally():
     for _ in range(3):
         sim.step()
     np.testing.assert_allclose(np.linalg.norm(sim.body_arrays.quat[0]), 1.0)
+
+
+def test_world_half_extents_bound_each_shape_tightly():
+    """The broad phase's box per body: brute force over points of each shape, turned."""
+    from terrain_deform.core.shapes import BOX, CYLINDER, SPHERE, world_half_extents
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        w, x, y, z = q
+        r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        angle = rng.uniform(0, 2 * np.pi, 4000)
+        rim = np.stack([0.3 * np.cos(angle), rng.choice([-0.1, 0.1], 4000), 0.3 * np.sin(angle)], axis=1)
+        corners = np.array([[sx * 0.2, sy * 0.1, sz * 0.05] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        shapes = np.array([SPHERE, CYLINDER, BOX])
+        dims = np.array([[0.3, 0.0, 0.0], [0.3, 0.1, 0.0], [0.2, 0.1, 0.05]])
+        ext = world_half_extents(shapes, dims, np.tile(q, (3, 1)))
+        np.testing.assert_allclose(ext[0], 0.3)
+        np.testing.assert_allclose(ext[1], np.abs(rim @ r.T).max(axis=0), atol=2e-3)  # sampled rim
+        np.testing.assert_allclose(ext[2], np.abs(corners @ r.T).max(axis=0), atol=1e-12)
+        assert np.all(ext[1] >= np.abs(rim @ r.T).max(axis=0) - 1e-12)

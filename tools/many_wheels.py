@@ -1,37 +1,20 @@
-"""Step N rig-mode cylinder wheels rolling on one grid and print the median step time and its
-phases: the many-bodies scene of docs/BENCHMARK.md.
+"""Step N rig-mode cylinder wheels rolling on one grid (core.scenes.wheel_square) and print the
+median step time and its phases, as `make bench`'s wheels_* rows.
 
     PYTHONPATH=. python tools/many_wheels.py --wheels 1 4 8 16 64 [--size 2048] [--steps 90]
 """
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np
 
-from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
-from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
-
-RADIUS, WIDTH, MASS, SPEED, SPACING_M = 0.3, 0.2, 50.0, 1.0, 2.5
-
-
-def wheel_scene(wheels: int, size: int = 2048, resolution: float = 0.02, material: str = "sand"):
-    """`wheels` rig wheels on a square pattern SPACING_M apart, rolling along +x at SPEED."""
-    sim = TerrainSimulator(GridGeometry(size, size, resolution), material_preset(material))
-    sinkage = rigid_wheel_sinkage_closed_form(material, MASS * 9.81, 2 * RADIUS, WIDTH)
-    side = math.ceil(math.sqrt(wheels))
-    for k in range(wheels):
-        position = (1.0 + SPACING_M * (k % side), 1.0 + SPACING_M * (k // side), RADIUS - sinkage)
-        sim.add_body(RigidBody(f"wheel{k}", RADIUS, MASS, mode="rig", shape="cylinder", width=WIDTH,
-                               position=position))
-        sim.place_body(f"wheel{k}", position, (SPEED, 0.0, 0.0), angular_velocity=(0.0, SPEED / RADIUS, 0.0))
-    return sim
+from terrain_deform.core.scenes import wheel_square
 
 
 def measure(wheels: int, size: int, steps: int) -> dict:
-    sim = wheel_scene(wheels, size)
+    sim = wheel_square(wheels, size)
     times = []
     for _ in range(steps):
         t0 = time.perf_counter()
@@ -40,7 +23,6 @@ def measure(wheels: int, size: int, steps: int) -> dict:
     settled = times[steps // 3:]
     phases = {name: 1e3 * s / sim.timers.steps for name, s in sim.timers.seconds.items()}
     return {"wheels": wheels, "median_ms": 1e3 * float(np.median(settled)), "phases_ms": phases}
-
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -101,3 +101,24 @@ def run_paper_scene(seconds: float = 8.0, with_bomb: bool = True, optimise: bool
         if on_step is not None:
             on_step(sim, report, bomb)
     return run
+
+
+# Many wheels: rig cylinders r 0.3 m, b 0.2 m, 50 kg, rolling at 1 m/s on sand, 2.5 m apart in
+# a square pattern (far enough apart to share no particle).
+WHEEL_RADIUS, WHEEL_WIDTH, WHEEL_MASS, WHEEL_SPEED, WHEEL_SPACING_M = 0.3, 0.2, 50.0, 1.0, 2.5
+
+
+def wheel_square(wheels: int, cells: int = 2048, resolution: float = 0.02, material: str = "sand",
+                 optimise: bool = True) -> TerrainSimulator:
+    """`wheels` rig wheels on a cells x cells grid, started at their Bekker sinkage."""
+    from .materials import rigid_wheel_sinkage_closed_form
+    sim = TerrainSimulator(GridGeometry(cells, cells, resolution), material_preset(material), optimise=optimise)
+    sinkage = rigid_wheel_sinkage_closed_form(material, WHEEL_MASS * GRAVITY, 2 * WHEEL_RADIUS, WHEEL_WIDTH)
+    side = int(np.ceil(np.sqrt(wheels)))
+    for k in range(wheels):
+        position = (1.0 + WHEEL_SPACING_M * (k % side), 1.0 + WHEEL_SPACING_M * (k // side), WHEEL_RADIUS - sinkage)
+        sim.add_body(RigidBody(f"wheel{k}", WHEEL_RADIUS, WHEEL_MASS, mode="rig", shape="cylinder", width=WHEEL_WIDTH,
+                               position=position))
+        sim.place_body(f"wheel{k}", position, (WHEEL_SPEED, 0.0, 0.0),
+                       angular_velocity=(0.0, WHEEL_SPEED / WHEEL_RADIUS, 0.0))
+    return sim

@@ -36,7 +36,7 @@ from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
 from .materials import Material
 from .model import BLAST_LOAD_CAP, build_model
 from .neighbors import BondList
-from .shapes import SHAPES, lowest_point, rotation
+from .shapes import SHAPES, lowest_point, rotation, world_half_extents
 from .state import (
     HEIGHT_DTYPE,
     MODE_KINEMATIC,
@@ -759,17 +759,19 @@ class TerrainSimulator:
         return reports
 
     def _broad_phase(self) -> ContactSamples:
-        """Free the particles under each body's swept box; the contact samples of its cells."""
+        """Free the particles under each body's swept box (its shape's box as oriented now, grown
+        by its travel and half a cell); the contact samples of its cells."""
         g = self.geometry
         b = self.body_arrays
         held, samples = [], []
+        extents = world_half_extents(b.shape, b.dims, b.quat)
         for i in range(len(self.bodies)):
             pos = b.pos[i]
             kinematic = b.mode[i] == MODE_KINEMATIC
             travel = np.abs(self._kin_target[i] - pos) if kinematic else np.abs(b.vel[i]) * self.dt
             longest = float(travel.max())
-            margin = b.bound[i] + travel + 0.5 * g.resolution
-            reach = float(margin.max())
+            margin = extents[i] + travel + 0.5 * g.resolution
+            reach = float(b.bound[i] + longest + 0.5 * g.resolution)
             slack = max(ACTIVATION_SLACK * g.resolution, 2.0 * longest)
             centre = self._activation_centre.get(i)
             if centre is None or float(np.abs(pos - centre).max()) > 0.5 * slack - longest:

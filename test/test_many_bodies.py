@@ -1,0 +1,143 @@
+"""Many bodies at once: every shape and mode, overlapping, at the grid's edges and corners and off
+it, on grids whose tiles, particle store and bond slots must grow while the bodies are placed.
+Nothing raises, every value stays finite, and once the bodies have left no particle is free.
+
+`make test` runs this module (with the other core tests) a second time under NUMBA_BOUNDSCHECK=1,
+in a cache directory of its own, so that an index read past an array that has since grown is an
+IndexError instead of a read of someone else's memory. Hypothesis runs derandomised with a fixed
+example count (TERRAIN_MANY_BODIES_EXAMPLES for a longer search).
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+
+EXAMPLES = int(os.environ.get("TERRAIN_MANY_BODIES_EXAMPLES", "12"))
+SHAPES = ("sphere", "cylinder", "box")
+MODES = ("kinematic", "dynamic", "rig")
+STEPS_WITH_BODIES = 12
+STEPS_TO_SETTLE = 240  # four simulated seconds for the freed particles to come to rest
+
+
+def body(name, shape, mode, x, y, size, sink, heading):
+    radius = size
+    kwargs = {}
+    if shape == "cylinder":
+        kwargs["width"] = 0.7 * size
+    elif shape == "box":
+        kwargs["size"] = (1.6 * size, 1.0 * size, 0.6 * size)
+        radius = float(np.linalg.norm(kwargs["size"])) / 2.0
+    z = (0.3 * size if shape == "box" else size) - sink
+    v = 0.8
+    velocity = (v * math.cos(heading), v * math.sin(heading), 0.0)
+    return RigidBody(name, radius, 20.0 * size, mode=mode, shape=shape, position=(x, y, z), velocity=velocity,
+                     **kwargs)
+
+
+@st.composite
+def scenes(draw):
+    spacing = draw(st.sampled_from((0.02, 0.05, 0.1)))
+    cells = draw(st.sampled_from((40, 70, 129, 200)))
+    extent = cells * spacing
+    count = draw(st.sampled_from((1, 2, 6, 12, 16, 33, 64, 128)))
+    clustered = draw(st.booleans())  # all of them overlapping in one corner
+    bodies = []
+    for k in range(count):
+        where = draw(st.sampled_from(("inside", "edge", "corner", "off")))
+        if clustered:
+            x, y = draw(st.floats(-0.2, 0.4)), draw(st.floats(-0.2, 0.4))
+        elif where == "inside":
+            x, y = draw(st.floats(0.0, extent)), draw(st.floats(0.0, extent))
+        elif where == "edge":
+            x, y = draw(st.sampled_from((0.0, extent))), draw(st.floats(0.0, extent))
+        elif where == "corner":
+            x, y = draw(st.sampled_from((0.0, extent))), draw(st.sampled_from((0.0, extent)))
+        else:
+            x, y = draw(st.sampled_from((-1.0, extent + 1.0))), draw(st.floats(-1.0, extent + 1.0))
+        size = draw(st.floats(max(1.5 * spacing, 0.05), 0.35))
+        bodies.append(body(f"b{k}", draw(st.sampled_from(SHAPES)), draw(st.sampled_from(MODES)), x, y, size,
+                           draw(st.floats(0.0, 0.5)) * size, draw(st.floats(0.0, 2 * math.pi))))
+    return spacing, cells, bodies
+
+
+def run_and_leave(spacing, cells, bodies, material="sand"):
+    sim = TerrainSimulator(GridGeometry(cells, cells, spacing), material_preset(material))
+    for b in bodies:
+        sim.add_body(b)
+        if b.mode == "rig":
+            sim.place_body(b.name, b.position, b.velocity, angular_velocity=(0.0, 0.0, 0.0))
+    reports = []
+    for k in range(STEPS_WITH_BODIES):
+        for b in bodies:
+            if b.mode == "kinematic":
+                p = np.asarray(b.position) + (k + 1) * sim.dt * np.asarray(b.velocity)
+                sim.set_body_pose(b.name, p)
+        reports.append(sim.step())
+    # The bodies leave: lifted far above the ground (the dynamic ones fall back long after).
+    for b in bodies:
+        if b.mode == "kinematic":
+            sim.set_body_pose(b.name, (b.position[0], b.position[1], 500.0))
+        else:
+            sim.place_body(b.name, (b.position[0], b.position[1], 5000.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    for _ in range(STEPS_TO_SETTLE):
+        reports.append(sim.step())
+        if reports[-1].free_particles == 0:
+            break
+    return sim, reports
+
+
+def check(sim, reports):
+    for report in reports:
+        for b in report.bodies:
+            assert np.all(np.isfinite(b.force)) and np.all(np.isfinite(b.torque)), b.name
+    assert np.all(np.isfinite(sim.surface))
+    p = sim.store.live
+    assert np.all(np.isfinite(p.pos)) and np.all(np.isfinite(p.vel))
+    assert reports[-1].free_particles == 0, f"{reports[-1].free_particles} particles still free"
+
+
+@settings(max_examples=EXAMPLES, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(scenes())
+def test_many_bodies_stay_in_bounds_and_leave_the_terrain_at_rest(scene):
+    check(*run_and_leave(*scene))
+
+
+def wheels_in_a_square(count, spacing_m=2.5, cells=512, resolution=0.02):
+    """Rig cylinder wheels (r 0.3, b 0.2, 50 kg, 1 m/s) 2.5 m apart: the scene whose broad phase
+    read the node index after it had grown, from six wheels on."""
+    side = math.ceil(math.sqrt(count))
+    wheels = [RigidBody(f"w{k}", 0.3, 50.0, mode="rig", shape="cylinder", width=0.2,
+                        position=(1.0 + spacing_m * (k % side), 1.0 + spacing_m * (k // side), 0.29),
+                        velocity=(1.0, 0.0, 0.0)) for k in range(count)]
+    return resolution, cells, wheels
+
+
+def test_twelve_rolling_wheels_on_a_growing_grid():
+    resolution, cells, wheels = wheels_in_a_square(12, spacing_m=2.5, cells=512)
+    sim, reports = run_and_leave(resolution, cells, wheels)
+    check(sim, reports)
+    assert all(b.in_contact for b in reports[STEPS_WITH_BODIES - 1].bodies)
+
+
+def every_kind(count, x, y, spread, size=0.2):
+    """count bodies cycling through every shape and mode, within spread of (x, y)."""
+    rng = np.random.default_rng(count)
+    return [body(f"b{k}", SHAPES[k % 3], MODES[(k // 3) % 3], x + rng.uniform(-spread, spread),
+                 y + rng.uniform(-spread, spread), size, 0.3 * size, rng.uniform(0, 2 * math.pi))
+            for k in range(count)]
+
+
+def test_128_overlapping_bodies_in_a_corner():
+    check(*run_and_leave(0.05, 70, every_kind(128, 0.1, 0.1, 0.4)))
+
+
+def test_64_bodies_spread_over_a_grid_and_off_it():
+    check(*run_and_leave(0.02, 200, every_kind(64, 2.0, 2.0, 3.0, size=0.15)))
+

@@ -1,0 +1,43 @@
+"""terrain_node with 64 kinematic wheels on /tf (eight four-wheel rovers' worth and more): no step
+fails, every wheel presses the soil, and /diagnostics reports what a step costs."""
+from __future__ import annotations
+
+from rclpy.parameter import Parameter
+from terrain_deform_msgs.msg import BodyContact
+
+from terrain_deform.testing import TerrainHarness, TfTreePublisher
+
+WHEELS = 64
+RADIUS, WIDTH, DEPTH = 0.3, 0.2, 0.03
+
+
+def test_sixty_four_wheels_on_tf_step_without_errors():
+    params = [Parameter("grid.size_x", value=256), Parameter("grid.size_y", value=256),
+              Parameter("grid.resolution", value=0.05), Parameter("bodies.names", value=[f"w{k}" for k in range(WHEELS)])]
+    for k in range(WHEELS):
+        params += [Parameter(f"bodies.w{k}.mode", value="kinematic"), Parameter(f"bodies.w{k}.shape", value="cylinder"),
+                   Parameter(f"bodies.w{k}.radius", value=RADIUS), Parameter(f"bodies.w{k}.width", value=WIDTH),
+                   Parameter(f"bodies.w{k}.mass", value=25.0), Parameter(f"bodies.w{k}.frame", value=f"rover{k // 4}/wheel{k % 4}"),
+                   Parameter(f"bodies.w{k}.initial_position", value=[1.0 + 1.5 * (k % 8), 1.0 + 1.5 * (k // 8), 1.0])]
+    with TerrainHarness(parameter_overrides=params) as h:
+        tree = TfTreePublisher(h, rate_hz=30.0)
+        tree.set("map", "odom", static=True)
+        contacts = {k: h.collect(BodyContact, f"bodies/w{k}/contact") for k in (0, 27, 63)}
+        start = h.node.get_clock().now().nanoseconds * 1e-9
+
+        def publish():
+            t = h.node.get_clock().now().nanoseconds * 1e-9 - start
+            for k in range(WHEELS):
+                tree.set("odom", f"rover{k // 4}/wheel{k % 4}",
+                         (1.0 + 1.5 * (k % 8) + 0.3 * t, 1.0 + 1.5 * (k // 8), RADIUS - DEPTH))
+            tree.tick()
+
+        h.spin_for(4.0, every=publish)
+        node = h.node
+        assert node.step_errors == 0
+        assert node.sim.time > 0.5, "stepping on (behind real time on two cores is counted, not fatal)"
+        for k, received in contacts.items():
+            assert received and received[-1].in_contact and received[-1].normal_load_n > 0.0, k
+        assert int(h.diagnostics_value("bodies")) == WHEELS
+        assert float(h.diagnostics_value("step_time_median_ms")) > 0.0
+        assert float(h.diagnostics_value("step_time_per_body_ms")) > 0.0
