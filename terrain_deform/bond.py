@@ -16,6 +16,7 @@ from bond.msg import Status
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.timer import Timer
 
 # bondcpp's publisher and subscription (reliable, volatile; keep last 5 and 100).
 BOND_PUB_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
@@ -48,7 +49,7 @@ class Bond:
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)  # bondcpp stamps and times on the wall
         self._pub = node.create_publisher(Status, topic, BOND_PUB_QOS)
         self._sub = node.create_subscription(Status, topic, self._on_status, BOND_SUB_QOS)
-        self._timer = node.create_timer(self.heartbeat_period_s, self._heartbeat, clock=self._steady)
+        self._timer: Timer | None = node.create_timer(self.heartbeat_period_s, self._heartbeat, clock=self._steady)
         self._heartbeat()
 
     @property

@@ -28,7 +28,7 @@ from .node import TerrainShell, run
 
 
 class TerrainLifecycleNode(TerrainShell, LifecycleNode):
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs) -> None:
         kwargs.setdefault("node_name", "terrain_deform")
         super().__init__(kwargs.pop("node_name"), **kwargs)
         self._declare()

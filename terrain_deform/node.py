@@ -40,8 +40,8 @@ from .core.traversability import TraversabilityMap
 from .core.warmup import uncompiled, warm_up
 from .input_guard import InputGuard
 from .map_store import MapStore
-from .shell.schedule import MapSchedule
 from .params import declare_all, read_limits, read_traversability
+from .shell.schedule import MapSchedule
 from .tf_input import TF_QOS, make_tf_input
 from .tf_tree import StaleTransform, TransformGap, angular_velocity
 
@@ -597,7 +597,7 @@ class TerrainShell(Node):
                 child = self.config.dynamic_frames[body.name]
                 self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, child, stamp, odometry))
                 transforms.append(convert.body_transform(body, frame, child, stamp, self._body_transforms[body.name]))
-        if transforms:
+        if transforms and self.tf_pub is not None:
             self.tf_pub.publish(TFMessage(transforms=transforms))
         self._publish_heightmap()
         self._publish_mesh()

@@ -270,7 +270,7 @@ class TransformTree:
         self._check_frames(target, source)
 
         def newest_up(frame: str) -> list[tuple[str, float]]:
-            out = []
+            out: list[tuple[str, float]] = []
             while frame in self._links and len(out) <= MAX_DEPTH:
                 stamp, parent = self._links[frame].latest
                 out.append((frame, stamp))

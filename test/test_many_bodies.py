@@ -13,7 +13,7 @@ import math
 import os
 
 import numpy as np
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset

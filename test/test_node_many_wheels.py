@@ -13,12 +13,13 @@ RADIUS, WIDTH, DEPTH = 0.3, 0.2, 0.03
 
 def test_sixty_four_wheels_on_tf_step_without_errors():
     params = [Parameter("grid.size_x", value=256), Parameter("grid.size_y", value=256),
-              Parameter("grid.resolution", value=0.05), Parameter("bodies.names", value=[f"w{k}" for k in range(WHEELS)])]
+              Parameter("grid.resolution", value=0.05),
+              Parameter("bodies.names", value=[f"w{k}" for k in range(WHEELS)])]
     for k in range(WHEELS):
-        params += [Parameter(f"bodies.w{k}.mode", value="kinematic"), Parameter(f"bodies.w{k}.shape", value="cylinder"),
-                   Parameter(f"bodies.w{k}.radius", value=RADIUS), Parameter(f"bodies.w{k}.width", value=WIDTH),
-                   Parameter(f"bodies.w{k}.mass", value=25.0), Parameter(f"bodies.w{k}.frame", value=f"rover{k // 4}/wheel{k % 4}"),
-                   Parameter(f"bodies.w{k}.initial_position", value=[1.0 + 1.5 * (k % 8), 1.0 + 1.5 * (k // 8), 1.0])]
+        values = {"mode": "kinematic", "shape": "cylinder", "radius": RADIUS, "width": WIDTH, "mass": 25.0,
+                  "frame": f"rover{k // 4}/wheel{k % 4}",
+                  "initial_position": [1.0 + 1.5 * (k % 8), 1.0 + 1.5 * (k // 8), 1.0]}
+        params += [Parameter(f"bodies.w{k}.{key}", value=value) for key, value in values.items()]
     with TerrainHarness(parameter_overrides=params) as h:
         tree = TfTreePublisher(h, rate_hz=30.0)
         tree.set("map", "odom", static=True)

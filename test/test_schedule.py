@@ -56,7 +56,6 @@ def test_a_change_that_ends_between_full_maps_reaches_the_latched_full_map():
 
 
 def test_full_maps_stay_at_most_one_a_period_and_updates_at_most_the_rate():
-    terrain = np.zeros((40, 40))
     schedule = MapSchedule()
     schedule.due(0.0, RATE_HZ, FULL_PERIOD_S, force=True)
     fulls, updates = [], []

@@ -185,7 +185,8 @@ class Tf2Core:
         except (tf2_py.LookupException, tf2_py.ConnectivityException) as error:
             raise TransformGap(str(error)) from None
         tr, q = msg.transform.translation, msg.transform.rotation
-        return Transform((tr.x, tr.y, tr.z), (q.w, q.x, q.y, q.z)), msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        return Transform((tr.x, tr.y, tr.z), (q.w, q.x, q.y, q.z)), stamp
 
 
 @pytest.fixture(params=[name for name, _ in buffers()])

@@ -15,7 +15,10 @@ _PUBLIC = {
     "PRESETS": "materials", "Material": "materials", "material_preset": "materials",
     "StepReport": "simulator", "TerrainSimulator": "simulator",
 }
-__all__ = sorted(_PUBLIC)
+__all__ = [
+    "Blast", "BodyReport", "GridGeometry", "Material", "PRESETS", "RigidBody", "StepReport",
+    "TerrainSimulator", "crater_width", "load_surface", "material_preset", "total_pressure",
+]
 
 if TYPE_CHECKING:
     from .bodies import BodyReport, RigidBody

@@ -16,7 +16,8 @@ from .grid import GridGeometry
 from .materials import material_preset
 
 # What a first start compiles, in order.
-WARM_UP_STAGES = ("contact, forces and Euler", "blast patch, RK4 and ejecta", "traversability costs", "contact pressures")
+WARM_UP_STAGES = ("contact, forces and Euler", "blast patch, RK4 and ejecta", "traversability costs",
+                  "contact pressures")
 
 
 def warm_up(progress: Callable[[str], None] | None = None) -> None:
