@@ -77,7 +77,7 @@ $(VENV)/.pkg.stamp: $(VENV)/.msgs.stamp $(VENV)/.compat.stamp $(PKG_SOURCES)
 	cp config/*.yaml $(VENV)/share/terrain_deform/config/
 	touch $@
 
-# The first start must not compile: every kernel into numba's cache now (about 90 s on 2 cores).
+# The first start must not compile: every kernel into numba's cache now (45-90 s on 2 cores).
 $(VENV)/.kernels.stamp: $(VENV)/.pkg.stamp $(CORE_SOURCES)
 	$(PY) -m terrain_deform.core.warmup
 	touch $@

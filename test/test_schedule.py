@@ -102,3 +102,12 @@ def test_a_zero_rate_publishes_only_forced_and_newcomer_maps():
     schedule.note_change((0, 0, 1, 1))
     assert schedule.due(5.0, 0.0, FULL_PERIOD_S) is None
     assert schedule.due(5.0, 0.0, FULL_PERIOD_S, newcomer=True).full_heightmap
+
+
+def test_the_schedule_loads_neither_numba_nor_rclpy():
+    import subprocess
+    import sys
+    code = ("import sys, terrain_deform.shell.schedule, terrain_deform.core.grid\n"
+            "print(sorted(m for m in ('numba', 'rclpy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -76,11 +76,11 @@ def uncompiled() -> list[str]:
 def main() -> int:
     t0 = time.perf_counter()
     print("terrain_deform: compiling the numba kernels into their cache (once after install; "
-          "about 90 s on two cores)", flush=True)
+          "about a minute on two cores)", flush=True)
     warm_up(lambda text: print(text, flush=True))
     compiled = uncompiled()
-    print(f"kernels ready in {time.perf_counter() - t0:.1f} s: {len(dispatchers())} loaded, "
-          f"{len(compiled)} compiled now, the rest from the cache", flush=True)
+    print(f"kernels ready in {time.perf_counter() - t0:.1f} s: {len(compiled)} of {len(dispatchers())} compiled now "
+          f"(none once numba's cache holds them)", flush=True)
     return 0
 
 

@@ -11,16 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..core.grid import union_box  # numpy only: core.grid loads no kernel
+
 Box = tuple[int, int, int, int]  # (row0, col0, row1, col1), inclusive node indices
-
-
-def union_box(a: Box | None, b: Box | None) -> Box | None:
-    """Smallest box holding both (either may be None)."""
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
 
 
 @dataclass(frozen=True)
