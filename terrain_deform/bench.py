@@ -43,7 +43,8 @@ def _percentiles(samples_s):
 
 
 def _kernel_split(sim, reps=20):
-    """Median seconds of one force evaluation on the current state."""
+    """Median seconds of one force evaluation on the current state, as the substeps run it
+    (threaded above kernels.PARALLEL_MIN_PARTICLES)."""
     from .core import kernels
     from .core.state import NO_BLAST
     p = sim.particles
@@ -52,7 +53,7 @@ def _kernel_split(sim, reps=20):
     t_f = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        kernels.particle_forces_serial(sim.model, p, p.pos, p.vel, sim.neighbours.bonds, NO_BLAST, force, damping)
+        kernels._forces(sim.model, p, p.pos, p.vel, sim.neighbours.bonds, NO_BLAST, force, damping)
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))
 

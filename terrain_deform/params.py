@@ -26,6 +26,7 @@ from .settings import (
     default_of,
     parameters,
 )
+from .tf_tree import strip_slash
 
 BIG = 1.0e12
 MATERIAL_FLOAT_FIELDS = [f.name for f in fields(Material) if f.type in ("float", float)]
@@ -112,7 +113,7 @@ def declare_all(node: Node) -> NodeConfig:
         b = read_group(node, BodySettings, prefix)
         if b.mode not in ("kinematic", "dynamic"):
             raise ValueError(f"{prefix}mode must be 'kinematic' or 'dynamic', got {b.mode!r}")
-        frame = b.frame[1:] if b.frame.startswith("/") else b.frame  # tf2's stripSlash: one leading '/'
+        frame = strip_slash(b.frame)  # as tf2 stores frame ids
         if b.mode == "dynamic":
             dynamic_frames[name] = frame or name
         elif frame:
