@@ -227,4 +227,5 @@ def test_a_start_after_make_setup_compiles_nothing():
                             env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert result.returncode == 0, result.stderr[-2000:]
     count, compiled = result.stdout.strip().split(" ", 1)
-    assert int(count) > 50 and compiled == "[]", result.stdout
+    assert int(count) > 50 and compiled == "[]", \
+        f"compiled at start (after editing the core, `make setup` fills the cache again): {result.stdout}"

@@ -189,16 +189,22 @@ class Tf2Core:
         return Transform((tr.x, tr.y, tr.z), (q.w, q.x, q.y, q.z)), stamp
 
 
+def lagging_wheel(buffer, base_from=0.9):
+    """map -> base sampled from base_from to 1.0 s (x 0 -> 1), base -> wheel from 0.8 to 0.9 s
+    (y 1 -> 2): the wheel's publisher lags a tenth of a second."""
+    buffer.set_transform("map", "base", base_from, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("base", "wheel", 0.8, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    buffer.set_transform("base", "wheel", 0.9, (0.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+
+
 @pytest.fixture(params=[name for name, _ in buffers()])
 def buffer(request):
     return dict(buffers())[request.param]
 
 
 def test_interpolates_and_refuses_to_extrapolate(buffer):
-    buffer.set_transform("map", "base", 0.8, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    buffer.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    buffer.set_transform("base", "wheel", 0.8, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    buffer.set_transform("base", "wheel", 0.9, (0.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    lagging_wheel(buffer, base_from=0.8)
     pose, _ = buffer.lookup_transform("map", "wheel", 0.85)
     np.testing.assert_allclose(pose.translation, (0.25, 1.5, 0.0), atol=1e-9)
     with pytest.raises(ExtrapolationError):  # the wheel's link ends at 0.9 s
@@ -208,10 +214,7 @@ def test_interpolates_and_refuses_to_extrapolate(buffer):
 
 
 def test_time_zero_is_the_latest_common_time(buffer):
-    buffer.set_transform("map", "base", 0.9, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    buffer.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    buffer.set_transform("base", "wheel", 0.8, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    buffer.set_transform("base", "wheel", 0.9, (0.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    lagging_wheel(buffer)
     pose, stamp = buffer.lookup_transform("map", "wheel", 0.0)
     assert stamp == pytest.approx(0.9)
     np.testing.assert_allclose(pose.translation, (0.0, 2.0, 0.0), atol=1e-9)  # both links at 0.9 s
@@ -255,10 +258,7 @@ def test_reparenting_keeps_the_history_with_each_samples_parent(buffer):
 
 def test_the_nodes_policy_takes_the_latest_common_time_within_the_age_limit():
     tree = TransformTree()
-    tree.set_transform("map", "base", 0.9, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    tree.set_transform("map", "base", 1.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    tree.set_transform("base", "wheel", 0.8, (0.0, 1.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    tree.set_transform("base", "wheel", 0.9, (0.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    lagging_wheel(tree)
     # At 1.0 s the wheel's link has nothing: both links at their common 0.9 s, as tf2_ros's path
     # (lookup at Time() after the ExtrapolationException) gives, not base at 1.0 and wheel at 0.9.
     pose = tree.lookup("map", "wheel", 1.0, 0.25)
