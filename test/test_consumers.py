@@ -56,6 +56,32 @@ def test_the_readmes_params_file_reaches_a_namespaced_node():
             rclpy.try_shutdown(context=context)
 
 
+def readme_robot_params() -> str:
+    """The parameters block of the README's *Using it with a robot*."""
+    readme = (REPO / "README.md").read_text()
+    section = readme[readme.index("## Using it with a robot"):]
+    return section[section.index("```yaml\n") + len("```yaml\n"):section.index("```\n", section.index("```yaml"))]
+
+
+def test_the_readmes_robot_params_give_four_wheels_on_tf(tmp_path):
+    path = tmp_path / "robot.yaml"
+    path.write_text(readme_robot_params())
+    context = Context()
+    rclpy.init(context=context, args=["--ros-args", "--params-file", str(path), "-r", "__ns:=/rover"])
+    try:
+        node = TerrainNode(context=context)
+        try:
+            bodies = {b.name: b for b in node.sim.bodies}
+            assert sorted(bodies) == ["wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr"]
+            assert all(b.shape == "cylinder" and b.mode == "kinematic" for b in bodies.values())
+            assert node.body_frames == {name: f"rover/{name}" for name in bodies}
+            assert node.tf_input is not None
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def test_latched_full_maps_hold_the_final_terrain_after_a_charge():
     """A grid_map consumer reads terrain/grid_map alone; a late HeightMap consumer the latched
     full map: neither may lag the terrain once a crater has settled."""
