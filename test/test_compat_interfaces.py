@@ -183,3 +183,16 @@ def test_full_definitions_for_recording():
     for dependency in ("grid_map_msgs/GridMapInfo", "geometry_msgs/Pose", "std_msgs/Float32MultiArray",
                        "std_msgs/MultiArrayLayout", "std_msgs/MultiArrayDimension"):
         assert f"{SEPARATOR}\nMSG: {dependency}\n" in grid
+
+
+def test_bond_messages_are_bond_cores():
+    """bond/msg/Status and Constants as bond 4.0.0 (ros/bond_core, ros2) defines them: what
+    nav2_lifecycle_manager's bond speaks."""
+    from bond.msg import Constants, Status
+    assert Status.get_fields_and_field_types() == {
+        "header": "std_msgs/Header", "id": "string", "instance_id": "string", "active": "boolean",
+        "heartbeat_timeout": "float", "heartbeat_period": "float"}
+    assert (Constants.DEAD_PUBLISH_PERIOD, Constants.DEFAULT_CONNECT_TIMEOUT, Constants.DEFAULT_HEARTBEAT_TIMEOUT,
+            Constants.DEFAULT_DISCONNECT_TIMEOUT, Constants.DEFAULT_HEARTBEAT_PERIOD) == pytest.approx(
+        (0.05, 10.0, 4.0, 2.0, 1.0))
+    assert Constants.DISABLE_HEARTBEAT_TIMEOUT_PARAM == "/bond_disable_heartbeat_timeout"
