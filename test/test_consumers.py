@@ -6,6 +6,7 @@ import os
 import pathlib
 import subprocess
 import sys
+import time
 import uuid
 import xml.etree.ElementTree as ET
 
@@ -20,6 +21,7 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from terrain_deform_msgs.msg import HeightMap
 from terrain_deform_msgs.srv import Explode
@@ -255,3 +257,60 @@ def test_a_start_after_make_setup_compiles_nothing():
     count, compiled = result.stdout.strip().split(" ", 1)
     assert int(count) > 50 and compiled == "[]", \
         f"compiled at start (after editing the core, `make setup` fills the cache again): {result.stdout}"
+
+
+@pytest.mark.timeout(120)
+def test_the_readmes_command_line_as_a_process_configures_bonds_and_publishes(tmp_path):
+    """terrain_lifecycle_node started as a user starts it (`--params-file config/terrain.yaml
+    -r __ns:=/sim`), driven from this process as nav2_lifecycle_manager drives it: configure,
+    activate, then the bond; the file's body publishes its contact under the namespace."""
+    from terrain_deform_msgs.msg import BodyContact
+    exe = os.path.join(os.path.dirname(sys.executable), "terrain_lifecycle_node")
+    if not os.path.exists(exe):
+        pytest.skip("terrain_lifecycle_node is not installed (run make setup)")
+    domain = 59
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    proc = subprocess.Popen([exe, "--ros-args", "--params-file", str(REPO / "config" / "terrain.yaml"),
+                             "-r", "__ns:=/sim"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        manager = rclpy.create_node("lifecycle_manager_probe", context=context)
+        executor.add_node(manager)
+        heard: list[Status] = []
+        contacts: list = []
+        manager.create_subscription(Status, "/sim/bond", heard.append, BOND_SUB_QOS)
+        manager.create_subscription(BodyContact, "/sim/bodies/wheel/contact", contacts.append, 10)
+        bond_pub = manager.create_publisher(Status, "/sim/bond", BOND_PUB_QOS)
+        change = manager.create_client(ChangeState, "/sim/terrain_deform/change_state")
+
+        def spin_until(condition, timeout_s):
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline and not condition():
+                executor.spin_once(timeout_sec=0.05)
+            return condition()
+
+        def transition(transition_id):
+            future = change.call_async(ChangeState.Request(transition=Transition(id=transition_id)))
+            assert spin_until(future.done, 60.0), "no answer from change_state"
+            return future.result().success
+
+        assert spin_until(change.service_is_ready, 60.0), "the node's lifecycle services never came up"
+        assert transition(Transition.TRANSITION_CONFIGURE)
+        assert transition(Transition.TRANSITION_ACTIVATE)
+        manager_id = str(uuid.uuid4())
+        assert spin_until(lambda: any(m.id == "terrain_deform" and m.active for m in heard), 2.0), \
+            "nav2_lifecycle_manager would abort the bringup: no bond within bond_timeout / 2"
+        bond_pub.publish(Status(id="terrain_deform", instance_id=manager_id, active=True,
+                                heartbeat_timeout=4.0, heartbeat_period=0.1))
+        assert spin_until(lambda: len(contacts) > 5, 10.0), "the params file's body is not there"
+        assert transition(Transition.TRANSITION_DEACTIVATE)
+        assert spin_until(lambda: any(m.id == "terrain_deform" and not m.active for m in heard), 2.0)
+        manager.destroy_node()
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        proc.send_signal(2)
+        out, _ = proc.communicate(timeout=20)
+    assert "Traceback" not in out, out
