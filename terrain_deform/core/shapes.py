@@ -134,25 +134,21 @@ def lowest_point(kind, dims, r, cz):
     return cz - dims[1] * abs(u_z) - dims[0] * math.sqrt(max(0.0, 1.0 - u_z * u_z))
 
 
-def world_half_extents(shape: np.ndarray, dims: np.ndarray, quat: np.ndarray) -> np.ndarray:
+@njit(cache=True)
+def world_half_extents(shape, dims, quat):
     """(B, 3) half-extents along the world axes of each body's bounding box (its shape as
     oriented now): a sphere's radius; a cylinder of radius r and half-width b along its axis u,
     b |u_a| + r sqrt(1 - u_a^2); a box, sum_k |R_ak| h_k. A wheel's box is then its own width
     across, not its bounding sphere's."""
-    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-    r = np.empty((len(quat), 3, 3))
-    r[:, 0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    r[:, 0, 1] = 2.0 * (x * y - w * z)
-    r[:, 0, 2] = 2.0 * (x * z + w * y)
-    r[:, 1, 0] = 2.0 * (x * y + w * z)
-    r[:, 1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    r[:, 1, 2] = 2.0 * (y * z - w * x)
-    r[:, 2, 0] = 2.0 * (x * z - w * y)
-    r[:, 2, 1] = 2.0 * (y * z + w * x)
-    r[:, 2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    out = np.repeat(dims[:, :1], 3, axis=1)  # spheres
-    axis = np.abs(r[:, :, 1])  # the body's y in world axes: a cylinder's axle
-    cylinder = np.abs(dims[:, :1]) * np.sqrt(np.maximum(1.0 - axis * axis, 0.0)) + dims[:, 1:2] * axis
-    box = np.einsum("bak,bk->ba", np.abs(r), dims)
-    out = np.where((shape == CYLINDER)[:, None], cylinder, out)
-    return np.where((shape == BOX)[:, None], box, out)
+    out = np.empty((shape.shape[0], 3))
+    for b in range(shape.shape[0]):
+        r = rotation(quat[b])
+        for a in range(3):
+            if shape[b] == CYLINDER:
+                u = abs(r[a, 1])  # the body's y, a cylinder's axle, along world axis a
+                out[b, a] = dims[b, 1] * u + dims[b, 0] * math.sqrt(max(1.0 - u * u, 0.0))
+            elif shape[b] == BOX:
+                out[b, a] = abs(r[a, 0]) * dims[b, 0] + abs(r[a, 1]) * dims[b, 1] + abs(r[a, 2]) * dims[b, 2]
+            else:
+                out[b, a] = dims[b, 0]
+    return out
