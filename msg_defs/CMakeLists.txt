@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/HeightMap.msg"
   "msg/HeightMapUpdate.msg"
   "msg/BodyContact.msg"
+  "msg/ContactLaw.msg"
   "srv/Explode.srv"
   "srv/GetHeights.srv"
   "srv/LoadMap.srv"

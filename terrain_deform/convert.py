@@ -17,6 +17,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .cdr import triangle_list_markers
 from .core.bodies import BodyReport, quaternion_matrix
+from .core.contact_law import ContactLaw
 from .core.grid import GridGeometry
 
 
@@ -240,7 +241,39 @@ def contact_msg(report: BodyReport, frame_id: str, stamp: Time, out: BodyContact
     msg.rolling_resistance_torque_nm = wheel.rolling_resistance_torque if wheel else nan
     msg.forward_speed_mps = wheel.forward_speed if wheel else nan
     msg.wheel_spin_rad_s = wheel.spin_rate if wheel else nan
+    if report.law is not None:
+        _set_contact_law(msg.law, report.law)
     return msg
+
+
+def _set_contact_law(out, law: ContactLaw) -> None:
+    _set_vector(out.position, law.position)
+    _set_vector(out.velocity, law.velocity)
+    _set_vector(out.force, law.force)
+    _set_vector(out.torque, law.torque)
+    _set_vector(out.normal, law.normal)
+    out.penetration_m = float(law.penetration)
+    out.normal_stiffness_n_per_m = float(law.normal_stiffness)
+    out.normal_damping_n_s_per_m = float(law.normal_damping)
+    out.loading_stiffness_n_per_m = float(law.loading_stiffness)
+    out.yield_margin_n = float(law.yield_margin)
+    out.stiffness = np.ascontiguousarray(law.stiffness, dtype=np.float64).ravel()
+    out.damping = np.ascontiguousarray(law.damping, dtype=np.float64).ravel()
+
+
+def contact_law_from_msg(msg: BodyContact) -> ContactLaw:
+    """The ContactLaw of a BodyContact message, for a client's ContactCoupling."""
+    law = msg.law
+
+    def vec(v):
+        return np.array([v.x, v.y, v.z])
+
+    return ContactLaw(vec(law.position), vec(law.velocity), vec(law.force), vec(law.torque), vec(law.normal),
+                      law.penetration_m, law.normal_stiffness_n_per_m, law.normal_damping_n_s_per_m,
+                      np.asarray(law.stiffness, dtype=np.float64).reshape(3, 3),
+                      np.asarray(law.damping, dtype=np.float64).reshape(3, 3),
+                      np.array([msg.contact_point.x, msg.contact_point.y, msg.contact_point.z]),
+                      law.loading_stiffness_n_per_m, law.yield_margin_n)
 
 
 def _height_colours(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The interface package: every message and service imports and round-trips through CDR."""
 import array
 
+import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
@@ -36,6 +37,29 @@ def test_body_contact_round_trip():
     msg.wrench.force.z = 441.5
     back = round_trip(msg)
     assert back.body == "wheel" and back.in_contact and back.wrench.force.z == 441.5
+
+
+def test_contact_law_reaches_a_client_as_the_core_reported_it():
+    """A wheel's law through BodyContact and CDR back to a ContactLaw: every field, and the same
+    force at a displaced state."""
+    from builtin_interfaces.msg import Time
+
+    from terrain_deform.convert import contact_law_from_msg, contact_msg
+    from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+
+    sim = TerrainSimulator(GridGeometry(60, 60, 0.02), material_preset("sand"))
+    sim.add_body(RigidBody("wheel", 0.3, 25.0, mode="kinematic", shape="cylinder", width=0.2,
+                           position=(0.6, 0.6, 0.3)))
+    for k in range(30):
+        sim.set_body_pose("wheel", (0.6, 0.6, 0.3 - 0.0004 * k))
+        report = sim.step().bodies[0]
+    law = report.law
+    assert law.normal_stiffness > law.loading_stiffness > 0.0 and law.penetration > 0.0
+    back = contact_law_from_msg(round_trip(contact_msg(report, "map", Time())))
+    for name in law._fields:
+        assert np.allclose(getattr(back, name), getattr(law, name)), name
+    x, v = law.position + [0.0, 0.0, -0.002], np.array([0.0, 0.0, -0.1])
+    assert np.allclose(back.force_at(x, v), law.force_at(x, v))
 
 
 def test_services_round_trip():

@@ -184,7 +184,7 @@ def test_column_contact_matches_a_numpy_twin():
     from terrain_deform.core.kernels import body_contacts
     from terrain_deform.core.model import build_model
     from terrain_deform.core.shapes import SPHERE
-    from terrain_deform.core.state import MODE_DYNAMIC, Bodies, ContactSamples, Particles, StepLoads
+    from terrain_deform.core.state import MODE_DYNAMIC, Bodies, ContactSamples, Particles, StepLoads, step_loads
     rng = np.random.default_rng(8)
     n = 400
     pos = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-0.4, 0.1, n)])
@@ -210,7 +210,7 @@ def test_column_contact_matches_a_numpy_twin():
     bodies = Bodies(centre[None], body_vel, np.array([[1.0, 0, 0, 0]]), omega, np.zeros((1, 3)), np.zeros((1, 3)),
                     np.array([SPHERE]), np.array([[radius, 0.0, 0.0]]), np.array([radius]), np.array([45.0]),
                     np.ones((1, 3)), np.array([MODE_DYNAMIC]), np.array([0.3]), np.array([mu]), np.zeros(1))
-    loads = StepLoads(force, torque, patch, touched, np.zeros(n))
+    loads = StepLoads(force, torque, patch, touched, np.zeros(n), step_loads(1, n).law)
     body_contacts(model, particles, samples, bodies, part_force, loads, 1e-3)
     f_sum, t_sum = np.zeros(3), np.zeros(3)
     expected_particles = np.zeros((n, 3))

@@ -53,3 +53,7 @@ float64 rolling_resistance_torque_nm
 # The v and w the slip was computed from: m/s along the heading, rad/s about the axle.
 float64 forward_speed_mps
 float64 wheel_spin_rad_s
+
+# The contact law about the body's state at the step's end, for a client that integrates the body
+# (two-way coupling with a robot simulator).
+ContactLaw law

@@ -7,6 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .contact_law import ContactLaw
+
 # kinematic: the pose comes from the stack; dynamic: integrated under gravity and contact;
 # rig: a test rig's wheel, its horizontal velocity and angular velocity held, free to sink.
 BODY_MODES = ("kinematic", "dynamic", "rig")
@@ -133,6 +135,7 @@ class BodyReport:
     blast_impulse: np.ndarray = field(default_factory=lambda: np.zeros(3))  # N s this step
     normal_load: float = 0.0  # N, vertical (+z) part of the contact force
     wheel: WheelTerms | None = None  # cylinders only
+    law: ContactLaw | None = None  # the contact law about the body's state at the step's end
 
 
 class WheelTerms(NamedTuple):

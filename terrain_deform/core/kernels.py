@@ -18,12 +18,25 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from .contact_law import (
+    LAW_DAMPING,
+    LAW_FORCE,
+    LAW_GAP,
+    LAW_LOADING_STIFFNESS,
+    LAW_NORMAL,
+    LAW_NORMAL_DAMPING,
+    LAW_NORMAL_STIFFNESS,
+    LAW_STIFFNESS,
+    LAW_TORQUE,
+    LAW_YIELD_MARGIN,
+)
 from .model import BOND_MASS_SPRING
 from .shapes import rotation, vertical_ray
 from .state import MODE_DYNAMIC, MODE_KINEMATIC, StepLoads
 
 MAX_SPEED = 2000.0  # m/s; bounds every velocity so that no input can produce inf
 MIN_DISTANCE_RATIO = 0.25  # r >= r0/4 in the bond law: finite force under any overlap
+MIN_YIELD_SINKAGE = 1e-3  # m: the yield's slope z^(n-1) is taken no shallower (n < 1 is infinite at 0)
 
 
 def threaded_and_serial(function):
@@ -236,6 +249,15 @@ def _forces(model, particles, pos, vel, bonds, blast, force, damping):
         particle_forces_serial(model, particles, pos, vel, bonds, blast, force, damping)
 
 
+@njit(cache=True, inline="always")
+def _add_outer(law, ib, column, scale, ax, ay, az):
+    """law[ib, column:column + 9] += scale a a^T (row-major 3 x 3)."""
+    a = (ax, ay, az)
+    for r in range(3):
+        for c in range(3):
+            law[ib, column + 3 * r + c] += scale * a[r] * a[c]
+
+
 @njit(cache=True)
 def body_contacts(model, particles, samples, bodies, contact, loads, h):
     """Penalty contact of bodies with the soil columns (vertical rays, as terramechanics
@@ -254,6 +276,10 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
     presses down (into contact, shared by the blend weights), which is what their columns can
     yield to; the horizontal part, and shear that would lift a column, are carried by the
     ground under it. Loaded columns take the body's Bekker modulus and gain shear displacement.
+
+    Each body's contact law goes into loads.law (see core.contact_law): the elastic stiffness
+    of every sample in contact or within a cell of it (the penalty in series with its columns'
+    support: the unloading line), the damping, the normal, and the least clearance elsewhere.
     """
     pos = particles.pos
     vel = particles.vel
@@ -262,6 +288,8 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
     for ib in range(n_bodies):
         rotations[ib] = rotation(bodies.quat[ib])
     shear_k = model.shear_modulus_k
+    law = loads.law
+    band = model.resolution
     for t in range(samples.body.shape[0]):
         ib = samples.body[t]
         cx = bodies.pos[ib, 0]
@@ -284,6 +312,10 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
         m_ground = 0.0
         bearing = 0.0
         j_shear = 0.0
+        share_of_column = samples.area[t] / model.area
+        k_column = model.support_k * share_of_column
+        k_yielding = 0.0  # the columns' stiffness once they yield: the slope of their yield
+        margin = 0.0  # N, what they bear elastically before they yield
         for k in range(4):
             j = samples.particle[t, k]
             w = samples.weight[t, k]
@@ -294,16 +326,39 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
             m_ground += w * particles.mass[j]
             if w > 0.0:
                 k_bekker = bodies.bekker_k[ib] if bodies.bekker_k[ib] > 0.0 else particles.bekker_k[j]
-                bearing += w * column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
+                yield_j = column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
+                bearing += w * yield_j
                 j_shear += w * particles.shear[j]
+                support = particles.mass[j] * model.gravity + model.support_k * (particles.z_rest[j] - pos[j, 2])
+                if support < yield_j:
+                    margin += w * (yield_j - support) * share_of_column
+                if k_bekker > 0.0:  # hardening: its yield rises along the Bekker curve
+                    sunk = max(particles.z_virgin[j] - pos[j, 2], MIN_YIELD_SINKAGE)
+                    slope = k_bekker * model.bekker_n * sunk ** (model.bekker_n - 1.0) * samples.area[t]
+                    k_yielding += w * min(slope, k_column)
         rise = z - z_in
-        if rise <= 0.0 or z >= z_out:
+        if z >= z_out:
             continue
         # Inward normal at the contact point q (from the soil into the body).
         nx = -ox
         ny = -oy
         nz = -oz
         delta = rise * nz
+        k_c = samples.stiffness[t]
+        k_elastic = k_c * k_column / (k_c + k_column)
+        k_loading = k_c * k_yielding / (k_c + k_yielding) if k_yielding > 0.0 else 0.0
+        if rise <= 0.0:
+            if -delta < law[ib, LAW_GAP]:
+                law[ib, LAW_GAP] = -delta
+            if -delta < band:  # about to touch: the law meets this sample's stiffness already
+                _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
+                law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
+                law[ib, LAW_LOADING_STIFFNESS] += k_loading
+            continue
+        _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
+        law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
+        law[ib, LAW_LOADING_STIFFNESS] += k_loading
+        law[ib, LAW_YIELD_MARGIN] += margin
         # Velocity of the body's surface point relative to the ground.
         rx = ex
         ry = ey
@@ -316,7 +371,6 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
         vrz = bodies.vel[ib, 2] + wx * ry - wy * rx - vpz
         vn = vrx * nx + vry * ny + vrz * nz
         # Damped for the pair's reduced mass: the light ground side sets the stable step.
-        k_c = samples.stiffness[t]
         body_mass = bodies.mass[ib]
         m_eff = body_mass * m_ground / (body_mass + m_ground)
         damping = 2.0 * bodies.damping_ratio[ib] * math.sqrt(k_c * m_eff)
@@ -335,14 +389,33 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
         fx = fn * nx
         fy = fn * ny
         fz = fn * nz
+        _add_outer(law, ib, LAW_DAMPING, -damping, nx, ny, nz)
+        law[ib, LAW_NORMAL_DAMPING] += damping
+        law[ib, LAW_NORMAL] += fn * nx
+        law[ib, LAW_NORMAL + 1] += fn * ny
+        law[ib, LAW_NORMAL + 2] += fn * nz
+        strength = model.cohesion * samples.area[t] + fn * bodies.friction[ib]
+        if shear_k > 0.0:
+            strength *= 1.0 - math.exp(-j_shear / shear_k)
+        ft = 0.0
         if vt > 1e-12:
-            strength = model.cohesion * samples.area[t] + fn * bodies.friction[ib]
-            if shear_k > 0.0:
-                strength *= 1.0 - math.exp(-j_shear / shear_k)
             ft = strength * min(vt / model.friction_slip_speed, 1.0)
             fx -= ft * tx / vt
             fy -= ft * ty / vt
             fz -= ft * tz / vt
+        # Shear against the slip: dF/dv = -(strength / v_slip) over the tangent plane while
+        # regularised, -(f_t / v_t) across the slip direction once it slides.
+        if vt < model.friction_slip_speed:
+            c_t = strength / model.friction_slip_speed
+            _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
+            for d in range(3):
+                law[ib, LAW_DAMPING + 4 * d] -= c_t
+        else:
+            c_t = ft / vt
+            _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
+            _add_outer(law, ib, LAW_DAMPING, c_t, tx / vt, ty / vt, tz / vt)
+            for d in range(3):
+                law[ib, LAW_DAMPING + 4 * d] -= c_t
         loads.force[ib, 0] += fx
         loads.force[ib, 1] += fy
         loads.force[ib, 2] += fz
@@ -602,13 +675,19 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
                      np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
                      np.empty((n_rk, 3)), np.empty((n_rk, 3)))
     loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
-                      totals.touched, totals.push)
+                      totals.touched, totals.push, totals.law)
     for s in range(n_sub):
         work.contact[:, :] = 0.0
         loads.force[:, :] = 0.0
         loads.torque[:, :] = 0.0
         loads.patch[:, :] = 0.0
+        loads.law[:, :] = 0.0
+        loads.law[:, LAW_GAP] = np.inf
         body_contacts(model, particles, samples, bodies, work.contact, loads, h)
+        for b in range(n_bodies):  # the law's force and torque are this substep's
+            for d in range(3):
+                loads.law[b, LAW_FORCE + d] = loads.force[b, d]
+                loads.law[b, LAW_TORQUE + d] = loads.torque[b, d]
         _integrate_particles(model, particles, bonds, blast, work, h)
         _advance_bodies(model, bodies, loads, h, (s + 1) * h)
         for b in range(n_bodies):

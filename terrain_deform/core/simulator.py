@@ -30,6 +30,7 @@ from .bodies import BodyReport, BodyState, RigidBody, unit_quaternion, wheel_ter
 from .broad_phase import all_free, cell_corners, cell_sample_pattern, cell_samples, node_samples, particles_of
 from .bulldozing import push_aside, slump
 from .bvh import TerrainBVH
+from .contact_law import LAW_GAP, contact_law_from_columns
 from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, relax_slopes, sample_at
 from .explosion import Blast
 from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
@@ -55,6 +56,7 @@ from .state import (
     no_samples,
     read_box,
     set_at_nodes,
+    step_loads,
 )
 from .write_back import reset_non_finite, retire, write_surface
 
@@ -509,8 +511,7 @@ class TerrainSimulator:
             h_max = self._substep_length(blast_on, len(samples.body))
             n_sub = min(max(1, int(math.ceil(self.dt / h_max))), MAX_SUBSTEPS)
             particles = self.store.live
-            totals = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
-                               np.zeros(len(particles.pos), dtype=np.bool_), np.zeros(len(particles.pos)))
+            totals = step_loads(n_bodies, len(particles.pos))
             if len(particles.pos) or n_bodies:  # an idle terrain skips even the call
                 kernels.run_substeps(n_sub, self.dt / n_sub, self.model, particles, self.neighbours.bonds, blast,
                                      samples, bodies, totals)
@@ -751,11 +752,15 @@ class TerrainSimulator:
             sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
             wheel = wheel_terms(b.quat[i], b.vel[i], b.omega[i], force, torque, body.radius) \
                 if body.shape == "cylinder" else None
+            law_row = totals.law[i]
+            if not np.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
+                law_row[LAW_GAP] = max(float(lowest - ground), 0.0) if np.isfinite(ground) else 0.0
+            law = contact_law_from_columns(law_row, b.pos[i], b.vel[i], point)
             reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
                                       b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),
                                       sinkage, bool(in_contact), contact_area=float(totals.patch[i, 4] / self.dt),
                                       blast_impulse=impulses[i].copy(), normal_load=float(max(force[2], 0.0)),
-                                      wheel=wheel))
+                                      wheel=wheel, law=law))
         return reports
 
     def _broad_phase(self) -> ContactSamples:

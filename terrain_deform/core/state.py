@@ -17,6 +17,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from .contact_law import LAW_GAP, LAW_WIDTH
+
 HEIGHT_DTYPE = np.float32  # grid heights: 2 cm cells need 1e-7 m, not 1e-16 m
 
 
@@ -290,13 +292,25 @@ class Bonds(NamedTuple):
 
 
 class StepLoads(NamedTuple):
-    """Time integrals over a step of each body's contact load, and which particles it touched."""
+    """Time integrals over a step of each body's contact load, and which particles it touched;
+    law holds each body's contact law of the last substep (the LAW_* columns)."""
 
     force: np.ndarray  # (b, 3) N s
     torque: np.ndarray  # (b, 3) N m s about the body origin
     patch: np.ndarray  # (b, 5) (sum f_n q, sum f_n, area in contact) s, for the centroid and area
     touched: np.ndarray  # (n,) bool
     push: np.ndarray  # (n,) N s, downward force bodies pressed each particle's column with
+    law: np.ndarray  # (b, LAW_WIDTH), at the last substep
+
+
+
+
+def step_loads(n_bodies: int, n_particles: int) -> StepLoads:
+    """Zeroed step loads (the gap column starts at infinity: no clearance seen)."""
+    law = np.zeros((n_bodies, LAW_WIDTH))
+    law[:, LAW_GAP] = np.inf
+    return StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
+                     np.zeros(n_particles, dtype=np.bool_), np.zeros(n_particles), law)
 
 
 class ContactSamples(NamedTuple):

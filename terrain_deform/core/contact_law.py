@@ -1,0 +1,203 @@
+"""The contact law a client integrates its body with between two terrain steps.
+
+The terrain reports, per body and step, its contact force F0 at the body's state (x0, v0) at the
+step's end with what the soil does about it: along the normal n an elastic-plastic spring, and
+the shear's damping C = dF/dv. With q the penetration along n (q0 at x0: F0's normal part over
+k_e in contact, minus the clearance under the body where it does not touch) the normal force is
+elastic-plastic: from (q0, F0 . n) it rises along k_e, the unloading stiffness (the penalty in
+series with the columns' support), by the yield margin M (what the columns bear elastically
+before they yield) to the yield point q_y = q0 + M / k_e, and beyond it
+along k_l, the loading stiffness (the slope of the columns' Bekker yield): a kink at q_k,
+
+    f(q) = f_k + k_l (q - q_k)   beyond q_k: the soil yields
+    f(q) = f_k - k_e (q_k - q)   short of it: elastic (and zero at q <= 0)
+
+where q_k is the yield point, or the deepest penetration the body has reached since, if deeper
+(the soil's memory, which the report cannot hold yet: a client's poses reach the terrain, and
+its laws come back, a step or more late; without it a wheel that rebounds would find the soft
+loading slope and be pumped up; ContactCoupling keeps it). Then
+F(x, v) = F0 + (f(q) - F0 . n) n + C (v - v0). The law is piecewise linear, so a client
+integrates it implicitly at any step (docs/MODEL.md, *Coupling a robot simulator*, gives the
+stability argument).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+# Columns of a body's row of StepLoads.law (core.state), written by kernels.body_contacts.
+LAW_STIFFNESS = 0  # 9: dF/dx, N/m, row-major
+LAW_DAMPING = 9  # 9: dF/dv, N s/m, row-major
+LAW_NORMAL_STIFFNESS = 18  # N/m: the soil's elastic stiffness along the normal
+LAW_NORMAL_DAMPING = 19  # N s/m
+LAW_GAP = 20  # m: least clearance under the body where it does not touch (inf: none seen)
+LAW_NORMAL = 21  # 3: sum of f_n n, the contact normal's direction
+LAW_FORCE = 24  # 3: N, the contact force
+LAW_TORQUE = 27  # 3: N m about the body origin
+LAW_LOADING_STIFFNESS = 30  # N/m: along the normal once the columns yield
+LAW_YIELD_MARGIN = 31  # N: the normal force the columns add elastically before they yield
+LAW_WIDTH = 32
+
+
+class ContactLaw(NamedTuple):
+    position: np.ndarray  # (3,) m, the body origin x0 the law is about
+    velocity: np.ndarray  # (3,) m/s, v0
+    force: np.ndarray  # (3,) N, F0: the contact force at (x0, v0)
+    torque: np.ndarray  # (3,) N m about x0
+    normal: np.ndarray  # (3,) unit, from the soil into the body (+z where it does not touch)
+    penetration: float  # m, q0: > 0 F0 . n / k_e in contact, < 0 minus the clearance under the body
+    normal_stiffness: float  # N/m, k_e >= 0: unloading
+    normal_damping: float  # N s/m, >= 0
+    stiffness: np.ndarray  # (3, 3) N/m, dF/dx of the elastic contact
+    damping: np.ndarray  # (3, 3) N s/m, dF/dv
+    contact_point: np.ndarray  # (3,) m, where the force acts (for the torque of its change)
+    loading_stiffness: float = 0.0  # N/m, k_l >= 0: along the normal once the soil yields
+    yield_margin: float = 0.0  # N, M >= 0: the normal force the soil adds elastically before it yields
+
+    def penetration_at(self, position) -> float:
+        """q at a body position, m."""
+        return self.penetration - float(self.normal @ (np.asarray(position, dtype=np.float64) - self.position))
+
+    def normal_force(self, q: float, deepest: float) -> float:
+        """f(q) given the deepest penetration reached, N (>= 0)."""
+        if q <= 0.0 or self.normal_stiffness <= 0.0:
+            return 0.0
+        q_d, f_d = self._kink(deepest)
+        slope = self.loading_stiffness if q > q_d else self.normal_stiffness
+        return max(f_d + slope * (q - q_d), 0.0)
+
+    def force_at(self, position, velocity, deepest: float = -np.inf) -> np.ndarray:
+        """F(x, v) (N); zero where the body does not press on the soil."""
+        f = self.normal_force(self.penetration_at(position), deepest)
+        if f <= 0.0:
+            return np.zeros(3)
+        dv = np.asarray(velocity, dtype=np.float64) - self.velocity
+        return self.force + (f - self._normal_part()) * self.normal + self.damping @ dv
+
+    def wrench_at(self, position, velocity, deepest: float = -np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """(force, torque about the body origin): the torque is F0's plus the moment of the change
+        of force about the contact point."""
+        force = self.force_at(position, velocity, deepest)
+        if not force.any():
+            return force, np.zeros(3)
+        arm = self.contact_point - self.position
+        return force, self.torque + np.cross(arm, force - self.force)
+
+    def implicit_velocity(self, mass: float, position, velocity, h: float, external=(0.0, 0.0, 0.0),
+                          free=(True, True, True), deepest: float = -np.inf) -> np.ndarray:
+        """The velocity after a step h of implicit Euler under the law and an external force
+        (gravity, suspension, drive), m v' = m v + h (F(x + h v', v') + F_ext), on the free axes
+        (the others keep their velocity, as a rig holds them). Each branch of f is linear, so a
+        branch is one 3 x 3 solve; the one whose end point lies on it is taken."""
+        x = np.asarray(position, dtype=np.float64)
+        v = np.asarray(velocity, dtype=np.float64)
+        f_ext = np.asarray(external, dtype=np.float64)
+        free = np.asarray(free, dtype=bool)
+        flight = v.copy()
+        flight[free] += h * f_ext[free] / mass
+        if self.normal_stiffness <= 0.0:
+            return flight
+        n = self.normal
+        q_d, f_d = self._kink(deepest)
+        q_now = self.penetration_at(x)
+        base = self.force - self._normal_part() * n - self.damping @ self.velocity + f_ext
+        for slope, pressing in ((self.loading_stiffness, True), (self.normal_stiffness, False)):
+            # f(q') = f_d + slope (q_now - h n.v' - q_d): linear in v'.
+            rhs = mass * v + h * (base + (f_d + slope * (q_now - q_d)) * n)
+            matrix = mass * np.eye(3) - h * self.damping + h * h * slope * np.outer(n, n)
+            solved = _solve_free(matrix, rhs, v, free)
+            q_end = q_now - h * float(n @ solved)
+            if (q_end > q_d) == pressing:
+                break
+        if q_end <= 0.0 or f_d + slope * (q_end - q_d) <= 0.0:
+            return flight  # it leaves the soil within the step
+        return solved
+
+    def _normal_part(self) -> float:
+        return max(self.penetration, 0.0) * self.normal_stiffness
+
+    def _kink(self, deepest: float) -> tuple[float, float]:
+        """(q_k, f_k): the kink, the yield point or the deepest point reached beyond it."""
+        if self.penetration > 0.0:
+            q_y = self.penetration + self.yield_margin / self.normal_stiffness
+            f_y = self._normal_part() + self.yield_margin
+        else:  # out of contact: fresh soil yields from its surface
+            q_y, f_y = 0.0, 0.0
+        if deepest > q_y:
+            return deepest, f_y + self.loading_stiffness * (deepest - q_y)
+        return q_y, f_y
+
+
+def _solve_free(matrix, rhs, velocity, free):
+    """Solve matrix v' = rhs for the free components of v', the others held at velocity's."""
+    held = ~free
+    solved = velocity.copy()
+    if free.any():
+        a = matrix[np.ix_(free, free)]
+        b = rhs[free] - matrix[np.ix_(free, held)] @ velocity[held]
+        solved[free] = np.linalg.solve(a, b)
+    return solved
+
+
+class ContactCoupling:
+    """A client's side of the coupling for one body: the latest ContactLaw and the deepest
+    penetration the body has reached since the state it is about (the client's last `memory`
+    positions: poses reach the terrain, and its laws come back, a few steps late)."""
+
+    def __init__(self, memory: int = 4):
+        self.law: ContactLaw | None = None
+        self._recent: list[np.ndarray] = []
+        self._memory = memory
+        self.deepest = -np.inf
+
+    def update(self, law: ContactLaw) -> None:
+        self.law = law
+        self.deepest = max((law.penetration_at(p) for p in self._recent), default=-np.inf)
+
+    def step(self, mass: float, position, velocity, h: float, external=(0.0, 0.0, 0.0),
+             free=(True, True, True)) -> np.ndarray:
+        """The body's velocity after h (implicit Euler under the law); remembers the new position."""
+        x = np.asarray(position, dtype=np.float64)
+        v = np.asarray(velocity, dtype=np.float64)
+        if self.law is None:
+            mask = np.asarray(free, dtype=bool)
+            v = v.copy()
+            v[mask] += h * np.asarray(external, dtype=np.float64)[mask] / mass
+        else:
+            v = self.law.implicit_velocity(mass, x, v, h, external, free, self.deepest)
+        x_end = x + h * v
+        self._recent = (self._recent + [x_end])[-self._memory:]
+        if self.law is not None:
+            self.deepest = max(self.deepest, self.law.penetration_at(x_end))
+        return v
+
+    def wrench(self, position, velocity) -> tuple[np.ndarray, np.ndarray]:
+        """The law's force and torque at the body's state (for a client with its own integrator)."""
+        if self.law is None:
+            return np.zeros(3), np.zeros(3)
+        return self.law.wrench_at(position, velocity, self.deepest)
+
+
+def contact_law_from_columns(law_row: np.ndarray, position, velocity, contact_point) -> ContactLaw:
+    """A ContactLaw from one body's row of StepLoads.law (the LAW_* columns of core.state) and the
+    body's state at the step's end."""
+    force = law_row[LAW_FORCE:LAW_FORCE + 3].copy()
+    direction = law_row[LAW_NORMAL:LAW_NORMAL + 3]
+    size = float(np.linalg.norm(direction))
+    k_n = float(law_row[LAW_NORMAL_STIFFNESS])
+    if size > 0.0:
+        normal = direction / size
+        penetration = float(force @ normal) / k_n if k_n > 0.0 else 0.0
+        penetration = max(penetration, 0.0)
+    else:
+        normal = np.array([0.0, 0.0, 1.0])
+        gap = float(law_row[LAW_GAP])
+        penetration = -gap if np.isfinite(gap) else -np.inf
+    return ContactLaw(np.array(position, dtype=np.float64), np.array(velocity, dtype=np.float64), force,
+                      law_row[LAW_TORQUE:LAW_TORQUE + 3].copy(), normal, penetration, k_n,
+                      float(law_row[LAW_NORMAL_DAMPING]),
+                      law_row[LAW_STIFFNESS:LAW_STIFFNESS + 9].reshape(3, 3).copy(),
+                      law_row[LAW_DAMPING:LAW_DAMPING + 9].reshape(3, 3).copy(),
+                      np.array(contact_point, dtype=np.float64), float(law_row[LAW_LOADING_STIFFNESS]),
+                      float(law_row[LAW_YIELD_MARGIN]))

@@ -1,0 +1,98 @@
+"""The contact law a client integrates its body with (core.contact_law): its algebra, and a
+client that integrates a wheel's height from it with its report 0 to 3 steps late, against the
+wheel the terrain integrates itself and against the obvious explicit bridge, which flies off."""
+import numpy as np
+import pytest
+from coupling_cases import GRAVITY, client_wheel
+from terramechanics_cases import wheel_at_rest
+
+from terrain_deform.core.contact_law import ContactCoupling, ContactLaw
+
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def _law(penetration=0.01, k_e=1e6, k_l=5e4, margin=20.0, damping=0.0):
+    force = max(penetration, 0.0) * k_e * Z
+    return ContactLaw(np.zeros(3), np.zeros(3), force, np.zeros(3), Z, penetration, k_e, damping,
+                      -k_e * np.outer(Z, Z), -damping * np.outer(Z, Z), np.array([0.0, 0.0, -0.3]), k_l, margin)
+
+
+def test_normal_force_is_elastic_to_the_yield_then_follows_the_loading_slope():
+    law = _law()
+    f0 = 0.01 * 1e6
+    q_y = 0.01 + 20.0 / 1e6
+    assert law.normal_force(0.01, -np.inf) == pytest.approx(f0)
+    assert law.normal_force(0.01 + 1e-5, -np.inf) == pytest.approx(f0 + 10.0)  # elastic
+    assert law.normal_force(q_y + 1e-3, -np.inf) == pytest.approx(f0 + 20.0 + 50.0)  # yielding
+    # Pressed to 2 mm beyond the yield point, it unloads along the elastic line from there.
+    deep = q_y + 2e-3
+    top = f0 + 20.0 + 100.0
+    assert law.normal_force(deep - 1e-5, deep) == pytest.approx(top - 10.0)
+    assert law.normal_force(0.0, deep) == 0.0 and law.normal_force(-1.0, deep) == 0.0
+    # Out of contact, the clearance closes first; then fresh soil yields from its surface.
+    away = _law(penetration=-0.005)
+    assert away.force_at((0, 0, 0.0), (0, 0, 0)).tolist() == [0.0, 0.0, 0.0]
+    assert away.force_at((0, 0, -0.006), (0, 0, 0))[2] == pytest.approx(5e4 * 0.001)
+
+
+@pytest.mark.parametrize("h", [1e-3, 1.0 / 60.0, 0.1])
+def test_implicit_velocity_holds_a_stiff_elastic_contact_at_any_step(h):
+    # A 25 kg body on 1 MN/m, elastic both ways (margin beyond reach): explicit Euler is unstable
+    # beyond h = 2 / omega = 0.01 s; implicit Euler comes to rest at m g / k for every h.
+    mass, k = 25.0, 1e6
+    law = _law(penetration=0.0, k_e=k, k_l=k, margin=1e9)
+    law = law._replace(penetration=1e-12)
+    x, v = np.zeros(3), np.zeros(3)
+    for _ in range(int(round(2.0 / h))):
+        v = law.implicit_velocity(mass, x, v, h, external=(0.0, 0.0, -mass * GRAVITY))
+        x = x + h * v
+    assert -x[2] == pytest.approx(mass * GRAVITY / k, rel=0.02)
+    assert abs(v[2]) < 1e-3
+
+
+def test_rig_axes_keep_their_velocity():
+    law = _law()
+    v = law.implicit_velocity(25.0, np.zeros(3), np.array([0.5, 0.0, 0.0]), 1.0 / 60.0,
+                              external=(0.0, 0.0, -25.0 * GRAVITY), free=(False, False, True))
+    assert v[0] == 0.5 and v[1] == 0.0
+
+
+def test_coupling_remembers_the_deepest_point_between_laws():
+    coupling = ContactCoupling()
+    coupling.update(_law())
+    x = np.zeros(3)
+    v = np.array([0.0, 0.0, -0.3])  # pressed in, its load held by an external force
+    v = coupling.step(25.0, x, v, 1.0 / 60.0, external=-coupling.law.force)
+    assert coupling.deepest > 0.01 + 20.0 / 1e6
+    # The same (stale) law again: the body's memory stays, so it unloads along the elastic line.
+    coupling.update(_law())
+    assert coupling.deepest > 0.01 + 20.0 / 1e6
+
+
+@pytest.mark.parametrize("mass", [25.0, 100.0])
+def test_a_client_integrating_the_wrench_explicitly_flies_off(mass):
+    """The bridge written the obvious way: the latest wrench, one step late, explicit Euler."""
+    run = client_wheel(mass, delay=1, seconds=2.0, law=False)
+    assert np.abs(run.force_z).max() > 10.0 * mass * GRAVITY or np.abs(run.sinkage).max() > 0.3
+
+
+@pytest.fixture(scope="module")
+def own_sinkage():
+    """The sinkage the terrain's own body reaches: the wheel released at the surface, only its
+    height free (a rig's wheel), 4 s."""
+    return {mass: wheel_at_rest(load=mass * GRAVITY, seconds=4.0)[0] for mass in (25.0, 100.0)}
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2, 3])
+@pytest.mark.parametrize("mass", [25.0, 100.0])
+def test_a_client_integrating_the_law_settles_where_the_terrain_does(mass, delay, own_sinkage):
+    run = client_wheel(mass, delay=delay, seconds=6.0)
+    own = own_sinkage[mass]
+    assert np.all(np.isfinite(run.sinkage)) and np.abs(run.sinkage).max() < 0.2
+    # Settled: the last half second moves by less than 1 % of the sinkage.
+    assert np.ptp(run.sinkage[-30:]) < 0.01 * own
+    assert run.overshoot <= 0.2 * run.settled
+    # In lockstep it lands where the terrain's own wheel does; a late law lets the client press
+    # the wheel further before the soil's answer arrives (measured +5 to +19 % at 3 steps).
+    tolerance = 0.06 if delay == 0 else 0.25
+    assert run.settled == pytest.approx(own, rel=tolerance)
