@@ -448,6 +448,48 @@ def _run_traversability_case(name, queue):
     })
 
 
+# The MuJoCo rover (bridges.rover_model) driving at 1 m/s across 1024 x 1024 at 2 cm.
+COUPLING_CASES = {"mujoco_rover_1024": 1024}
+COUPLING_SECONDS = 6.0
+
+
+def _run_mujoco_rover(name, queue):
+    """MuJoCo's and the terrain's share of each terrain step, and the real-time factor."""
+    import mujoco
+
+    from .bridges.mujoco import MujocoTerrainBridge
+    from .bridges.rover_model import WHEEL_RADIUS, WHEELS, rover_mjcf
+    from .core import GridGeometry, TerrainSimulator, material_preset
+
+    cells = COUPLING_CASES[name]
+    terrain = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset("sand"))
+    model = mujoco.MjModel.from_xml_string(rover_mjcf(terrain, start=(2.0, None)))
+    data = mujoco.MjData(model)
+    bridge = MujocoTerrainBridge(model, data, terrain, list(WHEELS), hfield="terrain")
+    while data.time < 1.0:  # start rolling; the kernels load
+        data.ctrl[:] = data.time / WHEEL_RADIUS
+        bridge.step()
+    timers = bridge.timers
+    marks = (timers.mujoco_s, timers.terrain_s, timers.bridge_s, timers.terrain_steps, len(timers.terrain_step_s))
+    start_x, sim0, wall0 = float(data.body("chassis").xpos[0]), data.time, time.perf_counter()
+    while data.time < 1.0 + COUPLING_SECONDS:
+        data.ctrl[:] = 1.0 / WHEEL_RADIUS
+        bridge.step()
+    wall = time.perf_counter() - wall0
+    steps = timers.terrain_steps - marks[3]
+    terrain_ms = np.asarray(timers.terrain_step_s[marks[4]:]) * 1e3
+    queue.put({
+        "case": name, "terrain_steps": steps, "real_time_factor": (data.time - sim0) / wall,
+        "step_wall_ms": wall / steps * 1e3, "terrain_median_ms": float(np.median(terrain_ms)),
+        "terrain_ms_per_step": (timers.terrain_s - marks[1]) / steps * 1e3,
+        "mujoco_ms_per_step": (timers.mujoco_s - marks[0]) / steps * 1e3,
+        "bridge_ms_per_step": (timers.bridge_s - marks[2]) / steps * 1e3,
+        "mujoco_steps_per_step": terrain.dt / model.opt.timestep,
+        "distance_m": float(data.body("chassis").xpos[0]) - start_x,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    })
+
+
 def _in_process(target, *args):
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
@@ -486,6 +528,15 @@ def _table(records):
                      f"{r['p90_ms']:>8.3f} {r['particles_median']:>9} {r['substeps_per_step']:>6.1f} "
                      f"{r['neighbour_builds']:>6} {stages} {rk4:>8} "
                      f"{r['peak_rss_mb']:>7.0f} {r['simulation_mb']:>7.0f}")
+    coupled = [r for r in records if r["case"] in COUPLING_CASES]
+    if coupled:
+        lines.append("")
+        lines.append(f"{'coupled case':<24} {'steps':>5} {'RTF':>6} {'wall ms':>8} {'terrain':>8} {'median':>8} "
+                     f"{'mujoco':>8} {'bridge':>8} {'distance m':>10}")
+        for r in coupled:
+            lines.append(f"{r['case']:<24} {r['terrain_steps']:>5} {r['real_time_factor']:>6.2f} "
+                         f"{r['step_wall_ms']:>8.2f} {r['terrain_ms_per_step']:>8.2f} {r['terrain_median_ms']:>8.2f} "
+                         f"{r['mujoco_ms_per_step']:>8.2f} {r['bridge_ms_per_step']:>8.2f} {r['distance_m']:>10.2f}")
     blasts = [r for r in records if r["case"] in BLAST_CASES]
     if blasts:
         lines.append("")
@@ -556,7 +607,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
     parser.add_argument("--cases", nargs="*",
                         default=list(CASES) + list(BLAST_CASES) + list(MAP_CASES) + list(NODE_SHELL_CASES)
-                        + list(NODE_BLAST_CASES) + list(TRAVERSABILITY_CASES))
+                        + list(NODE_BLAST_CASES) + list(TRAVERSABILITY_CASES) + list(COUPLING_CASES))
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
@@ -569,6 +620,8 @@ def main(argv=None) -> int:
             records.append(_in_process(_run_node_blast, name))
         elif name in TRAVERSABILITY_CASES:
             records.append(_in_process(_run_traversability_case, name))
+        elif name in COUPLING_CASES:
+            records.append(_in_process(_run_mujoco_rover, name))
         elif name in BLAST_CASES:
             variants = (True,) if args.quick else (True, False)
             records.extend(_in_process(_run_blast_case, name, optimise) for optimise in variants)

@@ -155,6 +155,14 @@ class ContactCoupling:
         self.law = law
         self.deepest = max((law.penetration_at(p) for p in self._recent), default=-np.inf)
 
+    def observe(self, position) -> None:
+        """Remember a position the body has reached (a client with its own integrator calls
+        this each of its steps; step() does it itself)."""
+        x = np.array(position, dtype=np.float64)
+        self._recent = (self._recent + [x])[-self._memory:]
+        if self.law is not None:
+            self.deepest = max(self.deepest, self.law.penetration_at(x))
+
     def step(self, mass: float, position, velocity, h: float, external=(0.0, 0.0, 0.0),
              free=(True, True, True)) -> np.ndarray:
         """The body's velocity after h (implicit Euler under the law); remembers the new position."""
@@ -166,10 +174,7 @@ class ContactCoupling:
             v[mask] += h * np.asarray(external, dtype=np.float64)[mask] / mass
         else:
             v = self.law.implicit_velocity(mass, x, v, h, external, free, self.deepest)
-        x_end = x + h * v
-        self._recent = (self._recent + [x_end])[-self._memory:]
-        if self.law is not None:
-            self.deepest = max(self.deepest, self.law.penetration_at(x_end))
+        self.observe(x + h * v)
         return v
 
     def wrench(self, position, velocity) -> tuple[np.ndarray, np.ndarray]:
