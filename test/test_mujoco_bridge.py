@@ -101,3 +101,16 @@ def test_the_hfield_is_the_terrain_under_the_wheels(rover_run):
         # The rut under the wheel, as MuJoCo's collision and viewer see it (float32 heights).
         assert np.allclose(bridge.heights_under(xs, ys), terrain.heights_at(xs, ys)[0], atol=1e-5)
         assert terrain.heights_at([x], [y])[0][0] < float(terrain.initial_heights.max()) - 0.003
+
+
+def test_two_runs_are_the_same_bit_for_bit():
+    def run():
+        terrain = TerrainSimulator(GridGeometry(128, 64, 0.02), material_preset("sand"))
+        bridge, model, data = _bridge(terrain, rover_mjcf(terrain, start=(0.6, None)), list(WHEELS))
+        while data.time < 1.0:
+            data.ctrl[:] = 4.0
+            bridge.step()
+        return data.qpos.copy(), np.array(terrain.surface)
+
+    (q1, s1), (q2, s2) = run(), run()
+    assert np.array_equal(q1, q2) and np.array_equal(s1, s2)

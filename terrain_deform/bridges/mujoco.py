@@ -76,6 +76,7 @@ class MujocoTerrainBridge:
         self._hfield = None if hfield is None else _HeightField(model, data, hfield, terrain)
         self._next_terrain_time = data.time
         self._velocity = np.zeros(6)
+        self._coupled_bodies = sorted(set(self.bodies))
 
     # -------------------------------------------------------------- stepping
     def step(self) -> None:
@@ -114,15 +115,17 @@ class MujocoTerrainBridge:
 
     def apply_contact(self) -> None:
         """xfrc_applied of each coupled body: its geoms' law wrenches, moved to the body's CoM."""
-        xfrc = self.data.xfrc_applied
-        for b in set(self.bodies):
-            xfrc[b] = 0.0
+        data = self.data
+        xfrc = data.xfrc_applied
+        xfrc[self._coupled_bodies] = 0.0
         for coupling, g, b in zip(self.couplings, self.geoms, self.bodies):
-            position, velocity, _, _ = self.geom_state(g)
+            mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_GEOM, g, self._velocity, 0)
+            position = data.geom_xpos[g].copy()
             coupling.observe(position)
-            force, torque = coupling.wrench(position, velocity)
-            xfrc[b, :3] += force
-            xfrc[b, 3:] += torque + np.cross(position - self.data.xipos[b], force)
+            force, torque = coupling.wrench(position, self._velocity[3:])
+            if force.any():
+                xfrc[b, :3] += force
+                xfrc[b, 3:] += torque + np.cross(position - data.xipos[b], force)
 
     def geom_state(self, g: int):
         """(position, linear velocity, angular velocity, terrain-body orientation) of a geom."""

@@ -22,6 +22,7 @@ stability argument).
 """
 from __future__ import annotations
 
+import collections
 from typing import NamedTuple
 
 import numpy as np
@@ -147,8 +148,7 @@ class ContactCoupling:
 
     def __init__(self, memory: int = 4):
         self.law: ContactLaw | None = None
-        self._recent: list[np.ndarray] = []
-        self._memory = memory
+        self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=memory)
         self.deepest = -np.inf
 
     def update(self, law: ContactLaw) -> None:
@@ -159,7 +159,7 @@ class ContactCoupling:
         """Remember a position the body has reached (a client with its own integrator calls
         this each of its steps; step() does it itself)."""
         x = np.array(position, dtype=np.float64)
-        self._recent = (self._recent + [x])[-self._memory:]
+        self._recent.append(x)
         if self.law is not None:
             self.deepest = max(self.deepest, self.law.penetration_at(x))
 

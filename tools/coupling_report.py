@@ -1,0 +1,44 @@
+"""The figures of docs/MODEL.md's "Coupling a robot simulator": a client that integrates a wheel's
+height from the terrain's report, explicitly from the wrench or implicitly under the contact law,
+with the report 0 to 3 steps late, against the wheel the terrain integrates itself.
+
+    PYTHONPATH=.:test .venv/bin/python tools/coupling_report.py
+
+A 0.3 m x 0.2 m cylinder on sand at 2 cm, released at rest on the surface (test/coupling_cases.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+from coupling_cases import GRAVITY, client_wheel
+from terramechanics_cases import driven_wheel, wheel_at_rest
+
+from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
+
+DELAYS = (0, 1, 2, 3)
+
+
+def main() -> None:
+    print(f"{'mass kg':>8} {'client':>10} {'delay':>5} {'settled cm':>10} {'terrain cm':>10} {'error %':>8} "
+          f"{'overshoot cm':>12} {'largest |F| N':>13}")
+    for mass in (25.0, 100.0):
+        own = wheel_at_rest(load=mass * GRAVITY, seconds=4.0)[0]
+        explicit = client_wheel(mass, delay=1, seconds=2.0, law=False)
+        away = f"{np.abs(explicit.sinkage).max():.1f} m off"
+        print(f"{mass:>8.0f} {'explicit':>10} {1:>5} {away:>10} {own * 100:>10.2f} {'':>8} {'':>12} "
+              f"{np.abs(explicit.force_z).max():>13.0f}")
+        for delay in DELAYS:
+            run = client_wheel(mass, delay=delay, seconds=6.0)
+            print(f"{mass:>8.0f} {'law':>10} {delay:>5} {run.settled * 100:>10.2f} {own * 100:>10.2f} "
+                  f"{(run.settled / own - 1) * 100:>+8.1f} {run.overshoot * 100:>12.2f} "
+                  f"{np.abs(run.force_z).max():>13.0f}")
+    load = 500.0
+    rig = driven_wheel(0.2, load=load)
+    start = rigid_wheel_sinkage_closed_form("sand", load, 0.6, 0.2)
+    print(f"\ndrawbar pull at slip 0.2, {load:.0f} N: the terrain's rig {rig.drawbar_pull:.1f} N")
+    for delay in DELAYS:
+        run = client_wheel(load / GRAVITY, delay, seconds=3.0, slip=0.2, start_sinkage=start)
+        print(f"  law client, delay {delay}: {run.drawbar_pull:.1f} N, sinkage {run.settled * 100:.2f} cm")
+
+
+if __name__ == "__main__":
+    main()
