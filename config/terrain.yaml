@@ -17,6 +17,7 @@
     mesh_rate_hz: 2.0  # Most mesh publications per second (changed tiles only) [0, 100] (run time)
     diagnostics_rate_hz: 1.0  # Diagnostics publications per second [0.1, 100] (run time)
     tf_lookup_delay_s: 0.05  # Bodies on tf take their pose from this long before the step time, so that transforms still in flight have arrived and poses are interpolated between samples rather than held at the newest, s [0, 1] (run time)
+    lockstep: false  # A step waits until every kinematic body on a pose topic has a pose stamped at the step's time (with use_sim_time: a client that owns /clock and integrates the bodies gets the same run every time)
     grid:
       size_x: 256  # Grid columns (nodes along +x) [2, 8192]
       size_y: 256  # Grid rows (nodes along +y) [2, 8192]

@@ -449,8 +449,25 @@ def _run_traversability_case(name, queue):
 
 
 # The MuJoCo rover (bridges.rover_model) driving at 1 m/s across 1024 x 1024 at 2 cm.
-COUPLING_CASES = {"mujoco_rover_1024": 1024}
+COUPLING_CASES = {"mujoco_rover_1024": 1024, "node_lockstep_rover_1024": 1024}
 COUPLING_SECONDS = 6.0
+
+
+def _run_lockstep_rover(name, queue):
+    """The same rover as a client of terrain_node in lockstep (both in this process): the
+    real-time factor and the round trip per step (poses out, clock, contact laws back)."""
+    from .bridges.lockstep_rover import drive
+    from .core import GridGeometry
+
+    cells = COUPLING_CASES[name]
+    run = drive(GridGeometry(cells, cells, 0.02), COUPLING_SECONDS, spin_rad_s=1.0 / 0.15, start_x=2.0)
+    queue.put({
+        "case": name, "terrain_steps": run.steps, "real_time_factor": run.sim_time / run.wall_s,
+        "step_wall_ms": run.wall_s / run.steps * 1e3, "terrain_ms_per_step": float("nan"),
+        "terrain_median_ms": float("nan"), "mujoco_ms_per_step": float("nan"), "bridge_ms_per_step": float("nan"),
+        "distance_m": float(run.trajectory[-1][0] - run.trajectory[0][0]), "overruns": run.overruns,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    })
 
 
 def _run_mujoco_rover(name, queue):
@@ -621,7 +638,8 @@ def main(argv=None) -> int:
         elif name in TRAVERSABILITY_CASES:
             records.append(_in_process(_run_traversability_case, name))
         elif name in COUPLING_CASES:
-            records.append(_in_process(_run_mujoco_rover, name))
+            runner = _run_lockstep_rover if name.startswith("node_") else _run_mujoco_rover
+            records.append(_in_process(runner, name))
         elif name in BLAST_CASES:
             variants = (True,) if args.quick else (True, False)
             records.extend(_in_process(_run_blast_case, name, optimise) for optimise in variants)

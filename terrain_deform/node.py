@@ -353,6 +353,15 @@ class TerrainShell(Node):
         self.received["pose"] += 1
         p, q = msg.pose.position, msg.pose.orientation
         self._accept_pose(name, msg.header, (p.x, p.y, p.z), (q.w, q.x, q.y, q.z))
+        if self.config.node.lockstep and self.active:
+            self._on_step()  # a step due on the clock may have been waiting for this pose
+
+    def _poses_in_for(self, step_time: float) -> bool:
+        """Lockstep: whether every kinematic body on a pose topic has its pose for step_time (a
+        stamp within half a step of it: a client's /clock may lead its stamps a little)."""
+        since = step_time - 0.5 * self.sim.dt
+        return all(self._last_pose_stamp.get(b.name, -math.inf) >= since
+                   for b in self.sim.bodies if b.mode == "kinematic" and b.name not in self.body_frames)
 
     def _on_twist(self, name: str, msg: TwistStamped) -> None:
         """bodies/<name>/twist: the body's angular velocity (a wheel's spin), in the terrain frame
@@ -548,8 +557,11 @@ class TerrainShell(Node):
             self._steps_since_origin += due - MAX_CATCH_UP
             due = MAX_CATCH_UP
         for _ in range(due):
+            step_time = self._clock_origin + (self._steps_since_origin + 1) * dt
+            if self.config.node.lockstep and not self._poses_in_for(step_time):
+                break  # the pose that arrives last steps it (_on_pose)
             self._steps_since_origin += 1
-            self._step_once(self._clock_origin + self._steps_since_origin * dt)
+            self._step_once(step_time)
         # Sampled after catching up, so the ratio is exact to one step over the window.
         self._rtf_window.append((now, self.sim.time))
 

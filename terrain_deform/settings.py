@@ -56,6 +56,9 @@ class NodeSettings:
     tf_lookup_delay_s: float = setting(0.05, "Bodies on tf take their pose from this long before the step time, so "
                                        "that transforms still in flight have arrived and poses are interpolated "
                                        "between samples rather than held at the newest, s", 0.0, 1.0, dynamic=True)
+    lockstep: bool = setting(False, "A step waits until every kinematic body on a pose topic has a pose stamped "
+                             "at the step's time (with use_sim_time: a client that owns /clock and "
+                             "integrates the bodies gets the same run every time)")
 
 
 @dataclass(frozen=True)

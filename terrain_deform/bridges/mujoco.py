@@ -19,19 +19,31 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Protocol, Sequence
 
 import mujoco
 import numpy as np
 
 from ..core.bodies import RigidBody
 from ..core.contact_law import ContactCoupling
-from ..core.simulator import StepReport, TerrainSimulator
+from ..core.simulator import TerrainSimulator
 
 _SHAPES = {int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
            int(mujoco.mjtGeom.mjGEOM_BOX): "box"}
 # A MuJoCo cylinder's axis is its local z; the terrain's is its body y: body = geom * Rx(90 deg).
 _GEOM_TO_BODY = np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0])
+
+
+class Terrain(Protocol):
+    """What the bridge steps: a TerrainSimulator, or terrain_node through ros_terrain.TerrainOverRos."""
+
+    dt: float
+
+    def add_body(self, body: RigidBody) -> Any: ...
+
+    def set_body_pose(self, name: str, position, orientation=None, angular_velocity=None) -> None: ...
+
+    def step(self) -> Any: ...
 
 
 @dataclass
@@ -47,7 +59,7 @@ class BridgeTimers:
 
 
 class MujocoTerrainBridge:
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, terrain: TerrainSimulator,
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, terrain: Terrain,
                  geoms: Sequence[str], hfield: str | None = None):
         self.model, self.data, self.terrain = model, data, terrain
         self.geoms = [model.geom(name).id for name in geoms]
@@ -57,7 +69,7 @@ class MujocoTerrainBridge:
         steps_per_terrain_step = max(1, int(math.ceil(terrain.dt / model.opt.timestep)))
         self.couplings = [ContactCoupling(memory=steps_per_terrain_step + 1) for _ in self.geoms]
         self.reports: list = []
-        self.last_step: StepReport | None = None
+        self.last_step: Any = None  # the terrain's last StepReport
         mujoco.mj_forward(model, data)
         for name, g, b in zip(self.names, self.geoms, self.bodies):
             kind = int(model.geom_type[g])
@@ -73,7 +85,11 @@ class MujocoTerrainBridge:
             # MuJoCo's own contact of these geoms would be a second, rigid ground.
             model.geom_contype[g] = 0
             model.geom_conaffinity[g] = 0
-        self._hfield = None if hfield is None else _HeightField(model, data, hfield, terrain)
+        self._hfield = None
+        if hfield is not None:
+            if not isinstance(terrain, TerrainSimulator):
+                raise ValueError("an hfield is written from a TerrainSimulator in this process")
+            self._hfield = _HeightField(model, data, hfield, terrain)
         self._next_terrain_time = data.time
         self._velocity = np.zeros(6)
         self._coupled_bodies = sorted(set(self.bodies))
@@ -91,7 +107,7 @@ class MujocoTerrainBridge:
         self.timers.mujoco_s += time.perf_counter() - middle
         self.timers.mujoco_steps += 1
 
-    def step_terrain(self) -> StepReport:
+    def step_terrain(self):
         """The terrain takes the geoms' poses and spins, steps, and hands back each contact law."""
         started = time.perf_counter()
         for name, g in zip(self.names, self.geoms):
