@@ -2,7 +2,7 @@
 
 TerrainOverRos stands in for a TerrainSimulator where a client (MujocoTerrainBridge, or one of
 its own) steps a terrain_node that runs with use_sim_time and lockstep: each step() publishes the
-bodies' poses and spins stamped at the next step's time, then /clock at that time, and returns
+bodies' poses stamped at the next step's time, then /clock at that time, and returns
 once every body's contact (its ContactLaw) for that step is in. The node steps only when the poses
 for its step have arrived (the lockstep parameter) and the client only once it holds the answer,
 so two runs are the same, and a slow client only makes the run slower.
@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, TwistStamped
+from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -61,7 +62,7 @@ class TerrainOverRos:
         self.time = CLOCK_START_S - dt
         self.names: list[str] = []
         self._targets: dict[str, tuple] = {}
-        self._pubs: dict[str, tuple] = {}
+        self._pubs: dict[str, Any] = {}
         self._contacts: dict[str, list] = {}
         self._clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=1))
 
@@ -69,38 +70,33 @@ class TerrainOverRos:
         """A body the node has as kinematic on its pose topic (its parameters say so)."""
         name = body.name
         self.names.append(name)
-        self._targets[name] = (np.asarray(body.position, dtype=np.float64), np.array([1.0, 0.0, 0.0, 0.0]),
-                               np.zeros(3))
-        self._pubs[name] = (self.node.create_publisher(PoseStamped, f"bodies/{name}/pose", 10),
-                            self.node.create_publisher(TwistStamped, f"bodies/{name}/twist", 10))
+        self._targets[name] = (np.asarray(body.position, dtype=np.float64), np.array([1.0, 0.0, 0.0, 0.0]))
+        self._pubs[name] = self.node.create_publisher(PoseStamped, f"bodies/{name}/pose", 10)
         received: list = []
         self._contacts[name] = received
         self.node.create_subscription(BodyContact, f"bodies/{name}/contact", received.append, 10)
 
     def set_body_pose(self, name: str, position, orientation=None, angular_velocity=None) -> None:
-        _, last_q, last_w = self._targets[name]
+        """The pose for the next step. The node takes a wheel's spin from successive orientations:
+        a twist on its own topic could reach the node after the pose that steps it, and a run would
+        then depend on which callback came first."""
+        _, last_q = self._targets[name]
         self._targets[name] = (np.asarray(position, dtype=np.float64),
-                               last_q if orientation is None else np.asarray(orientation, dtype=np.float64),
-                               last_w if angular_velocity is None else np.asarray(angular_velocity, dtype=np.float64))
+                               last_q if orientation is None else np.asarray(orientation, dtype=np.float64))
 
     def step(self) -> RemoteStep:
         """The node's next step at the bodies' targets; its contacts."""
         t = self.time + self.dt
         counts = {name: len(self._contacts[name]) for name in self.names}
         for name in self.names:
-            position, quat, omega = self._targets[name]
-            pose_pub, twist_pub = self._pubs[name]
-            twist = TwistStamped()
-            twist.header.frame_id = self.frame_id
-            _set_stamp(twist.header.stamp, t)
-            twist.twist.angular.x, twist.twist.angular.y, twist.twist.angular.z = (float(c) for c in omega)
-            twist_pub.publish(twist)
+            position, quat = self._targets[name]
             pose = PoseStamped()
-            pose.header = twist.header
+            pose.header.frame_id = self.frame_id
+            _set_stamp(pose.header.stamp, t)
             pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(c) for c in position)
             q = pose.pose.orientation
             q.w, q.x, q.y, q.z = (float(c) for c in quat)
-            pose_pub.publish(pose)
+            self._pubs[name].publish(pose)
         clock = Clock()
         _set_stamp(clock.clock, t + CLOCK_LEAD_S)
         self._clock.publish(clock)
