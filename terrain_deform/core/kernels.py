@@ -259,7 +259,7 @@ def _add_outer(law, ib, column, scale, ax, ay, az):
 
 
 @njit(cache=True)
-def body_contacts(model, particles, samples, bodies, contact, loads, h):
+def body_contacts(model, particles, samples, bodies, contact, loads, h, with_law=True):
     """Penalty contact of bodies with the soil columns (vertical rays, as terramechanics
     height-field models do).
 
@@ -277,9 +277,11 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
     yield to; the horizontal part, and shear that would lift a column, are carried by the
     ground under it. Loaded columns take the body's Bekker modulus and gain shear displacement.
 
-    Each body's contact law goes into loads.law (see core.contact_law): the elastic stiffness
-    of every sample in contact or within a cell of it (the penalty in series with its columns'
-    support: the unloading line), the damping, the normal, and the least clearance elsewhere.
+    With with_law, each body's contact law goes into loads.law (core.contact_law): the
+    stiffnesses and yield margin of every sample in contact or within a cell of it (the penalty in
+    series with its columns' support: the unloading line; with the slope of their Bekker yield:
+    the loading one), the damping, the normal, and the least clearance elsewhere. The law is the
+    last substep's, so only that substep computes it.
     """
     pos = particles.pos
     vel = particles.vel
@@ -329,6 +331,8 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
                 yield_j = column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
                 bearing += w * yield_j
                 j_shear += w * particles.shear[j]
+                if not with_law:
+                    continue
                 support = particles.mass[j] * model.gravity + model.support_k * (particles.z_rest[j] - pos[j, 2])
                 if support < yield_j:
                     margin += w * (yield_j - support) * share_of_column
@@ -345,20 +349,23 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
         nz = -oz
         delta = rise * nz
         k_c = samples.stiffness[t]
-        k_elastic = k_c * k_column / (k_c + k_column)
-        k_loading = k_c * k_yielding / (k_c + k_yielding) if k_yielding > 0.0 else 0.0
-        if rise <= 0.0:
-            if -delta < law[ib, LAW_GAP]:
-                law[ib, LAW_GAP] = -delta
-            if -delta < band:  # about to touch: the law meets this sample's stiffness already
+        if with_law:
+            k_elastic = k_c * k_column / (k_c + k_column)
+            k_loading = k_c * k_yielding / (k_c + k_yielding) if k_yielding > 0.0 else 0.0
+            if rise <= 0.0:
+                if -delta < law[ib, LAW_GAP]:
+                    law[ib, LAW_GAP] = -delta
+                if -delta < band:  # about to touch: the law meets this sample's stiffness already
+                    _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
+                    law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
+                    law[ib, LAW_LOADING_STIFFNESS] += k_loading
+            else:
                 _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
                 law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
                 law[ib, LAW_LOADING_STIFFNESS] += k_loading
+                law[ib, LAW_YIELD_MARGIN] += margin
+        if rise <= 0.0:
             continue
-        _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
-        law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
-        law[ib, LAW_LOADING_STIFFNESS] += k_loading
-        law[ib, LAW_YIELD_MARGIN] += margin
         # Velocity of the body's surface point relative to the ground.
         rx = ex
         ry = ey
@@ -389,11 +396,12 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
         fx = fn * nx
         fy = fn * ny
         fz = fn * nz
-        _add_outer(law, ib, LAW_DAMPING, -damping, nx, ny, nz)
-        law[ib, LAW_NORMAL_DAMPING] += damping
-        law[ib, LAW_NORMAL] += fn * nx
-        law[ib, LAW_NORMAL + 1] += fn * ny
-        law[ib, LAW_NORMAL + 2] += fn * nz
+        if with_law:
+            _add_outer(law, ib, LAW_DAMPING, -damping, nx, ny, nz)
+            law[ib, LAW_NORMAL_DAMPING] += damping
+            law[ib, LAW_NORMAL] += fn * nx
+            law[ib, LAW_NORMAL + 1] += fn * ny
+            law[ib, LAW_NORMAL + 2] += fn * nz
         strength = model.cohesion * samples.area[t] + fn * bodies.friction[ib]
         if shear_k > 0.0:
             strength *= 1.0 - math.exp(-j_shear / shear_k)
@@ -405,12 +413,12 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h):
             fz -= ft * tz / vt
         # Shear against the slip: dF/dv = -(strength / v_slip) over the tangent plane while
         # regularised, -(f_t / v_t) across the slip direction once it slides.
-        if vt < model.friction_slip_speed:
+        if with_law and vt < model.friction_slip_speed:
             c_t = strength / model.friction_slip_speed
             _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
             for d in range(3):
                 law[ib, LAW_DAMPING + 4 * d] -= c_t
-        else:
+        elif with_law:
             c_t = ft / vt
             _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
             _add_outer(law, ib, LAW_DAMPING, c_t, tx / vt, ty / vt, tz / vt)
@@ -683,7 +691,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
         loads.patch[:, :] = 0.0
         loads.law[:, :] = 0.0
         loads.law[:, LAW_GAP] = np.inf
-        body_contacts(model, particles, samples, bodies, work.contact, loads, h)
+        body_contacts(model, particles, samples, bodies, work.contact, loads, h, s == n_sub - 1)
         for b in range(n_bodies):  # the law's force and torque are this substep's
             for d in range(3):
                 loads.law[b, LAW_FORCE + d] = loads.force[b, d]
