@@ -92,7 +92,9 @@ def test_a_client_integrating_the_law_settles_where_the_terrain_does(mass, delay
     # Settled: the last half second moves by less than 1 % of the sinkage.
     assert np.ptp(run.sinkage[-30:]) < 0.01 * own
     assert run.overshoot <= 0.2 * run.settled
-    # In lockstep it lands where the terrain's own wheel does; a late law lets the client press
-    # the wheel further before the soil's answer arrives (measured +5 to +19 % at 3 steps).
-    tolerance = 0.06 if delay == 0 else 0.25
+    # Measured: 25 kg within 2 % at every delay; 100 kg -5.6, -2.0, +4.0 and +10.6 % at 0 to 3
+    # steps. A plastic soil's sinkage under a dropped wheel depends on how fast it was pressed
+    # (pressed at 0.2 m/s it bears 240 N more than at rest, docs/MODEL.md), and the 100 kg
+    # wheel's fall takes 8 steps: a law 3 steps old is more than a third of it late.
+    tolerance = 0.05 if mass == 25.0 else (0.06 if delay <= 2 else 0.12)
     assert run.settled == pytest.approx(own, rel=tolerance)

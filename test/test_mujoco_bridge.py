@@ -40,9 +40,10 @@ def test_a_wheel_in_mujoco_settles_where_the_terrain_settles_its_own(mass):
     own = wheel_at_rest(load=mass * GRAVITY, seconds=4.0)[0]
     assert np.ptp(depth[-100:]) < 0.02 * own  # at rest
     assert depth.max() - settled <= 0.2 * settled  # no overshoot to speak of
-    # Measured +18 % (25 kg) and +6 % (100 kg): the law has no rate term, so MuJoCo's wheel falls
-    # in faster than the terrain's own, which the soil's damping slows (docs/MODEL.md).
-    assert settled == pytest.approx(own, rel=0.25)
+    # Measured +10.8 % (25 kg) and +3.8 % (100 kg): MuJoCo's 2 ms steps follow the fall more
+    # closely than a 60 Hz client, and the law has no rate term for the soil's rate effect, so the
+    # wheel presses in faster than the terrain's own (docs/MODEL.md).
+    assert settled == pytest.approx(own, rel=0.12)
     assert model.geom_contype[bridge.geoms[0]] == 0 and model.geom_conaffinity[bridge.geoms[0]] == 0
 
 
@@ -58,11 +59,30 @@ def test_a_driven_wheel_in_mujoco_pulls_as_the_rig_does():
         if data.time > 2.0 and bridge.timers.mujoco_steps % 8 == 1:
             pulls.append((bridge.reports[0].wheel.drawbar_pull, bridge.reports[0].wheel.slip_ratio))
     pull, measured_slip = np.mean(pulls, axis=0)
-    rig = driven_wheel(slip)
     assert measured_slip == pytest.approx(slip, abs=0.03)
-    # Measured 51.5 N against the rig's 64.9 N (-21 %): the wheel rides 1.5 mm higher (the law
-    # does not see the rate of loading); within 30 %, and the sign and size of a pulling wheel.
-    assert pull == pytest.approx(rig.drawbar_pull, rel=0.3)
+    # Against the rig at the slip MuJoCo's drive holds (0.189: its velocity servo gives a little
+    # under the soil's torque): measured 56.6 N against 56.5 N.
+    assert pull == pytest.approx(driven_wheel(float(measured_slip)).drawbar_pull, rel=0.1)
+
+
+def test_the_rover_stands_on_the_sand():
+    """Its 5 kg wheels: a contact period (2 pi sqrt(m / k_e), about 30 ms) within two terrain
+    steps, which a law that overstated the elastic stiffness let chatter and dig in."""
+    terrain = TerrainSimulator(GridGeometry(128, 96, 0.02), material_preset("sand"))
+    bridge, model, data = _bridge(terrain, rover_mjcf(terrain, start=(1.2, None)), list(WHEELS))
+    loads, sinkage = [], []
+    while data.time < 2.5:
+        bridge.step()
+        if data.time > 1.5 and bridge.timers.mujoco_steps % 8 == 1:
+            loads.append([b.normal_load for b in bridge.reports])
+            sinkage.append([b.sinkage for b in bridge.reports])
+    loads, sinkage = np.array(loads), np.array(sinkage)
+    weight = model.body_subtreemass[model.body("chassis").id] * GRAVITY
+    assert loads.sum(axis=1) == pytest.approx(np.full(len(loads), weight), rel=0.03)
+    assert np.ptp(sinkage, axis=0).max() < 1e-3  # standing, not chattering
+    for depth, load in zip(sinkage.mean(axis=0), loads.mean(axis=0)):
+        at_rest = rigid_wheel_sinkage_closed_form("sand", load, 2 * WHEEL_RADIUS, WHEEL_WIDTH, at_rest=True)
+        assert 0.75 * at_rest < depth < 1.5 * at_rest
 
 
 @pytest.fixture(scope="module")

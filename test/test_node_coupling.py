@@ -66,8 +66,8 @@ def test_a_client_integrating_the_law_over_ros_settles_where_the_terrain_does(de
     assert np.all(np.isfinite(sinkage)) and len(sinkage) == 300
     assert np.ptp(sinkage[-30:]) < 0.01 * own
     assert sinkage.max() - settled <= 0.2 * settled
-    # As in the core (test_contact_law.py): +5 % in lockstep, +13 % with the law two steps late.
-    assert settled == pytest.approx(own, rel=0.06 if delay == 0 else 0.25)
+    # As in the core (test_contact_law.py): within 2 % in lockstep and with the law two steps late.
+    assert settled == pytest.approx(own, rel=0.05)
 
 
 def test_the_explicit_client_over_ros_flies_off():

@@ -1,8 +1,11 @@
 # The contact law a client integrates its body with until the next step (two-way coupling with
 # a robot simulator). With x and v the body origin's position and velocity in the BodyContact's
-# header frame, q = penetration_m - normal . (x - position) is the body's penetration along the
-# normal. The normal force f(q) is elastic-plastic: from (penetration_m, force . normal) it rises
-# along normal_stiffness (unloading and elastic loading) by yield_margin_n to the yield point,
+# header frame, q = penetration_m - g . (x - position) is the body's penetration along the
+# normal, g the normal less its part along the horizontal direction of velocity (travel along the
+# body's motion meets as much ground ahead as it leaves behind; g = normal where velocity's
+# horizontal part is below 1 mm/s). The normal force f(q) is elastic-plastic: from
+# (penetration_m, force . normal) it rises along normal_stiffness (unloading and elastic
+# loading) by yield_margin_n to the yield point,
 # then along loading_stiffness (the soil yields along its Bekker curve); below the deepest point
 # the body has reached it falls back along normal_stiffness, and it is zero at q <= 0. Then
 #

@@ -23,6 +23,7 @@ stability argument).
 from __future__ import annotations
 
 import collections
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -39,6 +40,7 @@ LAW_TORQUE = 27  # 3: N m about the body origin
 LAW_LOADING_STIFFNESS = 30  # N/m: along the normal once the columns yield
 LAW_YIELD_MARGIN = 31  # N: the normal force the columns add elastically before they yield
 LAW_WIDTH = 32
+MIN_TRAVEL_SPEED = 1e-3  # m/s: slower than this a body is taken as standing, not travelling
 
 
 class ContactLaw(NamedTuple):
@@ -58,7 +60,21 @@ class ContactLaw(NamedTuple):
 
     def penetration_at(self, position) -> float:
         """q at a body position, m."""
-        return self.penetration - float(self.normal @ (np.asarray(position, dtype=np.float64) - self.position))
+        return self.penetration - float(self._penetration_gradient() @ (np.asarray(position, dtype=np.float64)
+                                                                        - self.position))
+
+    def _penetration_gradient(self) -> np.ndarray:
+        """-dq/dx: the normal, less its part along the body's horizontal travel. A body that rolls
+        or slides on meets the same ground ahead as it leaves behind, so travel along its motion
+        does not press it in (with the whole normal, a wheel whose contact faces forward would
+        be pushed up by its own progress)."""
+        vx, vy = float(self.velocity[0]), float(self.velocity[1])
+        speed = math.hypot(vx, vy)
+        if speed <= MIN_TRAVEL_SPEED:
+            return self.normal
+        ex, ey = vx / speed, vy / speed
+        along = self.normal[0] * ex + self.normal[1] * ey
+        return self.normal - along * np.array([ex, ey, 0.0])
 
     def normal_force(self, q: float, deepest: float) -> float:
         """f(q) given the deepest penetration reached, N (>= 0)."""
@@ -100,15 +116,16 @@ class ContactLaw(NamedTuple):
         if self.normal_stiffness <= 0.0:
             return flight
         n = self.normal
+        g = self._penetration_gradient()
         q_d, f_d = self._kink(deepest)
         q_now = self.penetration_at(x)
         base = self.force - self._normal_part() * n - self.damping @ self.velocity + f_ext
         for slope, pressing in ((self.loading_stiffness, True), (self.normal_stiffness, False)):
-            # f(q') = f_d + slope (q_now - h n.v' - q_d): linear in v'.
+            # f(q') = f_d + slope (q_now - h g.v' - q_d): linear in v'.
             rhs = mass * v + h * (base + (f_d + slope * (q_now - q_d)) * n)
-            matrix = mass * np.eye(3) - h * self.damping + h * h * slope * np.outer(n, n)
+            matrix = mass * np.eye(3) - h * self.damping + h * h * slope * np.outer(n, g)
             solved = _solve_free(matrix, rhs, v, free)
-            q_end = q_now - h * float(n @ solved)
+            q_end = q_now - h * float(g @ solved)
             if (q_end > q_d) == pressing:
                 break
         if q_end <= 0.0 or f_d + slope * (q_end - q_d) <= 0.0:
@@ -190,7 +207,10 @@ def contact_law_from_columns(law_row: np.ndarray, position, velocity, contact_po
     force = law_row[LAW_FORCE:LAW_FORCE + 3].copy()
     direction = law_row[LAW_NORMAL:LAW_NORMAL + 3]
     size = float(np.linalg.norm(direction))
-    k_n = float(law_row[LAW_NORMAL_STIFFNESS])
+    k_l = float(law_row[LAW_LOADING_STIFFNESS])
+    # Unloading is never softer than loading (the elastic line counts only what touches, or
+    # will within a step; the loading line also the ground a deeper body reaches).
+    k_n = max(float(law_row[LAW_NORMAL_STIFFNESS]), k_l)
     if size > 0.0:
         normal = direction / size
         penetration = float(force @ normal) / k_n if k_n > 0.0 else 0.0
@@ -204,5 +224,4 @@ def contact_law_from_columns(law_row: np.ndarray, position, velocity, contact_po
                       float(law_row[LAW_NORMAL_DAMPING]),
                       law_row[LAW_STIFFNESS:LAW_STIFFNESS + 9].reshape(3, 3).copy(),
                       law_row[LAW_DAMPING:LAW_DAMPING + 9].reshape(3, 3).copy(),
-                      np.array(contact_point, dtype=np.float64), float(law_row[LAW_LOADING_STIFFNESS]),
-                      float(law_row[LAW_YIELD_MARGIN]))
+                      np.array(contact_point, dtype=np.float64), k_l, float(law_row[LAW_YIELD_MARGIN]))

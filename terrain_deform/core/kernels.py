@@ -259,7 +259,7 @@ def _add_outer(law, ib, column, scale, ax, ay, az):
 
 
 @njit(cache=True)
-def body_contacts(model, particles, samples, bodies, contact, loads, h, with_law=True):
+def body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon=0.0):
     """Penalty contact of bodies with the soil columns (vertical rays, as terramechanics
     height-field models do).
 
@@ -277,12 +277,16 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, with_law
     yield to; the horizontal part, and shear that would lift a column, are carried by the
     ground under it. Loaded columns take the body's Bekker modulus and gain shear displacement.
 
-    With with_law, each body's contact law goes into loads.law (core.contact_law): the
-    stiffnesses and yield margin of every sample in contact or within a cell of it (the penalty in
-    series with its columns' support: the unloading line; with the slope of their Bekker yield:
-    the loading one), the damping, the normal, and the least clearance elsewhere. The law is the
-    last substep's, so only that substep computes it.
+    With law_horizon > 0 (s: until the client's next law), each body's contact law goes into
+    loads.law (core.contact_law): the unloading line (the penalty in series with its columns'
+    support) of every sample in contact or that the body closes on within the horizon at its
+    velocity; the loading line (the penalty in series with the slope of their Bekker yield) of
+    those and of every sample within a cell of touching, the ground a deeper body reaches; the
+    yield margin; the damping of the series (the penalty's and the column's, each acting on its
+    own share of the motion); the normal, and the least clearance elsewhere. The law is the last
+    substep's, so only that substep computes it.
     """
+    with_law = law_horizon > 0.0
     pos = particles.pos
     vel = particles.vel
     n_bodies = bodies.pos.shape[0]
@@ -292,6 +296,7 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, with_law
     shear_k = model.shear_modulus_k
     law = loads.law
     band = model.resolution
+    gamma = model.gamma
     for t in range(samples.body.shape[0]):
         ib = samples.body[t]
         cx = bodies.pos[ib, 0]
@@ -349,16 +354,18 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, with_law
         nz = -oz
         delta = rise * nz
         k_c = samples.stiffness[t]
+        k_elastic = k_c * k_column / (k_c + k_column)
         if with_law:
-            k_elastic = k_c * k_column / (k_c + k_column)
             k_loading = k_c * k_yielding / (k_c + k_yielding) if k_yielding > 0.0 else 0.0
             if rise <= 0.0:
                 if -delta < law[ib, LAW_GAP]:
                     law[ib, LAW_GAP] = -delta
-                if -delta < band:  # about to touch: the law meets this sample's stiffness already
+                if -delta < band:  # loading the body reaches it: the contact widens along Bekker's curve
+                    law[ib, LAW_LOADING_STIFFNESS] += k_loading
+                closing = -(bodies.vel[ib, 0] * nx + bodies.vel[ib, 1] * ny + bodies.vel[ib, 2] * nz)
+                if -delta < closing * law_horizon:  # touched before the next law: part of the elastic line
                     _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
                     law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
-                    law[ib, LAW_LOADING_STIFFNESS] += k_loading
             else:
                 _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
                 law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
@@ -397,8 +404,14 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, with_law
         fy = fn * ny
         fz = fn * nz
         if with_law:
-            _add_outer(law, ib, LAW_DAMPING, -damping, nx, ny, nz)
-            law[ib, LAW_NORMAL_DAMPING] += damping
+            # The penalty and the column in series: each damper acts on its own share of the
+            # body's motion (k_column / (k_c + k_column) of it the penalty's, the rest the column's).
+            penalty_share = k_column / (k_c + k_column)
+            column_share = 1.0 - penalty_share
+            c_series = (damping * penalty_share * penalty_share
+                        + gamma * share_of_column * column_share * column_share)
+            _add_outer(law, ib, LAW_DAMPING, -c_series, nx, ny, nz)
+            law[ib, LAW_NORMAL_DAMPING] += c_series
             law[ib, LAW_NORMAL] += fn * nx
             law[ib, LAW_NORMAL + 1] += fn * ny
             law[ib, LAW_NORMAL + 2] += fn * nz
@@ -691,7 +704,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
         loads.patch[:, :] = 0.0
         loads.law[:, :] = 0.0
         loads.law[:, LAW_GAP] = np.inf
-        body_contacts(model, particles, samples, bodies, work.contact, loads, h, s == n_sub - 1)
+        body_contacts(model, particles, samples, bodies, work.contact, loads, h, n_sub * h if s == n_sub - 1 else 0.0)
         for b in range(n_bodies):  # the law's force and torque are this substep's
             for d in range(3):
                 loads.law[b, LAW_FORCE + d] = loads.force[b, d]
