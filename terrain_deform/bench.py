@@ -219,7 +219,7 @@ def _run_map_case(name, queue):
 
     from .core import GridGeometry, RigidBody, TerrainSimulator, material_preset
     from .core.warmup import warm_up
-    from .node import LATCHED
+    from .qos import LATCHED
     from .testing import TerrainHarness
     warm_up()
     base_mb = _current_rss_mb()

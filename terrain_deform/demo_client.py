@@ -35,7 +35,7 @@ from visualization_msgs.msg import MarkerArray
 from .convert import heightmap_array
 from .core.grid import GridGeometry, bilinear_heights
 from .core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb
-from .node import LATCHED, STREAM
+from .qos import LATCHED, STREAM
 from .recording import McapRecorder
 
 NODE = "terrain_deform"

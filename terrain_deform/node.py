@@ -22,7 +22,6 @@ from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped, Wrenc
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -41,13 +40,11 @@ from .core.warmup import uncompiled, warm_up
 from .input_guard import InputGuard
 from .map_store import MapStore
 from .params import declare_all, read_limits, read_traversability
+from .qos import LATCHED, STREAM
 from .shell.schedule import MapSchedule
 from .tf_input import TF_QOS, make_tf_input
 from .tf_tree import StaleTransform, TransformGap, angular_velocity
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
-STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 STEP_HISTORY = 600  # steps kept for the step-time statistics
 RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
 TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
@@ -545,6 +542,8 @@ class TerrainShell(Node):
         simulation tracks the clock (wall or /clock) instead of drifting with timer jitter, and an
         overrun is counted and dropped, never queued."""
         now = self.get_clock().now().nanoseconds * 1e-9
+        if now <= 0.0:
+            return  # use_sim_time and no /clock yet (a lockstep pose may come first): no step grid
         dt = self.sim.dt
         if self._clock_origin is None or now < self._clock_origin:  # start, reset or clock jump back
             self._clock_origin = now - dt

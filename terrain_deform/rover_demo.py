@@ -1,11 +1,11 @@
 """`make demo-rover`: a four-wheel rover drives through a crater's rim on sand, through terrain_node.
 
 Starts terrain_node on config/rover_scene.yaml and the rover client (terrain_deform/rover_client.py,
-a separate process integrating the chassis on the wheel wrenches the node returns; the two talk
-only over topics), then renders what the client saw. Writes out/rover/: wheels.png (per-wheel
-sinkage, slip and load over time), chassis.png, terrain.png (shaded relief of the final terrain),
-traversability.png (the costmap), rover.mcap and summary.json. Exits non-zero when a figure of the
-full run leaves its band.
+a separate process that runs the rover in MuJoCo on the wheels' contact laws, in lockstep with
+the node on the client's /clock; the two talk only over topics), then renders what the client saw.
+Writes out/rover/: wheels.png (per-wheel sinkage, slip and load over time), chassis.png,
+terrain.png (shaded relief of the final terrain), traversability.png (the costmap), rover.mcap and
+summary.json. Exits non-zero when a figure of the full run leaves its band.
 """
 from __future__ import annotations
 
@@ -17,12 +17,14 @@ import time
 
 import numpy as np
 
+from .bridges.rover_model import ROVER_MASS, STATIC_WHEEL_LOAD, WHEEL_RADIUS, WHEEL_WIDTH, WHEELS
 from .core.explosion import crater_width
 from .core.grid import GridGeometry, bilinear_heights
+from .core.materials import rigid_wheel_sinkage_closed_form
 from .core.measure import apparent_crater
 from .demo import config_path, report_checks, run_client_beside_node
-from .rover_client import FRONT, WHEELS, RoverScene, RoverSpec, flat_sinkage_band
 from .rover_client import LEFT as LEFT_WHEELS
+from .rover_client import RoverScene
 
 FULL_SECONDS = 6.5  # of driving: from x = 0.8 m through the rim (x 3 to 5.5 m) to x = 6.9 m
 MIN_DISTANCE_SHARE = 0.8  # of speed x drive time
@@ -35,6 +37,14 @@ MAX_RUT_COST = 40  # the mean cost along the ruts on flat sand
 FLAT_CLEARANCE_M = 1.6  # a wheel this far from the crater's centre is on flat sand (the ejecta ends at ~1.3 m)
 UP_TO_SPEED_S = 1.2  # of driving: the ramp and the controller settled
 MIN_SLIP_SPEED = 0.15  # m/s of ground or rim speed below which the slip ratio is not plotted
+FRONT = np.array([w[-2] == "f" for w in WHEELS])
+
+
+def flat_sinkage_band(material: str, load: float) -> tuple[float, float]:
+    """Bekker's rigid-wheel sinkage for a load, m: (at rest, rolling)."""
+    d = 2.0 * WHEEL_RADIUS
+    return (rigid_wheel_sinkage_closed_form(material, load, d, WHEEL_WIDTH, at_rest=True),
+            rigid_wheel_sinkage_closed_form(material, load, d, WHEEL_WIDTH))
 
 
 class Run:
@@ -63,7 +73,7 @@ def _node_xy(geometry: GridGeometry):
     return np.meshgrid(xs, ys)
 
 
-def analyse(run: Run, scene: RoverScene, spec: RoverSpec, drive_s: float) -> tuple[dict, dict]:
+def analyse(run: Run, scene: RoverScene, drive_s: float) -> tuple[dict, dict]:
     """The summary's figures and the masks the pictures use."""
     info = run.info
     t = run.t
@@ -71,7 +81,7 @@ def analyse(run: Run, scene: RoverScene, spec: RoverSpec, drive_s: float) -> tup
     g = run.geometry
     phase = run.log["phase"]
     driving = phase == 2
-    t0 = info["drive_started_s"] or 0.0
+    t0 = info["drive_from_s"] or 0.0
     up = driving & (t - t0 >= UP_TO_SPEED_S)
     hub_x, hub_y, hub_z = run.wheel["hub_x"], run.wheel["hub_y"], run.wheel["hub_z"]
     off_crater = np.hypot(hub_x - cx, hub_y - cy) > FLAT_CLEARANCE_M
@@ -79,7 +89,7 @@ def analyse(run: Run, scene: RoverScene, spec: RoverSpec, drive_s: float) -> tup
     on_rim = driving[:, None] & ~off_crater
     before = run.before
     ground0 = np.stack([bilinear_heights(g, before, hub_x[:, i], hub_y[:, i])[0] for i in range(4)], axis=1)
-    depth = ground0 - (hub_z - spec.wheel_radius)  # the rim's lowest point below the undisturbed surface
+    depth = ground0 - (hub_z - WHEEL_RADIUS)  # the rim's lowest point below the undisturbed surface
     x = run.log["x"]
     distance = float(x[driving][-1] - x[driving][0]) if driving.any() else 0.0
     speed = run.log["speed"]
@@ -97,7 +107,7 @@ def analyse(run: Run, scene: RoverScene, spec: RoverSpec, drive_s: float) -> tup
     for i, w in enumerate(WHEELS):
         m = flat[:, i]
         load = float(np.mean(run.wheel["load"][m, i])) if m.any() else float("nan")
-        rest, rolling = flat_sinkage_band(scene.material, load, spec) if m.any() else (float("nan"),) * 2
+        rest, rolling = flat_sinkage_band(scene.material, load) if m.any() else (float("nan"),) * 2
         slip = run.wheel["slip"][:, i]
         wheels[w] = {
             "flat_samples": int(m.sum()),
@@ -138,7 +148,7 @@ def analyse(run: Run, scene: RoverScene, spec: RoverSpec, drive_s: float) -> tup
     rejected = {k.split(".", 1)[1]: int(v) for k, v in diag.items() if k.startswith("rejected.")}
     summary = {
         "drive_seconds": drive_s, "speed_set_mps": scene.speed,
-        "detonated_at_s": info["detonated_at_s"], "crater_settled_at_s": info["settled_at_s"],
+        "detonated_at_s": info["crater_from_s"], "crater_settled_at_s": info["drive_from_s"],
         "charge_kg_tnt": scene.charge_kg, "charge_xy_m": list(scene.charge_xy), "path_y_m": scene.path_y,
         "crater_width_m": crater.width, "crater_width_eq10_m": w_eq10, "crater_depth_m": crater.depth,
         "crater_rim_height_m": rim_height,
@@ -150,7 +160,7 @@ def analyse(run: Run, scene: RoverScene, spec: RoverSpec, drive_s: float) -> tup
         "max_pitch_deg": float(np.max(np.abs(pitch[driving]))) if driving.any() else 0.0,
         "wheels": wheels,
         "traversability": summary_cost,
-        "stalled_steps": info["stalled_steps"], "steps": info["steps"],
+        "steps": info["steps"],
         "step_time_median_ms": float(diag.get("step_time_median_ms", "nan")),
         "step_time_p90_ms": float(diag.get("step_time_p90_ms", "nan")),
         "ros_overhead_median_ms": float(diag.get("ros_overhead_median_ms", "nan")),
@@ -195,13 +205,13 @@ def _render(out: pathlib.Path, run: Run, scene: RoverScene, summary: dict, masks
     def shade(ax):
         if rim_spans:
             ax.axvspan(min(s[0] for s in rim_spans), max(s[1] for s in rim_spans), color="0.9", zorder=0)
-        if run.info["detonated_at_s"]:
-            ax.axvline(run.info["detonated_at_s"], color="k", lw=0.6, ls=":")
-        if run.info["drive_started_s"]:
-            ax.axvline(run.info["drive_started_s"], color="g", lw=0.6, ls="--")
+        if run.info["crater_from_s"]:
+            ax.axvline(run.info["crater_from_s"], color="k", lw=0.6, ls=":")
+        if run.info["drive_from_s"]:
+            ax.axvline(run.info["drive_from_s"], color="g", lw=0.6, ls="--")
 
     fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True)
-    rolling = np.maximum(np.abs(run.wheel["forward_speed"]), np.abs(run.wheel["spin"]) * RoverSpec().wheel_radius)
+    rolling = np.maximum(np.abs(run.wheel["forward_speed"]), np.abs(run.wheel["spin"]) * WHEEL_RADIUS)
     for i, w in enumerate(WHEELS):
         c = colours[w]
         axes[0].plot(t, run.wheel["sinkage"][:, i] * 100, color=c, lw=0.9, label=w)
@@ -232,7 +242,7 @@ def _render(out: pathlib.Path, run: Run, scene: RoverScene, summary: dict, masks
     axes[1].set_ylim(-1.0, 1.0)
     axes[1].axhspan(*SLIP_BAND, color="g", alpha=0.06)
     axes[2].set_ylabel("normal load (N)")
-    axes[2].axhline(RoverSpec().wheel_load(), color="k", lw=0.5, ls=":")
+    axes[2].axhline(STATIC_WHEEL_LOAD, color="k", lw=0.5, ls=":")
     axes[2].set_xlabel("simulated time (s)   (dotted: detonation, dashed: drive starts)")
     fig.savefig(out / "wheels.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -240,7 +250,7 @@ def _render(out: pathlib.Path, run: Run, scene: RoverScene, summary: dict, masks
     fig, axes = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True)
     axes[0].plot(t, run.log["speed"], "k-", lw=0.9, label="chassis speed over ground")
     axes[0].plot(t, run.log["speed_wanted"], "g--", lw=0.8, label="set")
-    axes[0].plot(t, run.log["spin_cmd"] * RoverSpec().wheel_radius, "b-", lw=0.6, label="mean rim speed")
+    axes[0].plot(t, run.log["spin_cmd"] * WHEEL_RADIUS, "b-", lw=0.6, label="mean rim speed")
     axes[0].set_ylabel("m/s")
     axes[0].legend(fontsize=7, loc="upper left")
     axes[1].plot(t, np.degrees(run.log["roll"]), "r-", lw=0.9, label="roll")
@@ -255,7 +265,7 @@ def _render(out: pathlib.Path, run: Run, scene: RoverScene, summary: dict, masks
     axes[2].set_xlabel("simulated time (s)")
     for ax in axes:
         shade(ax)
-    axes[0].set_title("Chassis (the client's rigid body on four suspensions)", fontsize=9)
+    axes[0].set_title("Chassis (MuJoCo's free body on four sprung wheels)", fontsize=9)
     fig.savefig(out / "chassis.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
 
@@ -393,18 +403,17 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    scene, spec = RoverScene(), RoverSpec()
+    scene = RoverScene()
     t_start = time.monotonic()
-    print(f"terrain_deform rover demo: {spec.mass:g} kg four-wheel rover on sand, {scene.charge_kg:g} kg TNT beside "
-          f"its path, {args.seconds:g} s of driving at {scene.speed:g} m/s", flush=True)
+    print(f"terrain_deform rover demo: {ROVER_MASS:g} kg four-wheel MuJoCo rover on sand, {scene.charge_kg:g} kg "
+          f"TNT beside its path, {args.seconds:g} s of driving at {scene.speed:g} m/s", flush=True)
     code = run_client_beside_node(config_path("rover_scene.yaml"), "terrain_deform.rover_client", out, args.seconds)
     if code != 0:
         print("rover demo: the client failed", file=sys.stderr)
         return code
     run = Run(out)
-    summary, masks = analyse(run, scene, spec, args.seconds)
+    summary, masks = analyse(run, scene, args.seconds)
     summary["wall_s"] = time.monotonic() - t_start
-    summary["client_wall_s"] = run.info["wall_s"]
     _render(out, run, scene, summary, masks)
     (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2))
 
@@ -434,7 +443,7 @@ def main(argv=None) -> int:
     print(f"{'step time median / p90 (ms)':<34} {summary['step_time_median_ms']:>10.2f}   "
           f"{summary['step_time_p90_ms']:.2f}")
     print(f"{'real-time factor':<34} {summary['real_time_factor']:>10.2f}")
-    print(f"{'stalled steps / steps':<34} {summary['stalled_steps']:>10d}   {summary['steps']}")
+    print(f"{'terrain steps':<34} {summary['steps']:>10d}")
     print(f"{'rejected inputs':<34} {summary['rejected_total']:>10d}")
     print(f"{'recorded messages':<34} {sum(summary['recorded_messages'].values()):>10d}")
     print(f"wrote {out}/wheels.png chassis.png terrain.png traversability.png rover.mcap summary.json "

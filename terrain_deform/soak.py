@@ -34,7 +34,7 @@ from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap
 from visualization_msgs.msg import MarkerArray
 
 from .convert import heightmap_array
-from .node import LATCHED, STREAM
+from .qos import LATCHED, STREAM
 
 BODY_NAMES = ("fl", "fr", "rl", "rr")
 GRID_CELLS = 256

@@ -32,7 +32,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from .convert import grid_map_arrays, grid_map_corner, heightmap_array, occupancy_grid_array
-from .node import LATCHED, STREAM, TerrainNode
+from .node import TerrainNode
+from .qos import LATCHED, STREAM
 from .tf_input import TF_QOS, TF_STATIC_QOS
 
 __all__ = ["LATCHED", "STREAM", "TerrainHarness", "TfTreePublisher", "grid_map_corner", "grid_map_layers",

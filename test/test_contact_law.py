@@ -1,12 +1,14 @@
 """The contact law a client integrates its body with (core.contact_law): its algebra, and a
 client that integrates a wheel's height from it with its report 0 to 3 steps late, against the
-wheel the terrain integrates itself and against the obvious explicit bridge, which flies off."""
+wheel the terrain integrates itself (at rest and driven) and against the obvious explicit bridge,
+which flies off."""
 import numpy as np
 import pytest
 from coupling_cases import GRAVITY, client_wheel
-from terramechanics_cases import wheel_at_rest
+from terramechanics_cases import driven_wheel, wheel_at_rest
 
 from terrain_deform.core.contact_law import ContactCoupling, ContactLaw
+from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -98,3 +100,37 @@ def test_a_client_integrating_the_law_settles_where_the_terrain_does(mass, delay
     # wheel's fall takes 8 steps: a law 3 steps old is more than a third of it late.
     tolerance = 0.05 if mass == 25.0 else (0.06 if delay <= 2 else 0.12)
     assert run.settled == pytest.approx(own, rel=tolerance)
+
+
+@pytest.fixture(scope="module")
+def rig_pull():
+    return driven_wheel(0.2, load=500.0).drawbar_pull
+
+
+@pytest.mark.parametrize("delay", [0, 3])
+def test_a_client_driving_the_wheel_under_the_law_pulls_as_the_rig_does(delay, rig_pull):
+    """Spun at slip 0.2 and 0.5 m/s, its height under the law: measured 64.1 and 67.6 N at 0 and
+    3 steps' delay against the rig's 64.9 N."""
+    start = rigid_wheel_sinkage_closed_form("sand", 500.0, 0.6, 0.2)
+    run = client_wheel(500.0 / GRAVITY, delay, seconds=3.0, slip=0.2, start_sinkage=start)
+    assert run.drawbar_pull == pytest.approx(rig_pull, rel=0.1)
+
+
+def test_the_deepest_point_counts_only_positions_after_the_laws_state():
+    coupling = ContactCoupling()
+    coupling.update(_law())
+    coupling.observe((0.0, 0.0, -0.002))  # pressed 2 mm in within the step, then back
+    coupling.observe((0.0, 0.0, 0.0))  # the state the next law is about: the terrain saw the path
+    coupling.update(_law())
+    assert coupling.deepest <= 0.01
+    coupling.observe((0.0, 0.0, -0.001))  # since that state, it counts
+    assert coupling.deepest == pytest.approx(0.011)
+
+
+def test_travel_along_the_motion_does_not_press_the_body_in():
+    tilted = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)  # the contact faces forward
+    law = _law()._replace(normal=tilted, velocity=np.array([0.5, 0.0, 0.0]))
+    assert law.penetration_at((0.05, 0.0, 0.0)) == pytest.approx(0.01)
+    assert law.penetration_at((0.05, 0.0, -0.001)) == pytest.approx(0.01 + 0.001 * tilted[2])
+    standing = law._replace(velocity=np.zeros(3))
+    assert standing.penetration_at((0.05, 0.0, 0.0)) == pytest.approx(0.01 + 0.05 * 0.3 / np.hypot(0.3, 1.0))

@@ -61,7 +61,7 @@ def test_a_driven_wheel_in_mujoco_pulls_as_the_rig_does():
     pull, measured_slip = np.mean(pulls, axis=0)
     assert measured_slip == pytest.approx(slip, abs=0.03)
     # Against the rig at the slip MuJoCo's drive holds (0.189: its velocity servo gives a little
-    # under the soil's torque): measured 56.6 N against 56.5 N.
+    # under the soil's torque): measured 55.9 N against 58.0 N.
     assert pull == pytest.approx(driven_wheel(float(measured_slip)).drawbar_pull, rel=0.1)
 
 

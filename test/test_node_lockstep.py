@@ -25,3 +25,41 @@ def test_two_lockstep_runs_over_ros_are_the_same_bit_for_bit():
     assert second.wall_s > 2.0 * first.wall_s
     assert np.array_equal(first.trajectory, second.trajectory) and np.array_equal(first.surface, second.surface)
     assert second.sim_time == first.sim_time
+
+
+def test_a_pose_before_the_first_clock_does_not_start_the_step_grid():
+    """A client in another process: its first poses may reach the node before its first /clock.
+    Stepping on them at sim time 0 set the step grid there, so the first clock at 1 s found 60
+    steps due, 15 were taken on the same pose and the rest dropped as overruns."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from terrain_deform.bridges.ros_terrain import set_stamp
+    from terrain_deform.testing import TerrainHarness
+
+    params = [Parameter("use_sim_time", value=True), Parameter("lockstep", value=True),
+              Parameter("grid.size_x", value=64), Parameter("grid.size_y", value=64),
+              Parameter("bodies.names", value=["wheel"]), Parameter("bodies.wheel.mode", value="kinematic"),
+              Parameter("bodies.wheel.initial_position", value=[0.64, 0.64, 0.5])]
+    with TerrainHarness(parameter_overrides=params) as h:
+        client = Node("early_client", context=h.context)
+        h.executor.add_node(client)
+        poses = client.create_publisher(PoseStamped, "bodies/wheel/pose", 10)
+        clock = client.create_publisher(Clock, "/clock", 1)
+        assert h.spin_until(lambda: poses.get_subscription_count() > 0 and clock.get_subscription_count() > 0)
+        pose = PoseStamped()
+        pose.header.frame_id = "map"
+        set_stamp(pose.header.stamp, 1.0)
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = 0.64, 0.64, 0.5
+        pose.pose.orientation.w = 1.0
+        poses.publish(pose)
+        h.spin_until(lambda: h.node.received["pose"] >= 1)
+        tick = Clock()
+        set_stamp(tick.clock, 1.0 + 1e-6)
+        clock.publish(tick)
+        h.spin_until(lambda: h.node.sim.time > 0.0, timeout_s=5.0)
+        h.spin_until(lambda: False, timeout_s=0.3)
+        assert h.node.sim.time == pytest.approx(h.node.sim.dt) and h.node._overruns == 0
+        client.destroy_node()

@@ -27,7 +27,7 @@ def test_short_rover_demo_writes_every_file_and_a_decodable_recording(tmp_path):
 
     summary = json.loads((tmp_path / "summary.json").read_text())
     for key in ("drive_seconds", "distance_m", "crater_width_m", "crater_width_eq10_m", "crater_depth_m",
-                "max_roll_deg", "stalled_steps", "step_time_median_ms", "real_time_factor", "rejected_total",
+                "max_roll_deg", "steps", "step_time_median_ms", "real_time_factor", "rejected_total",
                 "wall_s"):
         assert key in summary, key
     assert summary["distance_m"] > 0.2  # it drove (a second, from a standstill)

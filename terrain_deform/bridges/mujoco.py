@@ -19,14 +19,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol, Sequence
+from typing import Any, Protocol, Sequence, cast
 
 import mujoco
 import numpy as np
 
 from ..core.bodies import RigidBody
 from ..core.contact_law import ContactCoupling
-from ..core.simulator import TerrainSimulator
+from ..core.grid import GridGeometry
 
 _SHAPES = {int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
            int(mujoco.mjtGeom.mjGEOM_BOX): "box"}
@@ -44,6 +44,18 @@ class Terrain(Protocol):
     def set_body_pose(self, name: str, position, orientation=None, angular_velocity=None) -> None: ...
 
     def step(self) -> Any: ...
+
+
+class TerrainWithHeights(Terrain, Protocol):
+    """A terrain whose heights the client holds: what an hfield and the project's MJCF need."""
+
+    @property
+    def geometry(self) -> GridGeometry: ...
+
+    @property
+    def surface(self) -> np.ndarray: ...  # node heights, (size_y, size_x), m
+
+    def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 @dataclass
@@ -87,9 +99,10 @@ class MujocoTerrainBridge:
             model.geom_conaffinity[g] = 0
         self._hfield = None
         if hfield is not None:
-            if not isinstance(terrain, TerrainSimulator):
-                raise ValueError("an hfield is written from a TerrainSimulator in this process")
-            self._hfield = _HeightField(model, data, hfield, terrain)
+            if getattr(terrain, "surface", None) is None:
+                raise ValueError("an hfield needs the terrain's heights (a TerrainSimulator, or TerrainOverRos "
+                                 "with follow_heights)")
+            self._hfield = _HeightField(model, data, hfield, cast(TerrainWithHeights, terrain))
         self._next_terrain_time = data.time
         self._velocity = np.zeros(6)
         self._coupled_bodies = sorted(set(self.bodies))
@@ -110,9 +123,10 @@ class MujocoTerrainBridge:
     def step_terrain(self):
         """The terrain takes the geoms' poses and spins, steps, and hands back each contact law."""
         started = time.perf_counter()
-        for name, g in zip(self.names, self.geoms):
+        for name, g, coupling in zip(self.names, self.geoms, self.couplings):
             position, velocity, omega, orientation = self.geom_state(g)
             self.terrain.set_body_pose(name, position, orientation=orientation, angular_velocity=omega)
+            coupling.observe(position)  # the state the coming law is about
         report = self.terrain.step()
         for coupling, body in zip(self.couplings, report.bodies):
             if body.law is not None:
@@ -161,7 +175,7 @@ class MujocoTerrainBridge:
         return self._hfield.heights_at(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
 
 
-def hfield_xml(terrain: TerrainSimulator, name: str = "terrain", margin_m: float = 2.0) -> tuple[str, str]:
+def hfield_xml(terrain: TerrainWithHeights, name: str = "terrain", margin_m: float = 2.0) -> tuple[str, str]:
     """(asset, geom) MJCF for an hfield that carries the terrain: one vertex per grid node
     (nrow = size_y, ncol = size_x), its geom at the foot of an elevation range that holds the
     start heights with margin_m below and above (craters, berms)."""
@@ -181,7 +195,7 @@ class _HeightField:
     """The terrain's node heights written into an hfield made by hfield_xml: vertex (r, c) is node
     (r, c), its elevation geom z + hfield_size[2] * data."""
 
-    def __init__(self, model, data, name: str, terrain: TerrainSimulator):
+    def __init__(self, model, data, name: str, terrain: TerrainWithHeights):
         self.terrain = terrain
         hid = model.hfield(name).id
         g = terrain.geometry

@@ -2,8 +2,8 @@
 a one-wheel rig, each on an hfield that carries a TerrainSimulator's heights."""
 from __future__ import annotations
 
-from ..core.simulator import TerrainSimulator
-from .mujoco import hfield_xml
+from ..core.model import GRAVITY
+from .mujoco import TerrainWithHeights, hfield_xml
 
 WHEELS = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
 WHEEL_RADIUS = 0.15  # m
@@ -16,9 +16,11 @@ SUSPENSION_STIFFNESS = 3000.0  # N/m: 2.5 cm of sag under the chassis' quarter
 SUSPENSION_DAMPING = 150.0  # N s/m: half of critical for a quarter chassis
 DRIVE_GAIN = 30.0  # N m per rad/s of spin error
 TIMESTEP = 0.002  # s
+ROVER_MASS = CHASSIS_MASS + 4 * WHEEL_MASS  # kg
+STATIC_WHEEL_LOAD = ROVER_MASS * GRAVITY / 4  # N, each wheel's on level ground
 
 
-def rover_mjcf(terrain: TerrainSimulator, start=(1.0, None), heading_deg: float = 0.0) -> str:
+def rover_mjcf(terrain: TerrainWithHeights, start=(1.0, None), heading_deg: float = 0.0) -> str:
     """The rover standing at start (x, y; y None: the grid's middle) with its wheels on the
     ground; actuators drive_<wheel> take the wheel's spin, rad/s."""
     g = terrain.geometry
@@ -57,7 +59,7 @@ def rover_mjcf(terrain: TerrainSimulator, start=(1.0, None), heading_deg: float 
 </mujoco>"""
 
 
-def wheel_rig_mjcf(terrain: TerrainSimulator, mass: float, radius: float = 0.3, width: float = 0.2,
+def wheel_rig_mjcf(terrain: TerrainWithHeights, mass: float, radius: float = 0.3, width: float = 0.2,
                    position=(0.8, 0.8), drive: bool = False) -> str:
     """One cylinder wheel with its height free (a slide joint); drive=True adds a slide along x
     and the axle's hinge, each with a velocity actuator (drive_x, m/s; drive_spin, rad/s), as a

@@ -41,6 +41,7 @@ LAW_LOADING_STIFFNESS = 30  # N/m: along the normal once the columns yield
 LAW_YIELD_MARGIN = 31  # N: the normal force the columns add elastically before they yield
 LAW_WIDTH = 32
 MIN_TRAVEL_SPEED = 1e-3  # m/s: slower than this a body is taken as standing, not travelling
+SAME_POSITION_M = 1e-6  # a remembered position this close to a law's is the state the law is about
 
 
 class ContactLaw(NamedTuple):
@@ -169,8 +170,16 @@ class ContactCoupling:
         self.deepest = -np.inf
 
     def update(self, law: ContactLaw) -> None:
+        """A new law. Its deepest point is the deepest the body has reached since the state the
+        law is about, where that state is among the remembered positions (the terrain has seen
+        the body's path up to it); otherwise over all of them."""
         self.law = law
-        self.deepest = max((law.penetration_at(p) for p in self._recent), default=-np.inf)
+        recent = list(self._recent)
+        for k in range(len(recent) - 1, -1, -1):
+            if float(np.sum((recent[k] - law.position) ** 2)) <= SAME_POSITION_M ** 2:
+                recent = recent[k + 1:]
+                break
+        self.deepest = max((law.penetration_at(p) for p in recent), default=-np.inf)
 
     def observe(self, position) -> None:
         """Remember a position the body has reached (a client with its own integrator calls
