@@ -24,7 +24,9 @@
       resolution: 0.05  # Grid spacing, m [0.001, 1000]
       origin_x: 0.0  # x of the corner of cell (0, 0), m [-1e+12, 1e+12]
       origin_y: 0.0  # y of the corner of cell (0, 0), m [-1e+12, 1e+12]
-      initial_surface: flat  # 'flat', 'hills', a saved map directory (or its map.yaml), or a .npy / 16-bit greyscale .png height file
+      initial_surface: flat  # 'flat', 'hills', a saved map directory (or its map.yaml), a .npy / 16-bit greyscale .png height file, or an elevation model (.tif GeoTIFF, in a projected CRS in metres; read through rasterio, resampled bilinearly)
+      crs_offset_x: 0.0  # An elevation model's CRS easting at the terrain frame's x = 0, m [-1e+12, 1e+12]
+      crs_offset_y: 0.0  # An elevation model's CRS northing at the terrain frame's y = 0, m [-1e+12, 1e+12]
       height_scale: 1.0  # Metres per unit of an initial-surface file [1e-09, 1e+06]
       hills_amplitude: 1.0  # Amplitude of the 'hills' surface, m [0, 10000]
     mesh:

@@ -122,7 +122,9 @@ class TerrainShell(Node):
     def _build(self) -> None:
         cfg = self.config
         grid = cfg.grid
-        heights = load_initial_surface(cfg.geometry, grid.initial_surface, grid.height_scale, grid.hills_amplitude)
+        heights = load_initial_surface(cfg.geometry, grid.initial_surface, grid.height_scale, grid.hills_amplitude,
+                                       (grid.crs_offset_x, grid.crs_offset_y),
+                                       [tuple(b.position[:2]) for b in cfg.bodies], self.get_logger().info)
         t0 = time.perf_counter()
         warm_up(self.get_logger().info)
         compiled = uncompiled()

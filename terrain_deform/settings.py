@@ -68,8 +68,13 @@ class GridSettings:
     resolution: float = setting(0.05, "Grid spacing, m", 1e-3, 1e3)
     origin_x: float = setting(0.0, "x of the corner of cell (0, 0), m", -1e12, 1e12)
     origin_y: float = setting(0.0, "y of the corner of cell (0, 0), m", -1e12, 1e12)
-    initial_surface: str = setting("flat", "'flat', 'hills', a saved map directory (or its map.yaml), or a .npy "
-                                   "/ 16-bit greyscale .png height file")
+    initial_surface: str = setting("flat", "'flat', 'hills', a saved map directory (or its map.yaml), a .npy "
+                                   "/ 16-bit greyscale .png height file, or an elevation model (.tif GeoTIFF, "
+                                   "in a projected CRS in metres; read through rasterio, resampled bilinearly)")
+    crs_offset_x: float = setting(0.0, "An elevation model's CRS easting at the terrain frame's x = 0, m",
+                                  -1e12, 1e12)
+    crs_offset_y: float = setting(0.0, "An elevation model's CRS northing at the terrain frame's y = 0, m",
+                                  -1e12, 1e12)
     height_scale: float = setting(1.0, "Metres per unit of an initial-surface file", 1e-9, 1e6)
     hills_amplitude: float = setting(1.0, "Amplitude of the 'hills' surface, m", 0.0, 1e4)
 

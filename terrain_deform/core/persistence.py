@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
+from .elevation import is_raster, read_elevation
 from .grid import GridGeometry, load_surface, union_box
 
 MAP_FILE = "map.yaml"
@@ -242,9 +243,19 @@ class SnapshotBuffers:
 
 
 def load_initial_surface(geometry: GridGeometry, spec: str, height_scale: float = 1.0,
-                         hills_amplitude: float = 1.0) -> np.ndarray:
-    """grid.initial_surface: a saved map (directory or map.yaml) that fits the grid, or what
-    grid.load_surface reads ('flat', 'hills', .npy, 16-bit .png)."""
+                         hills_amplitude: float = 1.0, crs_offset=(0.0, 0.0), keep_xy=(),
+                         report=None) -> np.ndarray:
+    """grid.initial_surface: a saved map (directory or map.yaml) that fits the grid, an elevation
+    model (GeoTIFF; core.elevation: the terrain frame is its CRS less crs_offset, and keep_xy
+    must not fall on its nodata), or what grid.load_surface reads ('flat', 'hills', .npy, 16-bit
+    .png). report(str) hears what an elevation model gave."""
+    if is_raster(spec):
+        dem = read_elevation(spec, geometry, crs_offset, height_scale, keep_xy)
+        if report is not None:
+            report(f"initial surface {spec}: {dem.crs}, {dem.raster_resolution[0]:g} x {dem.raster_resolution[1]:g} m "
+                   f"cells resampled bilinearly to {geometry.resolution:g} m in {dem.windows_read} windows, "
+                   f"{int(dem.holes.sum())} nodes without data filled from the nearest")
+        return dem.heights
     if spec not in ("flat", "hills") and is_map(spec):
         terrain = load_map(spec)
         mismatch = terrain.matches(geometry)
