@@ -4,7 +4,7 @@ Each group is a frozen dataclass whose fields are the parameters under one prefi
 metadata says what it means, its range and whether it may change at run time. From these:
 params.py declares the ROS parameters (descriptors with ranges and read-only flags) and reads
 them back into these same classes; `python -m terrain_deform.settings` writes
-config/terrain.yaml and the README's parameter table; test_settings.py fails when either has
+config/terrain.yaml and the table of docs/PARAMETERS.md; test_settings.py fails when either has
 drifted from what is declared here.
 """
 from __future__ import annotations
@@ -24,11 +24,10 @@ class Spec:
     lo: float | None = None  # inclusive range of a number
     hi: float | None = None
     dynamic: bool = False  # may change while the node runs
-    readme: str = ""  # the README's shorter wording, when the description is long
 
 
-def setting(default, description: str, lo=None, hi=None, dynamic: bool = False, readme: str = ""):
-    spec = Spec(description, lo, hi, dynamic, readme)
+def setting(default, description: str, lo=None, hi=None, dynamic: bool = False):
+    spec = Spec(description, lo, hi, dynamic)
     if isinstance(default, list):
         return field(default_factory=lambda: list(default), metadata={"spec": spec})
     return field(default=default, metadata={"spec": spec})
@@ -227,38 +226,40 @@ def yaml_text() -> str:
     return "\n".join(lines) + "\n"
 
 
-def readme_rows() -> str:
-    """The README's parameter table (between its markers)."""
+def table_rows() -> str:
+    """The parameter table of docs/PARAMETERS.md (between its markers)."""
     rows = ["| parameter | default | range | meaning |", "|---|---|---|---|"]
     for name, default, spec in [*parameters(),
                                 *((f"bodies.<name>.{f.name}", default_of(f), f.metadata["spec"])
                                   for f in declared_fields(BodySettings))]:
         shown = _yaml_value(default)
         span = f"{spec.lo:g} … {spec.hi:g}" if spec.lo is not None else ""
-        meaning = (spec.readme or spec.description) + (" (run time)" if spec.dynamic else "")
+        meaning = spec.description + (" (run time)" if spec.dynamic else "")
         rows.append(f"| `{name}` | `{shown}` | {span} | {meaning} |")
     rows.append(f"| `{BODY_NAMES}` | `[]` |  | {BODY_NAMES_DESCRIPTION} |")
     return "\n".join(rows)
 
 
-README_BEGIN = "<!-- parameters: begin (python -m terrain_deform.settings) -->"
-README_END = "<!-- parameters: end -->"
+TABLE_BEGIN = "<!-- parameters: begin (python -m terrain_deform.settings) -->"
+TABLE_END = "<!-- parameters: end -->"
+PARAMETERS_DOC = "docs/PARAMETERS.md"
 
 
-def readme_with_rows(readme: str) -> str:
-    start = readme.index(README_BEGIN) + len(README_BEGIN)
-    end = readme.index(README_END)
-    return readme[:start] + "\n" + readme_rows() + "\n" + readme[end:]
+def with_table(text: str) -> str:
+    """text with the generated table between its markers."""
+    start = text.index(TABLE_BEGIN) + len(TABLE_BEGIN)
+    end = text.index(TABLE_END)
+    return text[:start] + "\n" + table_rows() + "\n" + text[end:]
 
 
 def main(argv=None) -> int:
-    """Write config/terrain.yaml and the README table of the repository at argv[0] (default: here)."""
+    """Write config/terrain.yaml and the parameter table of the repository at argv[0] (default: here)."""
     args = sys.argv[1:] if argv is None else argv
     root = pathlib.Path(args[0]) if args else pathlib.Path.cwd()
     (root / "config" / "terrain.yaml").write_text(yaml_text())
-    readme = root / "README.md"
-    readme.write_text(readme_with_rows(readme.read_text()))
-    print(f"wrote {root / 'config' / 'terrain.yaml'} and the parameter table of {readme}")
+    table = root / PARAMETERS_DOC
+    table.write_text(with_table(table.read_text()))
+    print(f"wrote {root / 'config' / 'terrain.yaml'} and the parameter table of {table}")
     return 0
 
 

@@ -1,4 +1,4 @@
-"""Parameters are declared once (settings.py): the YAML, the README table and the node agree."""
+"""Parameters are declared once (settings.py): the YAML, docs/PARAMETERS.md's table and the node agree."""
 import pathlib
 
 import yaml
@@ -17,9 +17,9 @@ def test_the_config_file_is_the_generated_one():
     assert (REPO / "config" / "terrain.yaml").read_text() == settings.yaml_text(), REGENERATE
 
 
-def test_the_readme_table_is_the_generated_one():
-    readme = (REPO / "README.md").read_text()
-    assert settings.readme_with_rows(readme) == readme, REGENERATE
+def test_the_parameter_table_is_the_generated_one():
+    table = (REPO / settings.PARAMETERS_DOC).read_text()
+    assert settings.with_table(table) == table, REGENERATE
 
 
 def test_the_yaml_holds_every_default_and_the_node_declares_exactly_these(tmp_path):

@@ -1,4 +1,4 @@
-"""The README's crater figures: a 1 t crater in sand at 2 cm in shaded relief with its profile
+"""docs/VALIDATION.md's crater figures: a 1 t crater in sand at 2 cm in shaded relief with its profile
 against the material's reference, and the resolution sweep table (markdown).
 
     .venv/bin/python tools/crater_report.py [--picture docs/images/crater_1t_sand.png] [--bands]

@@ -1,4 +1,4 @@
-"""The terramechanics figures of the README: a bevameter plate against Bekker for two soils,
+"""The terramechanics figures of docs/VALIDATION.md: a bevameter plate against Bekker for two soils,
 and a driven wheel's drawbar pull against slip against Wong's closed form.
 
     PYTHONPATH=.:test .venv/bin/python tools/terramechanics_report.py
