@@ -113,7 +113,9 @@ def read_elevation(path: str, geometry: GridGeometry, offset=(0.0, 0.0), height_
 
 def _bilinear(block: np.ndarray, valid: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
     """Bilinear between the cell centres of block at continuous (col, row), held at the outermost
-    centres within the block's last half cell; NaN where a corner of the stencil is nodata."""
+    centres within the block's last half cell; NaN where a corner of the stencil is nodata. (Not
+    grid.bilinear_heights: a raster's cells may be rectangular or rotated, and nodata must spoil
+    the stencil rather than be blended in.)"""
     rows, cols = block.shape
     col = np.clip(col, 0.0, cols - 1.0)
     row = np.clip(row, 0.0, rows - 1.0)
