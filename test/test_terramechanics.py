@@ -29,6 +29,20 @@ def test_plate_follows_bekker_from_1_to_20_cm(spacing, width):
     np.testing.assert_allclose(held, expected, rtol=0.15)
 
 
+@pytest.mark.parametrize("spacing, width", [(0.01, 0.25), (0.02, 0.5)])
+def test_a_pressed_plate_keeps_its_load_through_the_berm_updates(spacing, width):
+    """Soil a wide plate displaces that cannot reach a berm stays in its column's rest height:
+    the plate holds the particles at its face, so the pressure rises without a dip while it
+    presses on and stays while it is held (returned into the particles, it stood inside the
+    plate, and the plate lost up to 12 % of its load at every berm update)."""
+    _, pressure, _ = plate_test("sand", width, spacing, [0.03])
+    hold_steps = int(0.3 / (1.0 / 60.0))
+    pressing = pressure[5:len(pressure) - hold_steps]
+    assert (pressing[1:] / pressing[:-1]).min() > 0.99
+    held = pressure[-hold_steps + 3:]
+    assert held.min() > 0.97 * held.max()
+
+
 def test_unloading_is_elastic_and_reloading_returns_to_the_curve():
     """From 10 cm the plate is lifted off and pressed again: the soil springs back by p / k_u
     (the unloading modulus, docs/MODEL.md) and takes the load again along that line, then

@@ -186,8 +186,14 @@ def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displ
             nxt_base[j] = 0.0
             active[q] = j
         n_active = n_queued
+    for j in range(n):
+        if added[j] > 0.0:
+            z_rest[j] += added[j]
+            pos[j, 2] += added[j]
     # What is still on its way after the last sweep goes back to the columns it left, shared as
-    # they gave (it stays uncompacted there) rather than piling where it got to.
+    # they gave (it stays uncompacted there) rather than piling where it got to: into their rest
+    # height, not their particle, which a body may be holding down (the soil springs back as
+    # the body lets it).
     left = stuck
     for a in range(n_active):
         left += carry[active[a]]
@@ -197,11 +203,7 @@ def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displ
             given += source[i]
         for i in range(n):
             if source[i] > 0.0:
-                added[i] += left * source[i] / given
-    for j in range(n):
-        if added[j] > 0.0:
-            z_rest[j] += added[j]
-            pos[j, 2] += added[j]
+                z_rest[i] += left * source[i] / given
     return moved
 
 

@@ -331,6 +331,12 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, law_hori
             vpy += w * vel[j, 1]
             vpz += w * vel[j, 2]
             m_ground += w * particles.mass[j]
+        rise = z - z_in
+        if z >= z_out or (rise <= 0.0 and not with_law):
+            continue  # most samples of a body's box: the columns' strength is not needed
+        for k in range(4):
+            j = samples.particle[t, k]
+            w = samples.weight[t, k]
             if w > 0.0:
                 k_bekker = bodies.bekker_k[ib] if bodies.bekker_k[ib] > 0.0 else particles.bekker_k[j]
                 yield_j = column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
@@ -345,9 +351,6 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, law_hori
                     sunk = max(particles.z_virgin[j] - pos[j, 2], MIN_YIELD_SINKAGE)
                     slope = k_bekker * model.bekker_n * sunk ** (model.bekker_n - 1.0) * samples.area[t]
                     k_yielding += w * min(slope, k_column)
-        rise = z - z_in
-        if z >= z_out:
-            continue
         # Inward normal at the contact point q (from the soil into the body).
         nx = -ox
         ny = -oy
