@@ -35,6 +35,7 @@
     limits:
       max_tnt_mass_kg: 10000000.0  # Largest accepted charge, kg TNT [1e-06, 1e+12] (run time)
       max_explosions_per_s: 2.0  # Accepted explosions per second (token bucket) [0.01, 1000] (run time)
+      max_edits_per_s: 20.0  # Accepted terrain edits per second (~/modify and terrain_edits, token bucket) [0.01, 1000] (run time)
       max_height_queries: 1000000  # Most points in one get_heights request [1, 1e+08] (run time)
       max_pose_jump_m: 50.0  # A kinematic pose further than this from the last is refused, m [0.001, 1e+09] (run time)
       max_body_speed_mps: 30.0  # A kinematic pose implying a faster motion teleports the body (no swept contact, counted as teleported.<name>), m/s [0.001, 1e+06] (run time)

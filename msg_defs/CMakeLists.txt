@@ -14,10 +14,12 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/HeightMapUpdate.msg"
   "msg/BodyContact.msg"
   "msg/ContactLaw.msg"
+  "msg/TerrainEdit.msg"
   "srv/Explode.srv"
   "srv/GetHeights.srv"
   "srv/LoadMap.srv"
   "srv/SaveMap.srv"
+  "srv/ModifyTerrain.srv"
   DEPENDENCIES builtin_interfaces geometry_msgs nav_msgs std_msgs
 )
 

@@ -12,10 +12,11 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, TransformStamped, WrenchStamped
 from nav_msgs.msg import MapMetaData, Odometry
 from std_msgs.msg import ColorRGBA, Header
-from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
+from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate, TerrainEdit
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .cdr import triangle_list_markers
+from .core import edits
 from .core.bodies import BodyReport, quaternion_matrix
 from .core.contact_law import ContactLaw
 from .core.grid import GridGeometry
@@ -352,3 +353,26 @@ class MeshTiler:
         """The MarkerArray of markers() as serialized bytes for Publisher.publish, ~50x faster."""
         data = [(int(t), *self.tile_triangles(t, surface, z_range)) for t in tiles]
         return triangle_list_markers(data, frame_id, stamp.sec, stamp.nanosec)
+
+
+def terrain_edit_from_msg(msg: TerrainEdit) -> edits.TerrainEdit:
+    """The core's edit from a message; EditError where its arrays do not fit together."""
+    if len(msg.polygon_x) != len(msg.polygon_y):
+        raise edits.EditError("bad_value", f"polygon_x has {len(msg.polygon_x)} values, polygon_y "
+                                           f"{len(msg.polygon_y)}")
+    if msg.operation not in tuple(edits.EditOperation) or msg.shape not in tuple(edits.EditShape):
+        raise edits.EditError("bad_value", f"unknown operation {msg.operation} or shape {msg.shape}")
+    raster = None
+    if msg.shape == edits.EditShape.RASTER:
+        rows, cols = int(msg.raster_rows), int(msg.raster_cols)
+        if rows * cols > edits.MAX_EDIT_NODES or len(msg.raster) > edits.MAX_EDIT_NODES:
+            raise edits.EditError("too_large", f"raster of {max(rows * cols, len(msg.raster))} cells, more than "
+                                               f"{edits.MAX_EDIT_NODES}")
+        if rows * cols != len(msg.raster) or rows == 0:
+            raise edits.EditError("bad_value", f"raster of {len(msg.raster)} values for {rows} x {cols} cells")
+        raster = np.asarray(msg.raster, dtype=np.float32).reshape(rows, cols)
+    polygon = np.column_stack([np.asarray(msg.polygon_x, dtype=np.float64),
+                               np.asarray(msg.polygon_y, dtype=np.float64)])
+    return edits.TerrainEdit(edits.EditOperation(msg.operation), edits.EditShape(msg.shape),
+                             (msg.centre.x, msg.centre.y), msg.radius_x, msg.radius_y, msg.yaw,
+                             polygon if len(polygon) else None, msg.amount, raster, msg.raster_resolution)

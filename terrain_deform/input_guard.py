@@ -53,10 +53,12 @@ class InputGuard:
         self._warn = warn or log.warning
         self._clock = clock
         self.explosion_rate = TokenBucket(limits.max_explosions_per_s, clock=clock)
+        self.edit_rate = TokenBucket(limits.max_edits_per_s, clock=clock)
 
     def set_limits(self, limits: Limits) -> None:
         self.limits = limits
         self.explosion_rate = TokenBucket(limits.max_explosions_per_s, clock=self._clock)
+        self.edit_rate = TokenBucket(limits.max_edits_per_s, clock=self._clock)
 
     def reject(self, reason: str, detail: str) -> str:
         """Count a rejection and log it unless this reason was logged recently."""
@@ -101,6 +103,11 @@ class InputGuard:
                                                f"(limit {lim.max_charge_height_m} m)")
         if rate_limited and not self.explosion_rate.allow():
             return self.reject("explosion_rate", f"more than {lim.max_explosions_per_s} explosions per second")
+        return None
+
+    def check_edit_rate(self) -> str | None:
+        if not self.edit_rate.allow():
+            return self.reject("edit_rate", f"more than {self.limits.max_edits_per_s} terrain edits per second")
         return None
 
     def check_stamp(self, stamp_s: float, now_s: float, last_s: float | None, what: str) -> str | None:

@@ -26,13 +26,14 @@ from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from std_srvs.srv import Trigger
-from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
-from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, SaveMap
+from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate, TerrainEdit
+from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain, SaveMap
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from . import convert
 from .core import StepReport, TerrainSimulator
+from .core.edits import EditError, EditOperation, EditResult, EditShape
 from .core.grid import add_box
 from .core.persistence import MapError, PathError, load_initial_surface
 from .core.traversability import TraversabilityMap
@@ -169,9 +170,11 @@ class TerrainShell(Node):
         self._body_transforms = {name: TransformStamped() for name in cfg.dynamic_frames}
         self.tf_pub = self._publisher(TFMessage, "/tf", TF_QOS) if cfg.dynamic_frames else None
         self.explosions_accepted = 0
+        self.edits_accepted = 0
         self.received: Counter = Counter()  # messages per subscribed topic kind, good or bad
         entities: list[Subscription | Service] = [
-            self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM)]
+            self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM),
+            self.create_subscription(TerrainEdit, "terrain_edits", self._on_terrain_edit, STREAM)]
         # One message per body and topic, filled anew each step.
         self._body_msgs = {b.name: (WrenchStamped(), BodyContact(), Odometry()) for b in cfg.bodies}
         for body in cfg.bodies:
@@ -194,6 +197,7 @@ class TerrainShell(Node):
             self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM),
             self.create_service(Trigger, "~/reset", self._on_reset),
             self.create_service(Explode, "~/explode", self._on_explode),
+            self.create_service(ModifyTerrain, "~/modify", self._on_modify),
             self.create_service(GetHeights, "~/get_heights", self._on_get_heights),
             self.create_service(SaveMap, "~/save", self._on_save),
             self.create_service(LoadMap, "~/load", self._on_load),
@@ -473,6 +477,39 @@ class TerrainShell(Node):
         response.accepted, response.reason, response.predicted_crater_width_m = accepted, reason, width
         return response
 
+    def _accept_edit(self, msg: TerrainEdit) -> tuple[str, EditResult | None]:
+        """Apply an edit now, between two steps; (reason it was refused or "", its result)."""
+        if not self.active:
+            return self.guard.reject("inactive", "terrain edit while the node is inactive (not stepping)"), None
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        reason = self.guard.check_frame(msg.header.frame_id, "terrain edit") or \
+            self.guard.check_stamp(stamp, self._now_s(), None, "terrain edit") or self.guard.check_edit_rate()
+        if reason:
+            return reason, None
+        try:
+            result = self.sim.modify(convert.terrain_edit_from_msg(msg))
+        except EditError as error:
+            return self.guard.reject(f"edit_{error.reason}", str(error)) + f": {error}", None
+        self.edits_accepted += 1
+        if result.box is not None:
+            self._note_terrain_change(result.box)
+        self.get_logger().info(f"terrain edit {EditOperation(msg.operation).name.lower()} over a "
+                               f"{EditShape(msg.shape).name.lower()}: {result.nodes} nodes, "
+                               f"{result.removed_m3:.3f} m^3 removed, {result.added_m3:.3f} m^3 added",
+                               throttle_duration_sec=1.0)
+        return "", result
+
+    def _on_terrain_edit(self, msg: TerrainEdit) -> None:
+        self.received["terrain_edit"] += 1
+        self._accept_edit(msg)
+
+    def _on_modify(self, request: ModifyTerrain.Request, response: ModifyTerrain.Response):
+        reason, result = self._accept_edit(request.edit)
+        response.accepted, response.reason = result is not None, reason
+        if result is not None:
+            response.removed_m3, response.added_m3, response.nodes = result.removed_m3, result.added_m3, result.nodes
+        return response
+
     def _on_get_heights(self, request: GetHeights.Request, response: GetHeights.Response):
         reason = self.guard.check_height_query(request.x, request.y)
         if reason:
@@ -593,12 +630,7 @@ class TerrainShell(Node):
                 self._teleport_logged[name] = now
                 self.get_logger().info(f"body {name} teleported ({self.teleported[name]} so far): its pose "
                                        f"implied more than limits.max_body_speed_mps; no swept contact")
-        if report.changed_box is not None:
-            self.maps.note_change(report.changed_box)
-            self._traversability_boxes = add_box(self._traversability_boxes, report.changed_box,
-                                                 self.traversability.window_half_width)
-            self._dirty_tiles.update(self.tiler.tiles_in_box(report.changed_box))
-        self.map_schedule.note_change(report.changed_box, report.loaded_box)
+        self._note_terrain_change(report.changed_box, report.loaded_box)
         stamp = self._stamp()
         frame = self.config.frame_id
         transforms: list[TransformStamped] = []
@@ -618,6 +650,16 @@ class TerrainShell(Node):
         total_ms = (time.perf_counter() - t0) * 1e3
         self._step_ms.append(core_ms)
         self._ros_ms.append(total_ms - core_ms)
+
+    def _note_terrain_change(self, changed_box, loaded_box=None) -> None:
+        """Heights changed over a node box (a step's or an edit's): every output and the autosave
+        take it from here."""
+        if changed_box is not None:
+            self.maps.note_change(changed_box)
+            self._traversability_boxes = add_box(self._traversability_boxes, changed_box,
+                                                 self.traversability.window_half_width)
+            self._dirty_tiles.update(self.tiler.tiles_in_box(changed_box))
+        self.map_schedule.note_change(changed_box, loaded_box)
 
     def _publish_heightmap(self, force: bool = False) -> None:
         """Heightmap and GridMap topics on the schedule of shell.schedule.MapSchedule: updates of
@@ -716,6 +758,7 @@ class TerrainShell(Node):
             "overruns": str(self._overruns),
             "step_errors": str(self.step_errors),
             "explosions_accepted": str(self.explosions_accepted),
+            "edits_accepted": str(self.edits_accepted),
             "rejected_total": str(sum(self.guard.rejected.values())),
             "autosaves": str(self.maps.autosaves),
             "autosave_failures": str(self.maps.autosave_failures),

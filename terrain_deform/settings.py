@@ -89,6 +89,8 @@ class Limits:
     max_tnt_mass_kg: float = setting(1.0e7, "Largest accepted charge, kg TNT", 1e-6, 1e12, dynamic=True)
     max_explosions_per_s: float = setting(2.0, "Accepted explosions per second (token bucket)", 0.01, 1000.0,
                                           dynamic=True)
+    max_edits_per_s: float = setting(20.0, "Accepted terrain edits per second (~/modify and terrain_edits, token "
+                                     "bucket)", 0.01, 1000.0, dynamic=True)
     max_height_queries: int = setting(1_000_000, "Most points in one get_heights request", 1, 100_000_000,
                                       dynamic=True)
     max_pose_jump_m: float = setting(50.0, "A kinematic pose further than this from the last is refused, m",

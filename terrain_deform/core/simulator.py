@@ -31,7 +31,8 @@ from .broad_phase import all_free, cell_corners, cell_sample_pattern, cell_sampl
 from .bulldozing import push_aside, slump
 from .bvh import TerrainBVH
 from .contact_law import LAW_GAP, contact_law_from_columns
-from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, relax_slopes, sample_at
+from .craters import PATCH_HALF_SIZE, BlastPatch, Charge, add_sampled, relax_slopes
+from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import Blast
 from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
 from .materials import Material
@@ -685,15 +686,24 @@ class TerrainSimulator:
         return changed
 
     def _add_patch_change(self, patch: BlastPatch, delta: np.ndarray, box) -> None:
-        """Add a patch's height change over a terrain node box: heights, the visible surface, the
-        undisturbed surface and every particle there with its rest height, so bodies and ruts
-        ride along."""
+        """Add a patch's height change over a terrain node box (_shift_terrain)."""
         row0, col0, row1, col1 = box
         pg = patch.geometry
         rows, cols = slice(row0, row1 + 1), slice(col0, col1 + 1)
-        before = self._heights[rows, cols].copy()
+        change = np.zeros((row1 - row0 + 1, col1 - col0 + 1))
         add_sampled(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[cols], self._node_y[rows],
-                    self._heights[rows, cols], self._surface[rows, cols])
+                    change, np.zeros_like(change))
+        self._shift_terrain(box, change)
+
+    def _shift_terrain(self, box, change: np.ndarray) -> None:
+        """Add a height change (rows, cols, m) over a node box: heights, the visible surface, the
+        undisturbed surface and every particle there with its rest height, so bodies and ruts
+        ride along."""
+        row0, col0, row1, col1 = box
+        rows, cols = slice(row0, row1 + 1), slice(col0, col1 + 1)
+        before = self._heights[rows, cols].copy()
+        self._heights[rows, cols] = self._heights[rows, cols] + change  # summed in float64, stored float32
+        self._surface[rows, cols] = self._surface[rows, cols] + change
         self.disturbance.ensure_box(row0, col0, row1, col1)
         add_to_box(self.disturbance.index, row0, col0, self._heights[rows, cols] - before)
         p = self.store.live
@@ -701,13 +711,35 @@ class TerrainSimulator:
             r, c = np.divmod(p.home, self.geometry.size_x)
             inside = np.nonzero((r >= row0) & (r <= row1) & (c >= col0) & (c <= col1))[0]
             if len(inside):
-                dz = np.empty(len(inside))
-                sample_at(delta, pg.origin_x, pg.origin_y, pg.resolution, self._node_x[c[inside]],
-                          self._node_y[r[inside]], dz)
+                dz = change[r[inside] - row0, c[inside] - col0]
                 p.pos[inside, 2] += dz
                 p.z_rest[inside] += dz
                 p.z_virgin[inside] += dz
+                if len(self._berm_mark) == len(p.z_rest):  # a dig is not a column's plastic drop
+                    self._berm_mark[inside] += dz
         self.bvh.mark_dirty_box(row0, col0, row1, col1)
+
+    # ----------------------------------------------------------------- edits
+    def modify(self, edit: TerrainEdit) -> EditResult:
+        """Apply a terrain edit (core.edits) between steps; raises EditError when it is refused
+        (nothing changed then). Bodies stand where they are and meet the new ground next step."""
+        check_edit(edit, self.geometry)
+        if self.patches or self._queued or self.blasts:
+            raise EditError("busy", "a blast is in progress: edit once it has settled")
+        fp = footprint(edit, self.geometry)
+        row0, col0, row1, col1 = fp.box
+        current = self._surface[row0:row1 + 1, col0:col1 + 1]
+        change = edited_heights(current, fp.covered, fp.amount, edit.operation) - current
+        changed = np.nonzero(np.abs(change) > 0.0)
+        area = self.geometry.resolution * self.geometry.resolution
+        result = EditResult(None, float(np.sum(np.maximum(-change, 0.0)) * area),
+                            float(np.sum(np.maximum(change, 0.0)) * area), int(np.count_nonzero(fp.covered)))
+        if len(changed[0]) == 0:
+            return result
+        self._shift_terrain(fp.box, change)
+        box = (row0 + int(changed[0].min()), col0 + int(changed[1].min()),
+               row0 + int(changed[0].max()), col0 + int(changed[1].max()))
+        return EditResult(box, result.removed_m3, result.added_m3, result.nodes)
 
     def _teleport_fast_bodies(self) -> list[str]:
         """Kinematic bodies whose next pose implies more than max_body_speed jump there: a

@@ -11,20 +11,22 @@ import sys
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from .bodies import RigidBody
 from .grid import GridGeometry
 from .materials import material_preset
 
 # What a first start compiles, in order.
 WARM_UP_STAGES = ("contact, forces and Euler", "blast patch, RK4 and ejecta", "traversability costs",
-                  "contact pressures")
+                  "contact pressures and terrain edits")
 
 
 def warm_up(progress: Callable[[str], None] | None = None) -> None:
     """A tiny scene that takes every code path: contact (cell samples under the small body, node
     samples under the large one), Euler, a blast patch through RK4, ejecta and slope relaxation,
-    the traversability costs of what that left and a read of the contact pressures. progress(text)
-    hears of each stage as it starts and when it is done."""
+    the traversability costs of what that left, a read of the contact pressures and a polygon
+    edit. progress(text) hears of each stage as it starts and when it is done."""
     say = progress or (lambda text: None)
     t0 = time.perf_counter()
 
@@ -51,6 +53,10 @@ def warm_up(progress: Callable[[str], None] | None = None) -> None:
     TraversabilityMap(sim.geometry).update(sim.surface)
     stage(3)
     sim.contact_pressure((0, 0, 3, 3))  # the GridMap's sinkage_load layer
+    from .edits import EditOperation, EditShape, TerrainEdit
+    triangle = np.array([[0.1, 0.1], [0.5, 0.1], [0.3, 0.4]])
+    TerrainSimulator(GridGeometry(8, 8, 0.1), material_preset("sand")).modify(
+        TerrainEdit(EditOperation.DEPOSIT, EditShape.POLYGON, polygon=triangle, amount=0.01))
     stage(4)
 
 
