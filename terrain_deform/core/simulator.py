@@ -719,6 +719,19 @@ class TerrainSimulator:
                     self._berm_mark[inside] += dz
         self.bvh.mark_dirty_box(row0, col0, row1, col1)
 
+    def _renew_ground(self, box, renewed: np.ndarray) -> None:
+        """The particles of the box's renewed nodes stand on new ground: dug down to soil no body
+        has loaded, or on fresh deposit. Their columns forget hardening and shear."""
+        p = self.store.live
+        if not len(p.home):
+            return
+        row0, col0, row1, col1 = box
+        r, c = np.divmod(p.home, self.geometry.size_x)
+        inside = np.nonzero((r >= row0) & (r <= row1) & (c >= col0) & (c <= col1))[0]
+        renew = inside[renewed[r[inside] - row0, c[inside] - col0]]
+        p.bekker_k[renew] = 0.0
+        p.shear[renew] = 0.0
+
     # ----------------------------------------------------------------- edits
     def modify(self, edit: TerrainEdit) -> EditResult:
         """Apply a terrain edit (core.edits) between steps; raises EditError when it is refused
@@ -737,6 +750,7 @@ class TerrainSimulator:
         if len(changed[0]) == 0:
             return result
         self._shift_terrain(fp.box, change)
+        self._renew_ground(fp.box, change != 0.0)
         box = (row0 + int(changed[0].min()), col0 + int(changed[1].min()),
                row0 + int(changed[0].max()), col0 + int(changed[1].max()))
         return EditResult(box, result.removed_m3, result.added_m3, result.nodes)
