@@ -52,6 +52,7 @@ def test_a_dig_reaches_every_output_within_a_publication_period(harness):
     meshes = harness.collect(MarkerArray, "terrain/mesh")
     harness.wait_for_message(HeightMap, "terrain/heightmap", LATCHED)
     harness.spin_for(0.3)
+    meshes.clear()  # every tile went to the new subscriber; from here only changed ones
     response = modify(harness, edit(TerrainEdit.DIG, TerrainEdit.CIRCLE, 0.3, centre=(4.0, 3.0), radius_x=1.0))
     assert response.accepted and response.reason == ""
     assert response.removed_m3 == pytest.approx(math.pi * 0.3, rel=0.05) and response.added_m3 == 0.0
@@ -66,6 +67,7 @@ def test_a_dig_reaches_every_output_within_a_publication_period(harness):
     rim_row, rim_col = node_of(4.0, 2.0)
     assert harness.spin_until(lambda: costs and occupancy_grid_array(costs[-1])[rim_row, rim_col] > 0, 5.0)
     assert harness.spin_until(lambda: len(meshes) > 0, 5.0)
+    assert min(p.z for marker in meshes[0].markers for p in marker.points) < -0.29
 
 
 def test_fire_and_forget_edits_and_the_saved_map_keep_them(harness):
