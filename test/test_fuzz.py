@@ -28,8 +28,9 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
-from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, SaveMap
+from std_srvs.srv import Trigger
+from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate, TerrainEdit
+from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain, SaveMap
 
 from terrain_deform.convert import heightmap_array
 from terrain_deform.params import dynamic_parameters
@@ -95,7 +96,7 @@ def harness(tmp_path_factory):
         h.explosions = h.publisher(Explosion, "explosions")
         h.clients = {srv: h.probe.create_client(srv, f"terrain_deform/{name}") for srv, name in [
             (Explode, "explode"), (GetHeights, "get_heights"), (SaveMap, "save"), (LoadMap, "load"),
-            (SetParameters, "set_parameters")]}
+            (ModifyTerrain, "modify"), (Trigger, "reset"), (SetParameters, "set_parameters")]}
         assert h.spin_until(lambda: all(c.service_is_ready() for c in h.clients.values()), 10.0)
         h.spin_for(0.5)
         yield h
@@ -293,6 +294,58 @@ def test_fuzzed_explode_requests_get_finite_answers(harness):
     harness.node.set_parameters([Parameter("limits.max_explosions_per_s", value=0.05)])
     _fuzz_explode_service(harness)
     harness.node.set_parameters([Parameter("limits.max_explosions_per_s", value=2.0)])
+
+
+float32s = st.floats(width=32, allow_nan=True, allow_infinity=True, allow_subnormal=True)
+nasty_edits = st.tuples(frames, stamps, st.integers(0, 5), st.integers(0, 5), st.tuples(*[nasty_floats] * 7),
+                        st.lists(nasty_floats, max_size=6), st.lists(nasty_floats, max_size=6),
+                        st.integers(0, 4), st.integers(0, 4), st.lists(float32s, max_size=16))
+# Edits a stack would send (on the grid or beside it), so that the fuzz also applies some.
+plausible = st.floats(-2.0, 10.0)
+plausible_edits = st.integers(1, 4).flatmap(lambda cells: st.tuples(
+    st.just("map"), st.just((0, 0)), st.integers(0, 3), st.integers(0, 3),
+    st.tuples(plausible, plausible, st.floats(0.01, 5.0), st.floats(0.01, 5.0), plausible, st.floats(0.001, 1.0),
+              st.floats(0.05, 1.0)),
+    st.lists(plausible, min_size=3, max_size=3), st.lists(plausible, min_size=3, max_size=3),
+    st.just(1), st.just(cells), st.lists(st.floats(0.0, 1.0, width=32), min_size=cells, max_size=cells)))
+edit_fields = st.one_of(nasty_edits, plausible_edits)
+
+
+def _edit_request(spec):
+    """A ModifyTerrain request and whether it is certainly refused."""
+    frame, stamp, operation, shape, numbers, px, py, rows, cols, raster = spec
+    msg = TerrainEdit(operation=operation, shape=shape, polygon_x=px, polygon_y=py, raster_rows=rows,
+                      raster_cols=cols, raster=raster)
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = _stamp_of(stamp)
+    (msg.centre.x, msg.centre.y, msg.radius_x, msg.radius_y, msg.yaw, msg.amount, msg.raster_resolution) = numbers
+    bad = frame != "map" or _future(stamp) or not _finite(*numbers) or operation > 3 or shape > 3
+    if shape == TerrainEdit.POLYGON:
+        bad = bad or len(px) != len(py) or len(px) < 3 or not _finite(*px, *py)
+    if shape == TerrainEdit.RASTER:
+        bad = bad or rows * cols != len(raster) or not raster or not _finite(*raster)
+    return ModifyTerrain.Request(edit=msg), bad
+
+
+@FUZZ
+@given(batch=st.lists(edit_fields, min_size=BATCH, max_size=BATCH))
+def _fuzz_edits(harness, batch):
+    watch = Watch(harness)
+    pairs = [_edit_request(spec) for spec in batch]
+    responses = _call_all(harness, harness.clients[ModifyTerrain], [request for request, _ in pairs])
+    for (_, bad), response in zip(pairs, responses):
+        assert _finite(response.removed_m3, response.added_m3)
+        if bad:
+            assert not response.accepted and response.reason
+    watch.after(sum(bad for _, bad in pairs), len(pairs))
+
+
+def test_fuzzed_terrain_edits_are_refused_or_applied_and_nothing_breaks(harness):
+    reset = harness.clients[Trigger]
+    assert _call_all(harness, reset, [Trigger.Request()])[0].success  # no blast left settling: edits apply
+    _fuzz_edits(harness)
+    assert harness.node.guard.rejected["edit_bad_value"] > 0 and harness.node.edits_accepted > 0
+    assert _call_all(harness, reset, [Trigger.Request()])[0].success  # and flat again for what follows
 
 
 queries = st.tuples(st.lists(nasty_floats, max_size=12), st.lists(nasty_floats, max_size=12))
