@@ -88,10 +88,10 @@ def check_edit(edit: TerrainEdit, geometry: GridGeometry) -> None:
         raise EditError("bad_value", "non-finite number in the edit")
     heights = edit.operation in (EditOperation.FLATTEN, EditOperation.SET)
     if edit.shape != EditShape.RASTER:
-        limit = MAX_EDIT_HEIGHT_M if heights else MAX_EDIT_AMOUNT_M
-        if heights and abs(edit.amount) > limit or not heights and not 0.0 < edit.amount <= limit:
-            raise EditError("bad_value", f"amount {edit.amount:g} m outside {'+-' if heights else '(0, '}{limit:g} m"
-                                         f"{'' if heights else ']'}")
+        if heights and abs(edit.amount) > MAX_EDIT_HEIGHT_M:
+            raise EditError("bad_value", f"height {edit.amount:g} m beyond +-{MAX_EDIT_HEIGHT_M:g} m")
+        if not heights and not 0.0 < edit.amount <= MAX_EDIT_AMOUNT_M:
+            raise EditError("bad_value", f"amount {edit.amount:g} m outside (0, {MAX_EDIT_AMOUNT_M:g}] m")
     reach = math.hypot(geometry.extent_x, geometry.extent_y)
     if edit.shape == EditShape.CIRCLE and not 0.0 < edit.radius_x <= reach:
         raise EditError("bad_value", f"circle radius {edit.radius_x:g} m outside (0, {reach:.1f}] m")

@@ -695,10 +695,11 @@ class TerrainSimulator:
                     change, np.zeros_like(change))
         self._shift_terrain(box, change)
 
-    def _shift_terrain(self, box, change: np.ndarray) -> None:
+    def _shift_terrain(self, box, change: np.ndarray, new_ground: bool = False) -> None:
         """Add a height change (rows, cols, m) over a node box: heights, the visible surface, the
         undisturbed surface and every particle there with its rest height, so bodies and ruts
-        ride along."""
+        ride along. With new_ground (an edit: dug down to soil no body has loaded, or fresh
+        deposit) the changed columns also forget hardening and shear."""
         row0, col0, row1, col1 = box
         rows, cols = slice(row0, row1 + 1), slice(col0, col1 + 1)
         before = self._heights[rows, cols].copy()
@@ -717,20 +718,11 @@ class TerrainSimulator:
                 p.z_virgin[inside] += dz
                 if len(self._berm_mark) == len(p.z_rest):  # a dig is not a column's plastic drop
                     self._berm_mark[inside] += dz
+                if new_ground:
+                    renewed = inside[dz != 0.0]
+                    p.bekker_k[renewed] = 0.0
+                    p.shear[renewed] = 0.0
         self.bvh.mark_dirty_box(row0, col0, row1, col1)
-
-    def _renew_ground(self, box, renewed: np.ndarray) -> None:
-        """The particles of the box's renewed nodes stand on new ground: dug down to soil no body
-        has loaded, or on fresh deposit. Their columns forget hardening and shear."""
-        p = self.store.live
-        if not len(p.home):
-            return
-        row0, col0, row1, col1 = box
-        r, c = np.divmod(p.home, self.geometry.size_x)
-        inside = np.nonzero((r >= row0) & (r <= row1) & (c >= col0) & (c <= col1))[0]
-        renew = inside[renewed[r[inside] - row0, c[inside] - col0]]
-        p.bekker_k[renew] = 0.0
-        p.shear[renew] = 0.0
 
     # ----------------------------------------------------------------- edits
     def modify(self, edit: TerrainEdit) -> EditResult:
@@ -749,8 +741,7 @@ class TerrainSimulator:
                             float(np.sum(np.maximum(change, 0.0)) * area), int(np.count_nonzero(fp.covered)))
         if len(changed[0]) == 0:
             return result
-        self._shift_terrain(fp.box, change)
-        self._renew_ground(fp.box, change != 0.0)
+        self._shift_terrain(fp.box, change, new_ground=True)
         box = (row0 + int(changed[0].min()), col0 + int(changed[1].min()),
                row0 + int(changed[0].max()), col0 + int(changed[1].max()))
         return EditResult(box, result.removed_m3, result.added_m3, result.nodes)
