@@ -53,7 +53,7 @@ def _kernel_split(sim, reps=20):
     t_f = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        kernels._forces(sim.model, p, p.pos, p.vel, sim.neighbours.bonds, NO_BLAST, force, damping)
+        kernels._forces(sim.model, p, p.pos, p.vel, sim.soil.neighbours.bonds, NO_BLAST, force, damping)
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))
 
@@ -191,7 +191,7 @@ def _run_blast_case(name, optimise, queue):
         t0 = time.perf_counter()
         report = sim.step()
         step_times.append(time.perf_counter() - t0)
-        patch_particles.append(sum(len(p.sim.particles.pos) for p in sim.patches))
+        patch_particles.append(sum(len(p.soil.particles.pos) for p in sim.patches))
         terrain_particles.append(report.total_particles)
         k += 1
     times = np.asarray(step_times) * 1e3
@@ -528,7 +528,8 @@ def _in_process(target, *args):
 
 
 STAGE_COLUMNS = {"activation": "activ", "broad_phase": "broad", "neighbours": "nbrs", "substeps.forces": "forces",
-                 "substeps.contact_and_integration": "int+con", "write_back": "wback", "retirement": "retire"}
+                 "substeps.contact_and_integration": "int+con", "berms": "berms", "write_back": "wback", "retirement": "retire",
+                 "compaction": "compact"}
 
 
 def _table(records):

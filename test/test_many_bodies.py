@@ -97,7 +97,7 @@ def check(sim, reports):
         for b in report.bodies:
             assert np.all(np.isfinite(b.force)) and np.all(np.isfinite(b.torque)), b.name
     assert np.all(np.isfinite(sim.surface))
-    p = sim.store.live
+    p = sim.soil.store.live
     assert np.all(np.isfinite(p.pos)) and np.all(np.isfinite(p.vel))
     assert reports[-1].free_particles == 0, f"{reports[-1].free_particles} particles still free"
 

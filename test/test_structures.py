@@ -11,17 +11,17 @@ from terrain_deform.core.neighbors import brute_force_pairs
 
 def _bonded_sim(cells=12, h=0.05):
     sim = TerrainSimulator(GridGeometry(cells, cells + 3, h), material_preset("sand"))
-    sim.free_nodes(np.arange(sim.geometry.node_count))
-    sim.rebuild_bonds()
+    sim.soil.free_nodes(np.arange(sim.geometry.node_count))
+    sim.soil.rebuild_bonds()
     return sim
 
 
 def test_stencil_bonds_equal_the_kdtree_neighbourhood_at_rest():
     """At rest the grid stencil finds what the paper's kd-tree search finds within 1.75 h."""
     sim = _bonded_sim()
-    assert sim.neighbours.pairs() == brute_force_pairs(sim.particles.pos, 1.75 * sim.geometry.resolution)
+    assert sim.soil.neighbours.pairs() == brute_force_pairs(sim.particles.pos, 1.75 * sim.geometry.resolution)
     interior = (sim.geometry.size_x - 2) * (sim.geometry.size_y - 2)
-    assert sum(sim.neighbours.counts() == 8) == interior
+    assert sum(sim.soil.neighbours.counts() == 8) == interior
 
 
 def test_bonds_grown_with_the_particle_set_equal_a_full_rebuild():
@@ -29,26 +29,26 @@ def test_bonds_grown_with_the_particle_set_equal_a_full_rebuild():
     sim = TerrainSimulator(GridGeometry(40, 30, 0.05), material_preset("sand"))
     rng = np.random.default_rng(4)
     for _ in range(6):
-        sim.free_nodes(rng.choice(sim.geometry.node_count, 25, replace=False))
+        sim.soil.free_nodes(rng.choice(sim.geometry.node_count, 25, replace=False))
         sim.step()
-    grown = sim.neighbours.pairs()
+    grown = sim.soil.neighbours.pairs()
     assert len(grown) > 500
-    sim.rebuild_bonds(full=True)
-    assert sim.neighbours.pairs() == grown
-    np.testing.assert_array_equal(sim.neighbours.counts()[:5], [
+    sim.soil.rebuild_bonds(full=True)
+    assert sim.soil.neighbours.pairs() == grown
+    np.testing.assert_array_equal(sim.soil.neighbours.counts()[:5], [
         sum(1 for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr or dc) and 0 <= r + dr < 30 and 0 <= c + dc < 40
-            and sim.nodes.lookup(np.array([(r + dr) * 40 + c + dc]))[0] >= 0)
+            and sim.soil.nodes.lookup(np.array([(r + dr) * 40 + c + dc]))[0] >= 0)
         for r, c in (divmod(int(h), 40) for h in sim.particles.home[:5])])
 
 
 def test_bonds_follow_the_surface_topology_under_any_displacement():
     """Moving particles by many cells changes no bond: the kd-tree would drop and invent them."""
     sim = _bonded_sim()
-    before = sim.neighbours.pairs()
+    before = sim.soil.neighbours.pairs()
     rng = np.random.default_rng(1)
     sim.particles.pos[:] += rng.normal(0.0, 4 * sim.geometry.resolution, sim.particles.pos.shape)
-    sim.rebuild_bonds()
-    assert sim.neighbours.pairs() == before
+    sim.soil.rebuild_bonds()
+    assert sim.soil.neighbours.pairs() == before
     rows, cols = np.divmod(sim.particles.home, sim.geometry.size_x)
     adjacent = {(i, j) for i in range(len(rows)) for j in range(i + 1, len(rows))
                 if max(abs(rows[i] - rows[j]), abs(cols[i] - cols[j])) == 1}
@@ -72,10 +72,10 @@ def test_adaptive_rebuilds_give_the_same_result_as_rebuilding_every_step(blast):
     eager = _run(False, blast=blast)
     np.testing.assert_allclose(lazy.surface, eager.surface, atol=1e-9)
     np.testing.assert_allclose(lazy.body_positions, eager.body_positions, atol=1e-9)
-    assert lazy.bvh.refits < eager.bvh.refits
+    assert lazy.soil.bvh.refits < eager.soil.bvh.refits
     assert lazy.timers.neighbour_builds < eager.timers.neighbour_builds
     if not blast:  # a rolling body: the tree outlives several steps
-        assert lazy.bvh.refits < eager.bvh.refits / 3
+        assert lazy.soil.bvh.refits < eager.soil.bvh.refits / 3
 
 
 def test_simulation_is_deterministic():
@@ -260,12 +260,12 @@ def test_a_4096_grid_holds_its_terrain_in_16_bytes_a_node_and_steps_far_from_the
         report = sim.step()
     assert report.bodies[0].in_contact and 0 < report.free_particles < 5000
     assert sim.memory_bytes / g.node_count <= 16.0
-    assert sim.nodes.blocks_used <= 16  # the tiles under one body, not the map's 16 384
+    assert sim.soil.nodes.blocks_used <= 16  # the tiles under one body, not the map's 16 384
     # Every particle is found at its home node, and nodes without one say so.
     p = sim.particles
-    np.testing.assert_array_equal(sim.nodes.lookup(p.home), np.arange(len(p.home)))
+    np.testing.assert_array_equal(sim.soil.nodes.lookup(p.home), np.arange(len(p.home)))
     others = np.setdiff1d(np.arange(4000 * 4096 + 3700, 4000 * 4096 + 3800), p.home)
-    assert np.all(sim.nodes.lookup(others) == -1)
+    assert np.all(sim.soil.nodes.lookup(others) == -1)
 
 
 def test_compaction_keeps_the_node_index_in_step_with_the_particles():
@@ -275,7 +275,7 @@ def test_compaction_keeps_the_node_index_in_step_with_the_particles():
     for _ in range(60):
         counts.append(sim.step().total_particles)
         p = sim.particles
-        np.testing.assert_array_equal(sim.nodes.lookup(p.home), np.arange(len(p.home)))
+        np.testing.assert_array_equal(sim.soil.nodes.lookup(p.home), np.arange(len(p.home)))
     assert min(counts[20:]) < max(counts[20:])  # particles were dropped as well as added
 
 

@@ -14,6 +14,8 @@ compacted by it).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -235,5 +237,104 @@ def slump(particles, bonds, touched, straight_step, sweeps):
                     pos[j, 2] += half
                     particles.z_rest[j] += half
         if worst == 0.0:
+            break
+    return worst
+
+
+MAX_BERM_SWEEPS = 64  # most cells displaced soil travels from the column it left
+BERM_MARGIN_CELLS = 4  # ... beyond the widest contact patch
+SLUMP_SWEEPS = 4  # relaxation sweeps of the berms an update (they settle over a few updates)
+
+
+class BermMemory:
+    """What a berm update compares against: each particle's rest height at the last update, and
+    whether a body pressed its column since (per particle, in the particles' order)."""
+
+    def __init__(self, z_rest: np.ndarray):
+        self.start(z_rest)
+
+    def start(self, z_rest: np.ndarray) -> None:
+        """A new period from these rest heights, no column pressed (after an update, or after
+        compaction reordered the particles)."""
+        self.mark = np.array(z_rest, dtype=np.float64)
+        self.pressed = np.zeros(len(self.mark), dtype=np.bool_)
+
+    def note_pressed(self, pressed: np.ndarray, new_rest: np.ndarray) -> None:
+        """Mark the columns bodies pressed this step. Particles created since the last call (the
+        tail of pressed beyond the memory) join with new_rest, their columns' static heights
+        when they were created (they have lost nothing yet)."""
+        n = len(pressed)
+        if len(self.mark) < n:
+            self.mark = np.concatenate([self.mark, np.asarray(new_rest, dtype=np.float64)])
+            self.pressed = np.concatenate([self.pressed, np.zeros(n - len(self.pressed), bool)])
+        self.pressed[:n] |= pressed
+
+    def follow(self, particles: np.ndarray, dz: np.ndarray, count: int) -> None:
+        """Particles whose ground was moved by dz (a crater's or an edit's change; count
+        particles in all): that is no plastic drop of their columns."""
+        if len(self.mark) == count:
+            self.mark[particles] += dz
+
+
+def update_berms(memory: BermMemory, particles, bonds, body_pos: np.ndarray, body_vel: np.ndarray,
+                 compaction_fraction: float, angle_of_repose_deg: float, resolution: float) -> None:
+    """The uncompacted share of what the columns under bodies lost since the last update, pushed
+    beside the body nearest to each column (push_aside) and relaxed towards the angle of repose
+    (slump); a new period starts."""
+    z_rest_before, pressed = memory.mark, memory.pressed
+    memory.start(particles.z_rest)
+    share = 1.0 - compaction_fraction
+    if share <= 0.0 or not np.any(pressed):
+        return
+    under = np.nonzero(pressed)[0]
+    offsets = particles.home_xy[under, None, :] - body_pos[None, :, :2]
+    nearest = np.argmin(np.einsum("tbk,tbk->tb", offsets, offsets), axis=1)
+    velocity = body_vel[nearest, :2]
+    speed = np.linalg.norm(velocity, axis=1)
+    heading = np.zeros((len(particles.pos), 2))
+    moving = speed > 1e-3
+    heading[under[moving]] = velocity[moving] / speed[moving, None]
+    offset = offsets[np.arange(len(under)), nearest]
+    distance = np.linalg.norm(offset, axis=1)
+    outward = np.zeros((len(particles.pos), 2))
+    off_centre = distance > 1e-9
+    outward[under[off_centre]] = offset[off_centre] / distance[off_centre, None]
+    step = math.tan(math.radians(angle_of_repose_deg)) * resolution
+    # Displaced soil travels out of the contact patch and a little beyond, not across the map.
+    sweeps = int(min(MAX_BERM_SWEEPS, float(distance.max()) / resolution + BERM_MARGIN_CELLS))
+    push_aside(particles, bonds, z_rest_before, pressed, heading, outward, share, step, sweeps)
+    slump(particles, bonds, pressed, step, SLUMP_SWEEPS)
+    memory.mark[:] = particles.z_rest
+
+
+@njit(cache=True)
+def relax_slopes(z, spacing, tan_limit, sweeps, tolerance):
+    """Conservative slumping: wherever the drop to one of the 8 neighbours exceeds the limit
+    slope, half the excess moves down to it (Gauss-Seidel in a fixed order, so deterministic).
+    Returns the largest excess left (m)."""
+    rows, cols = z.shape
+    straight = tan_limit * spacing
+    diagonal = tan_limit * spacing * math.sqrt(2.0)
+    worst = 0.0
+    for _ in range(sweeps):
+        worst = 0.0
+        for r in range(rows):
+            for c in range(cols):
+                for dr in range(-1, 2):
+                    for dc in range(-1, 2):
+                        if dr == 0 and dc == 0:
+                            continue
+                        rr = r + dr
+                        cc = c + dc
+                        if rr < 0 or cc < 0 or rr >= rows or cc >= cols:
+                            continue
+                        limit = diagonal if dr != 0 and dc != 0 else straight
+                        excess = z[r, c] - z[rr, cc] - limit
+                        if excess > 0.0:
+                            if excess > worst:
+                                worst = excess
+                            z[r, c] -= 0.5 * excess
+                            z[rr, cc] += 0.5 * excess
+        if worst < tolerance:
             break
     return worst

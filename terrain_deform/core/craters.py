@@ -15,14 +15,15 @@ superpose (kernels: the sum over active charges).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
 
-from .explosion import Blast, crater_width
+from .explosion import Charge, crater_width
 from .grid import GridGeometry, bilinear_heights
 from .materials import Material
+from .state import BlastField, no_bodies, no_samples, step_loads
+from .surface import MAX_SUBSTEPS, SurfaceSim
 
 CELLS_ACROSS_CRATER = 48  # patch spacing: the crater's width over this, or the terrain's spacing
 # ... and never finer than eq. 10's width (the sand crater of the charge) over this: a strong
@@ -35,14 +36,9 @@ RELAX_TOLERANCE = 1e-3  # of the patch spacing: slopes within this of the limit 
 # Bilinear interpolation of a field whose 8-neighbour slopes are within tan(phi) can slope up to
 # 1.08 tan(phi) inside a cell; relaxing to tan(phi) / 1.08 keeps the terrain's slopes within phi.
 BILINEAR_SLOPE_MARGIN = 1.08
-
-
-@dataclass
-class Charge:
-    position: np.ndarray
-    tnt_mass_kg: float
-    ends_at: float  # simulated time the pressure field stops acting
-    radius: float  # m, the apparent crater radius predicted against the ground it went off over
+BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
+BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
+COMPACT_EVERY_STEPS = 10  # the patch's unused pinned particles are dropped this often
 
 
 def patch_spacing(terrain_spacing: float, yield_radius: float, tnt_kg: float) -> float:
@@ -86,51 +82,17 @@ def sample_at(field, x0, y0, spacing, px, py, out):
         out[k] = _bilinear(field, x0, y0, spacing, px[k], py[k])
 
 
-@njit(cache=True)
-def relax_slopes(z, spacing, tan_limit, sweeps, tolerance):
-    """Conservative slumping: wherever the drop to one of the 8 neighbours exceeds the limit
-    slope, half the excess moves down to it (Gauss-Seidel in a fixed order, so deterministic).
-    Returns the largest excess left (m)."""
-    rows, cols = z.shape
-    straight = tan_limit * spacing
-    diagonal = tan_limit * spacing * math.sqrt(2.0)
-    worst = 0.0
-    for _ in range(sweeps):
-        worst = 0.0
-        for r in range(rows):
-            for c in range(cols):
-                for dr in range(-1, 2):
-                    for dc in range(-1, 2):
-                        if dr == 0 and dc == 0:
-                            continue
-                        rr = r + dr
-                        cc = c + dc
-                        if rr < 0 or cc < 0 or rr >= rows or cc >= cols:
-                            continue
-                        limit = diagonal if dr != 0 and dc != 0 else straight
-                        excess = z[r, c] - z[rr, cc] - limit
-                        if excess > 0.0:
-                            if excess > worst:
-                                worst = excess
-                            z[r, c] -= 0.5 * excess
-                            z[rr, cc] += 0.5 * excess
-        if worst < tolerance:
-            break
-    return worst
-
-
 class BlastPatch:
-    """One group of charges on its own particle grid, stepped alongside the terrain."""
+    """One group of charges on a soil grid of its own (a SurfaceSim under their pressure field),
+    stepped alongside the terrain."""
 
     def __init__(self, terrain: GridGeometry, surface: np.ndarray, material: Material,
                  charges: list[Charge], time: float, dt: float, particle_mass: float | None,
                  optimise: bool, carried_volume: float = 0.0):
-        from .simulator import TerrainSimulator  # the patch is a simulator of its own
         self.material = material
-        self.charges = charges
+        self.charges = charges  # the terrain's charges, detonated: their fields act until ends_at
         self.carried_volume = carried_volume  # crater volume of patches merged into this one
-        blasts = [Blast(c.tnt_mass_kg, material.for_blast()) for c in charges]
-        radii = [b.yield_radius_m for b in blasts]
+        radii = [c.blast.yield_radius_m for c in charges]
         largest = int(np.argmax(radii))
         spacing = patch_spacing(terrain.resolution, radii[largest], charges[largest].tnt_mass_kg)
         lo = np.min([c.position[:2] - PATCH_HALF_SIZE * x for c, x in zip(charges, radii)], axis=0)
@@ -159,13 +121,13 @@ class BlastPatch:
         heights, _ = bilinear_heights(terrain, surface, gx.ravel(), gy.ravel())
         heights = np.where(np.isfinite(heights), heights, 0.0).reshape(gx.shape)
         mass = None if particle_mass is None else particle_mass * (spacing / terrain.resolution) ** 2
-        self.sim = TerrainSimulator(self.geometry, material.for_blast(), heights, dt=dt,
-                                    particle_mass=mass, optimise=optimise, blast_patches=False)
-        self.sim.time = time
-        for charge in charges:
-            if charge.ends_at > time:
-                self.sim.queue_charge(charge.position, charge.tnt_mass_kg, charge.ends_at - time)
-        self.active_blasts: list = []  # the terrain's reports of these charges
+        self.soil = SurfaceSim(self.geometry, material.for_blast(), heights, particle_mass=mass, optimise=optimise)
+        self.time = time
+        self.dt = dt
+        self.steps = 0
+        self._bodies = no_bodies()
+        # Charges whose reach is freed at the patch's first step (those still acting).
+        self._to_free = [c for c in charges if c.acting(time)]
         self.reference = heights.copy()
         # The terrain nodes this patch can change, and the change handed over so far.
         txs, tys = terrain.node_xy()
@@ -185,25 +147,25 @@ class BlastPatch:
                 and g.origin_y - reach <= position[1] <= g.origin_y + g.extent_y + reach)
 
     def crater_volume(self) -> float:
-        deficit = np.maximum(self.reference - self.sim.surface, 0.0)
+        deficit = np.maximum(self.reference - self.soil.surface, 0.0)
         return float(deficit.sum()) * self.geometry.resolution ** 2 + self.carried_volume
 
     def advance(self):
         """One step of the patch. Returns its height change since the last call on the patch grid
         and the terrain node box (row0, col0, row1, col1) that change reaches, or None."""
         if not self.deposited:
-            self.sim.step()
-            if not self.sim.blasts and not self.sim.particles.free.any():
+            acting = self._step_soil()
+            if not acting and not self.soil.particles.free.any():
                 self._deposit_ejecta()
                 self.deposited = True
         else:
             g = self.geometry
             tan_limit = math.tan(math.radians(self.material.angle_of_repose_deg)) / BILINEAR_SLOPE_MARGIN
-            worst = self.sim.relax_terrain(tan_limit, RELAX_SWEEPS_PER_STEP, RELAX_TOLERANCE * g.resolution)
+            worst = self.soil.relax(tan_limit, RELAX_SWEEPS_PER_STEP, RELAX_TOLERANCE * g.resolution)
             self.finished = worst < RELAX_TOLERANCE * g.resolution
         # Bilinear interpolation is linear: the terrain's increment is the sample of the patch's.
-        delta = self.sim.surface - self._handed_over
-        self._handed_over = self.sim.surface.copy()
+        delta = self.soil.surface - self._handed_over
+        self._handed_over = self.soil.surface.copy()
         rows, cols = np.nonzero(delta)
         if len(rows) == 0:
             return delta, None
@@ -218,6 +180,37 @@ class BlastPatch:
         if c1 <= c0 or r1 <= r0:
             return delta, None
         return delta, (int(self.rows[r0]), int(self.cols[c0]), int(self.rows[r1 - 1]), int(self.cols[c1 - 1]))
+
+    def _damping(self, charge: Charge) -> float:
+        """Global damping (eq. 3) added while a charge acts: critical for the soil's approach to
+        the yield surface (Blast.response_rate), so the crater settles without overshoot."""
+        return 2.0 * BLAST_DAMPING_RATIO * self.soil.model.particle_mass * charge.blast.response_rate
+
+    def _step_soil(self) -> bool:
+        """One step of the patch's soil under the charges' field: the stages of the terrain's
+        step, without bodies (RK4 while a field acts: kernels._integrate_particles). Returns
+        whether a field acted."""
+        soil = self.soil
+        for charge in self._to_free:  # activation: the first step frees each charge's reach
+            soil.free_within(charge.position, BLAST_REACH * charge.blast.yield_radius_m)
+        self._to_free = []
+        acting = [c for c in self.charges if c.acting(self.time)]
+        soil.bond_new_particles()
+        dampings = [self._damping(c) for c in acting]
+        field = BlastField(np.array([c.position for c in acting]).reshape(-1, 3),
+                           np.array([c.blast.total_pressure_pa for c in acting]),
+                           np.array([c.blast.epicentre_radius_m for c in acting]), np.array(dampings),
+                           np.array([BLAST_REACH * c.blast.yield_radius_m for c in acting]))
+        n_sub = min(max(1, int(math.ceil(self.dt / soil.substep_limit(dampings, False)))), MAX_SUBSTEPS)
+        totals = step_loads(0, len(soil.particles.pos))
+        soil.run_substeps(n_sub, self.dt / n_sub, field, no_samples(), self._bodies, totals)
+        self.time += self.dt
+        self.steps += 1
+        soil.write_back(mark=False)  # no body queries the patch's tree
+        soil.retire(totals.touched, bool(acting), mark=False)
+        if self.steps % COMPACT_EVERY_STEPS == 0:
+            soil.compact()
+        return bool(acting)
 
     def _deposit_ejecta(self) -> None:
         """The crater's volume, less compaction, as a rim and blanket thinning as r^-3 from the
@@ -245,4 +238,4 @@ class BlastPatch:
         if total <= 0.0:
             return
         self.ejecta_volume_m3 = volume
-        self.sim.add_to_terrain(volume * weight / total)
+        self.soil.add_everywhere(volume * weight / total)

@@ -164,3 +164,28 @@ class Blast:
         shock crosses it (diffraction loading)."""
         transit = 2.0 * body_radius_m / SPEED_OF_SOUND_M_S
         return float(self.air_pressure_at(distance_m)) * math.pi * body_radius_m ** 2 * transit
+
+
+@dataclass(eq=False)  # one charge is itself only: its position is an array
+class Charge:
+    """A charge from its acceptance to the end of its pressure field: queued, then detonated
+    (its field acts until ends_at, on a blast patch), then settled."""
+
+    position: np.ndarray  # (3,) m, terrain frame
+    blast: Blast
+    # m, the quasi-static crater (Blast.predicted_crater) against the ground it went off over.
+    predicted_width: float = 0.0
+    predicted_depth: float = 0.0
+    ends_at: float = math.inf  # simulated time its field stops acting (set when it goes off)
+
+    @property
+    def tnt_mass_kg(self) -> float:
+        return self.blast.tnt_mass_kg
+
+    @property
+    def radius(self) -> float:
+        """m, the predicted apparent crater's radius (where the ejecta blanket starts)."""
+        return 0.5 * self.predicted_width
+
+    def acting(self, time: float) -> bool:
+        return self.ends_at > time

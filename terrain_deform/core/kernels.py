@@ -32,7 +32,17 @@ from .contact_law import (
 )
 from .model import BOND_MASS_SPRING
 from .shapes import rotation, vertical_ray
-from .state import MODE_DYNAMIC, MODE_KINEMATIC, StepLoads
+from .state import (
+    MODE_DYNAMIC,
+    MODE_KINEMATIC,
+    PATCH_AREA,
+    PATCH_LOAD,
+    PATCH_MX,
+    PATCH_MY,
+    PATCH_MZ,
+    PATCH_WIDTH,
+    StepLoads,
+)
 
 MAX_SPEED = 2000.0  # m/s; bounds every velocity so that no input can produce inf
 MIN_DISTANCE_RATIO = 0.25  # r >= r0/4 in the bond law: finite force under any overlap
@@ -446,11 +456,11 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, law_hori
         loads.torque[ib, 0] += ry * fz - rz * fy
         loads.torque[ib, 1] += rz * fx - rx * fz
         loads.torque[ib, 2] += rx * fy - ry * fx
-        loads.patch[ib, 0] += fn * qx
-        loads.patch[ib, 1] += fn * qy
-        loads.patch[ib, 2] += fn * z_in
-        loads.patch[ib, 3] += fn
-        loads.patch[ib, 4] += samples.area[t]
+        loads.patch[ib, PATCH_MX] += fn * qx
+        loads.patch[ib, PATCH_MY] += fn * qy
+        loads.patch[ib, PATCH_MZ] += fn * z_in
+        loads.patch[ib, PATCH_LOAD] += fn
+        loads.patch[ib, PATCH_AREA] += samples.area[t]
         # A column carries compression only: shear that would lift it goes into the ground.
         push = -fz if fz > 0.0 else 0.0
         for k in range(4):
@@ -698,7 +708,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
     work = Workspace(np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)), np.zeros((n_rk, 3)),
                      np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
                      np.empty((n_rk, 3)), np.empty((n_rk, 3)))
-    loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
+    loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, PATCH_WIDTH)),
                       totals.touched, totals.push, totals.law)
     for s in range(n_sub):
         work.contact[:, :] = 0.0
@@ -718,6 +728,6 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
             for d in range(3):
                 totals.force[b, d] += h * loads.force[b, d]
                 totals.torque[b, d] += h * loads.torque[b, d]
-            for d in range(5):
+            for d in range(PATCH_WIDTH):
                 totals.patch[b, d] += h * loads.patch[b, d]
     return n_sub

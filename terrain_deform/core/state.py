@@ -291,13 +291,20 @@ class Bonds(NamedTuple):
     neighbour: np.ndarray  # (n, 8) int64
 
 
+# StepLoads.patch's columns: the normal force's moments sum f_n q (x, y, z), the normal force
+# sum f_n (their quotient is the contact centroid) and the plan area in contact.
+PATCH_MX, PATCH_MY, PATCH_MZ, PATCH_LOAD, PATCH_AREA = range(5)
+PATCH_WIDTH = 5
+PATCH_MOMENT = slice(PATCH_MX, PATCH_MZ + 1)
+
+
 class StepLoads(NamedTuple):
     """Time integrals over a step of each body's contact load, and which particles it touched;
     law holds each body's contact law of the last substep (the LAW_* columns)."""
 
     force: np.ndarray  # (b, 3) N s
     torque: np.ndarray  # (b, 3) N m s about the body origin
-    patch: np.ndarray  # (b, 5) (sum f_n q, sum f_n, area in contact) s, for the centroid and area
+    patch: np.ndarray  # (b, PATCH_WIDTH) s, the PATCH_* columns: for the contact centroid and area
     touched: np.ndarray  # (n,) bool
     push: np.ndarray  # (n,) N s, downward force bodies pressed each particle's column with
     law: np.ndarray  # (b, LAW_WIDTH), at the last substep
@@ -309,7 +316,7 @@ def step_loads(n_bodies: int, n_particles: int) -> StepLoads:
     """Zeroed step loads (the gap column starts at infinity: no clearance seen)."""
     law = np.zeros((n_bodies, LAW_WIDTH))
     law[:, LAW_GAP] = np.inf
-    return StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 5)),
+    return StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, PATCH_WIDTH)),
                      np.zeros(n_particles, dtype=np.bool_), np.zeros(n_particles), law)
 
 
@@ -331,3 +338,11 @@ class ContactSamples(NamedTuple):
 def no_samples() -> ContactSamples:
     return ContactSamples(np.zeros((0, 2)), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4)),
                           np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64))
+
+
+def no_bodies() -> Bodies:
+    """No rigid body (a blast patch's soil)."""
+    vec = np.zeros((0, 3))
+    return Bodies(vec, vec.copy(), np.zeros((0, 4)), vec.copy(), vec.copy(), vec.copy(), np.zeros(0, dtype=np.int64),
+                  vec.copy(), np.zeros(0), np.zeros(0), vec.copy(), np.zeros(0, dtype=np.int64), np.zeros(0),
+                  np.zeros(0), np.zeros(0))
