@@ -528,8 +528,8 @@ def _in_process(target, *args):
 
 
 STAGE_COLUMNS = {"activation": "activ", "broad_phase": "broad", "neighbours": "nbrs", "substeps.forces": "forces",
-                 "substeps.contact_and_integration": "int+con", "berms": "berms", "write_back": "wback", "retirement": "retire",
-                 "compaction": "compact"}
+                 "substeps.contact_and_integration": "int+con", "berms": "berms", "write_back": "wback",
+                 "retirement": "retire", "compaction": "compact"}
 
 
 def _table(records):
