@@ -22,7 +22,7 @@ export CMAKE_PREFIX_PATH := $(VENV)
 
 CORE_SOURCES := $(shell find terrain_deform/core -name '*.py')
 
-.PHONY: setup test demo demo-rover bench soak clean
+.PHONY: setup check test demo demo-rover bench soak clean
 .DEFAULT_GOAL := setup
 
 setup: $(VENV)/.kernels.stamp
@@ -82,16 +82,25 @@ $(VENV)/.kernels.stamp: $(VENV)/.pkg.stamp $(CORE_SOURCES)
 	$(PY) -m terrain_deform.core.warmup
 	touch $@
 
-# The ROS-free core tests again with numba's bounds checks (an index past an array that has grown
-# is an IndexError instead of a read of foreign memory), compiled into a cache of their own.
-BOUNDSCHECK_TESTS := test/test_many_bodies.py test/test_large_deformation.py test/test_bodies.py \
-    test/test_craters.py test/test_crater_resolution.py test/test_explosion_equations.py \
-    test/test_lennard_jones.py test/test_persistence.py test/test_robustness.py test/test_structures.py \
-    test/test_terramechanics.py test/test_traversability.py test/test_wheel_terms.py
+# The ROS-free core tests run a second time with numba's bounds checks (an index past an array
+# that has grown is an IndexError instead of a read of foreign memory), from a cache of their own
+# that setup fills too, so that the normal build stays fast and `make test` compiles nothing.
+BOUNDSCHECK := NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=$(VENV)/numba-boundscheck
+$(VENV)/.kernels-boundscheck.stamp: $(VENV)/.kernels.stamp
+	$(BOUNDSCHECK) $(PY) -m terrain_deform.core.warmup
+	touch $@
 
-test: setup
-	$(PY) -m pytest test
-	NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=$(VENV)/numba-boundscheck $(PY) -m pytest -q $(BOUNDSCHECK_TESTS)
+# Tests run on every core (pytest-xdist, a file per worker: some files share state between
+# their tests); the layers are folders of test/ (test/conftest.py).
+PYTEST := $(PY) -m pytest -n $(shell nproc 2>/dev/null || echo 2) --dist loadfile
+
+# The inner loop: the physics, the node's ROS-free logic and the static checks.
+check: setup
+	$(PYTEST) -q test/core test/shell test/static
+
+test: setup $(VENV)/.kernels-boundscheck.stamp
+	$(PYTEST) test
+	$(BOUNDSCHECK) $(PYTEST) -q test/core
 
 demo: setup
 	$(PY) -m terrain_deform.demo
@@ -102,8 +111,10 @@ demo-rover: setup
 bench: setup
 	$(PY) -m terrain_deform.bench
 
-# 30 minutes of mixed load on terrain_node as a process (not part of `make test`).
+# 30 minutes of mixed load on terrain_node as a process, and the input fuzz at its long count
+# (10 000 messages a suite; `make test` sends 1 000). Not part of `make test`.
 soak: setup
+	TERRAIN_FUZZ_MESSAGES=10000 $(PY) -m pytest -q test/ros/test_fuzz.py
 	$(PY) -m terrain_deform.soak --duration-s 1800 --out out/soak
 
 clean:

@@ -9,7 +9,7 @@ from terrain_deform.params import dynamic_parameters
 from terrain_deform.settings import BodySettings, Limits, declared_fields, default_of, parameters
 from terrain_deform.testing import TerrainHarness
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 REGENERATE = "run `python -m terrain_deform.settings` after changing terrain_deform/settings.py"
 
 

@@ -33,7 +33,7 @@ from terrain_deform.lifecycle_node import TerrainLifecycleNode
 from terrain_deform.node import TerrainNode
 from terrain_deform.testing import LATCHED, TerrainHarness, grid_map_layers
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 SMALL = [Parameter("grid.size_x", value=48), Parameter("grid.size_y", value=48),
          Parameter("grid.resolution", value=0.25), Parameter("heightmap_rate_hz", value=20.0),
          Parameter("heightmap_full_period_s", value=1.0)]
@@ -268,7 +268,7 @@ def test_the_readmes_command_line_as_a_process_configures_bonds_and_publishes(tm
     exe = os.path.join(os.path.dirname(sys.executable), "terrain_lifecycle_node")
     if not os.path.exists(exe):
         pytest.skip("terrain_lifecycle_node is not installed (run make setup)")
-    domain = 59
+    domain = 60
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     proc = subprocess.Popen([exe, "--ros-args", "--params-file", str(REPO / "config" / "terrain.yaml"),
                              "-r", "__ns:=/sim"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

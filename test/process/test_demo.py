@@ -7,12 +7,12 @@ import sys
 
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.mark.timeout(240)
 def test_short_demo_writes_every_file_and_a_decodable_recording(tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID="57", PYTHONPATH=REPO)
+    env = dict(os.environ, ROS_DOMAIN_ID="56", PYTHONPATH=REPO)
     env.setdefault("AMENT_PREFIX_PATH", os.path.dirname(os.path.dirname(sys.executable)))
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])  # a laptop's other load
     try:

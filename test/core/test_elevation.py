@@ -9,30 +9,12 @@ from terrain_deform.core.elevation import ElevationError, read_elevation
 from terrain_deform.core.persistence import load_initial_surface
 
 rasterio = pytest.importorskip("rasterio")
-from rasterio.transform import from_origin  # noqa: E402
 
-UTM = "EPSG:32633"  # WGS 84 / UTM zone 33N, metres
-EAST, NORTH = 500_000.0, 5_000_000.0  # the raster's top-left corner
-
-
-def _dem(path, values, cell=1.0, crs=UTM, nodata=None, west=EAST, top=NORTH):
-    rows, cols = values.shape
-    with rasterio.open(path, "w", driver="GTiff", height=rows, width=cols, count=1, dtype="float32", crs=crs,
-                       transform=from_origin(west, top, cell, cell), nodata=nodata, tiled=True,
-                       blockxsize=64, blockysize=64) as out:
-        out.write(values.astype(np.float32), 1)
-    return str(path)
-
-
-def _plane(rows, cols, cell=1.0, west=EAST, top=NORTH):
-    """z = 100 + 0.02 E' - 0.01 N' at the cell centres (E', N' from the corner)."""
-    e = west + (np.arange(cols) + 0.5) * cell - EAST
-    n = top - (np.arange(rows) + 0.5) * cell - (NORTH - rows * cell)
-    return 100.0 + 0.02 * e[None, :] - 0.01 * n[:, None]
+from elevation_cases import EAST, NORTH, UTM, plane, write_dem  # noqa: E402
 
 
 def test_a_1_m_dem_becomes_a_2_cm_grid_and_a_plane_stays_a_plane(tmp_path):
-    path = _dem(tmp_path / "plane.tif", _plane(200, 300))
+    path = write_dem(tmp_path / "plane.tif", plane(200, 300))
     geometry = GridGeometry(500, 400, 0.02, origin_x=3.0, origin_y=-6.0)
     offset = (EAST + 100.0, NORTH - 200.0 + 50.0)  # the terrain frame's origin in the CRS
     dem = read_elevation(path, geometry, offset)
@@ -46,7 +28,7 @@ def test_a_1_m_dem_becomes_a_2_cm_grid_and_a_plane_stays_a_plane(tmp_path):
 
 def test_between_cell_centres_the_height_is_bilinear(tmp_path):
     values = np.array([[0.0, 1.0], [2.0, 7.0]])  # top row first
-    path = _dem(tmp_path / "four.tif", values, cell=10.0)
+    path = write_dem(tmp_path / "four.tif", values, cell=10.0)
     geometry = GridGeometry(4, 4, 2.5, origin_x=5.0, origin_y=5.0)  # nodes 6.25 .. 13.75 m from the corner
     heights = read_elevation(path, geometry, (EAST, NORTH - 20.0)).heights
     # Node (row 0, col 0) at 6.25 m east and north of the corner: 0.125 of the way from the
@@ -61,7 +43,7 @@ def test_between_cell_centres_the_height_is_bilinear(tmp_path):
 
 def test_the_raster_is_read_window_by_window(tmp_path):
     values = np.random.default_rng(3).normal(size=(1000, 1000))
-    path = _dem(tmp_path / "big.tif", values)
+    path = write_dem(tmp_path / "big.tif", values)
     geometry = GridGeometry(1000, 1000, 0.05)  # 50 m square in the middle of a 1 km raster
     dem = read_elevation(path, geometry, (EAST + 400.0, NORTH - 600.0), strip_rows=200)
     assert dem.windows_read == 5
@@ -70,9 +52,9 @@ def test_the_raster_is_read_window_by_window(tmp_path):
 
 
 def test_nodata_is_filled_from_the_nearest_node_but_refused_under_a_start(tmp_path):
-    values = _plane(100, 100)
+    values = plane(100, 100)
     values[40:60, 40:60] = -9999.0
-    path = _dem(tmp_path / "hole.tif", values, nodata=-9999.0)
+    path = write_dem(tmp_path / "hole.tif", values, nodata=-9999.0)
     geometry = GridGeometry(100, 100, 1.0)
     offset = (EAST, NORTH - 100.0)
     dem = read_elevation(path, geometry, offset, keep_xy=[(10.0, 10.0)])
@@ -84,7 +66,7 @@ def test_nodata_is_filled_from_the_nearest_node_but_refused_under_a_start(tmp_pa
 
 @pytest.mark.parametrize("crs, reason", [("EPSG:4326", "geographic CRS"), (None, "no CRS")])
 def test_a_raster_without_a_projected_crs_is_refused(tmp_path, crs, reason):
-    path = _dem(tmp_path / "geo.tif", _plane(20, 20), crs=crs)
+    path = write_dem(tmp_path / "geo.tif", plane(20, 20), crs=crs)
     with pytest.raises(ElevationError, match=reason):
         read_elevation(path, GridGeometry(10, 10, 1.0), (EAST, NORTH - 20.0))
 
@@ -94,23 +76,6 @@ def test_an_unreadable_raster_or_a_grid_beside_it_is_refused(tmp_path):
     broken.write_bytes(b"not a tiff")
     with pytest.raises(ElevationError, match="does not open"):
         load_initial_surface(GridGeometry(10, 10, 1.0), str(broken))
-    path = _dem(tmp_path / "plane.tif", _plane(20, 20))
+    path = write_dem(tmp_path / "plane.tif", plane(20, 20))
     with pytest.raises(ElevationError, match="outside the raster"):
         read_elevation(path, GridGeometry(10, 10, 1.0), (EAST + 1000.0, NORTH))
-
-
-def test_the_node_starts_on_an_elevation_model(tmp_path):
-    from rclpy.parameter import Parameter
-    from terrain_deform_msgs.msg import HeightMap
-
-    from terrain_deform.testing import LATCHED, TerrainHarness, heightmap_array
-
-    path = _dem(tmp_path / "plane.tif", _plane(60, 60))
-    params = [Parameter("grid.size_x", value=40), Parameter("grid.size_y", value=30),
-              Parameter("grid.resolution", value=0.5), Parameter("grid.initial_surface", value=path),
-              Parameter("grid.crs_offset_x", value=EAST + 10.0), Parameter("grid.crs_offset_y", value=NORTH - 50.0)]
-    with TerrainHarness(parameter_overrides=params) as h:
-        expected = read_elevation(path, h.node.sim.geometry, (EAST + 10.0, NORTH - 50.0)).heights
-        np.testing.assert_allclose(np.array(h.node.sim.surface), expected, atol=1e-4)
-        heightmap = h.wait_for_message(HeightMap, "terrain/heightmap", LATCHED)
-        np.testing.assert_allclose(heightmap_array(heightmap), expected, atol=1e-4)

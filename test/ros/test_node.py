@@ -23,7 +23,7 @@ from terrain_deform.core.explosion import crater_width
 from terrain_deform.core.measure import apparent_crater
 from terrain_deform.testing import LATCHED, TerrainHarness
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SMALL = [Parameter("grid.size_x", value=64), Parameter("grid.size_y", value=64),
          Parameter("grid.resolution", value=0.25), Parameter("heightmap_rate_hz", value=20.0),
          Parameter("mesh_rate_hz", value=20.0)]

@@ -175,7 +175,7 @@ def test_core_imports_no_ros():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', 'std_msgs')]; "
             "print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            cwd=__import__("pathlib").Path(__file__).resolve().parents[1])
+                            cwd=__import__("pathlib").Path(__file__).resolve().parents[2])
     assert result.returncode == 0, result.stdout + result.stderr
 
 
