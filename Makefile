@@ -103,19 +103,19 @@ test: setup $(VENV)/.kernels-boundscheck.stamp
 	$(BOUNDSCHECK) $(PYTEST) -q test/core
 
 demo: setup
-	$(PY) -m terrain_deform.demo
+	$(PY) -m terrain_deform.apps.demo
 
 demo-rover: setup
-	$(PY) -m terrain_deform.rover_demo
+	$(PY) -m terrain_deform.apps.rover_demo
 
 bench: setup
-	$(PY) -m terrain_deform.bench
+	$(PY) -m terrain_deform.apps.bench
 
 # 30 minutes of mixed load on terrain_node as a process, and the input fuzz at its long count
 # (10 000 messages a suite; `make test` sends 1 000). Not part of `make test`.
 soak: setup
 	TERRAIN_FUZZ_MESSAGES=10000 $(PY) -m pytest -q test/ros/test_fuzz.py
-	$(PY) -m terrain_deform.soak --duration-s 1800 --out out/soak
+	$(PY) -m terrain_deform.apps.soak --duration-s 1800 --out out/soak
 
 clean:
 	rm -rf $(BUILD) install log out

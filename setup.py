@@ -23,10 +23,10 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            f"terrain_node = {package_name}.node:main",
-            f"terrain_lifecycle_node = {package_name}.lifecycle_node:main",
-            f"terrain_demo = {package_name}.demo:main",
-            f"terrain_rover_demo = {package_name}.rover_demo:main",
+            f"terrain_node = {package_name}.ros.node:main",
+            f"terrain_lifecycle_node = {package_name}.ros.lifecycle_node:main",
+            f"terrain_demo = {package_name}.apps.demo:main",
+            f"terrain_rover_demo = {package_name}.apps.rover_demo:main",
         ],
     },
 )

@@ -1,5 +1,5 @@
 # `make demo-rover`: a four-wheel rover drives through a crater's rim on sand. The client
-# (terrain_deform/rover_client.py) runs the rover in MuJoCo and owns /clock; the wheels are
+# (terrain_deform/apps/rover_client.py) runs the rover in MuJoCo and owns /clock; the wheels are
 # kinematic cylinders on their pose topics, and this node steps in lockstep with the client
 # (each step waits for the wheels' poses at its time). 8 m x 4 m at 2 cm.
 /**:  # every node name and namespace: a key naming the node would not match under a namespace

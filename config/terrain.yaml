@@ -1,5 +1,5 @@
-# terrain_node parameters, every one with its default; written by `python -m terrain_deform.settings`
-# from terrain_deform/settings.py (edit there). Units are SI; positions are in the terrain frame (ENU).
+# terrain_node parameters, every one with its default; written by `python -m terrain_deform.shell.settings`
+# from terrain_deform/shell/settings.py (edit there). Units are SI; positions are in the terrain frame (ENU).
 # Run: ros2 run terrain_deform terrain_node --ros-args --params-file config/terrain.yaml
 # Parameters marked (run time) may be set while the node runs; the others are read at start.
 # The key /** matches the node under any name and namespace (-r __ns:=/sim, -r __node:=...):

@@ -69,7 +69,7 @@ def drive(geometry: GridGeometry, seconds: float, spin_rad_s: float = 4.0, start
                     time.sleep(pause_s)
         wall = time.perf_counter() - wall0
         node = h.node
-        run = LockstepRun(np.array(trajectory), np.array(node.sim.surface), node.sim.time, node._overruns,
+        run = LockstepRun(np.array(trajectory), np.array(node.sim.surface), node.sim.time, node.step_clock.overruns,
                           sum(node.teleported.values()), node.step_errors, wall, bridge.timers.terrain_steps)
         client.destroy_node()
         return run

@@ -23,11 +23,11 @@ from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate
 
-from ..convert import apply_update, contact_law_from_msg, heightmap_array
 from ..core.bodies import RigidBody
 from ..core.contact_law import ContactLaw
 from ..core.grid import GridGeometry, bilinear_heights, union_box
-from ..qos import LATCHED, STREAM
+from ..ros.convert import apply_update, contact_law_from_msg, heightmap_array
+from ..ros.qos import LATCHED, STREAM
 
 CLOCK_START_S = 1.0  # simulated time 0 means "no clock yet" to ROS
 CLOCK_LEAD_S = 1e-6  # /clock a hair past the step time, so that the node's floor counts the step

@@ -8,11 +8,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .contact_law import ContactLaw
-
-# kinematic: the pose comes from the stack; dynamic: integrated under gravity and contact;
-# rig: a test rig's wheel, its horizontal velocity and angular velocity held, free to sink.
-BODY_MODES = ("kinematic", "dynamic", "rig")
-BODY_SHAPES = ("sphere", "cylinder", "box")
+from .math3d import rotation
+from .types import BodyMode, BodyShape
 
 
 @dataclass
@@ -20,7 +17,7 @@ class RigidBody:
     name: str
     radius: float  # m; sphere and cylinder
     mass: float  # kg
-    mode: str = "dynamic"
+    mode: BodyMode | str = BodyMode.DYNAMIC  # a name is parsed into the enum
     position: tuple = (0.0, 0.0, 0.0)  # m, terrain frame
     velocity: tuple = (0.0, 0.0, 0.0)  # m/s
     # kg m^2 about any axis; None: the shape's own principal moments (solid, uniform density).
@@ -29,24 +26,25 @@ class RigidBody:
     friction: float | None = None  # tan(phi) against the soil; None: the material's
     # Share of the blast impulse the body receives (0: shielded, as in the paper's scene).
     blast_exposure: float = 1.0
-    shape: str = "sphere"
+    shape: BodyShape | str = BodyShape.SPHERE
     width: float = 0.0  # m, a cylinder's length along its axis (the body frame's y, as ROS wheels)
     size: tuple = (0.0, 0.0, 0.0)  # m, a box's edges along the body frame's x, y, z
 
     def __post_init__(self):
         if not self.name or "/" in self.name:
             raise ValueError(f"body name {self.name!r} must be non-empty and contain no '/'")
-        if self.mode not in BODY_MODES:
-            raise ValueError(f"body {self.name}: mode must be one of {BODY_MODES}")
-        if self.shape not in BODY_SHAPES:
-            raise ValueError(f"body {self.name}: shape must be one of {BODY_SHAPES}")
-        if self.shape == "box":
+        for label, kind in (("mode", BodyMode), ("shape", BodyShape)):
+            try:
+                setattr(self, label, kind.parse(getattr(self, label)))
+            except ValueError:
+                raise ValueError(f"body {self.name}: {label} must be one of {kind.names()}") from None
+        if self.shape == BodyShape.BOX:
             size = np.asarray(self.size, dtype=np.float64)
             if size.shape != (3,) or not np.all(np.isfinite(size)) or not np.all(size > 0.0):
                 raise ValueError(f"body {self.name}: a box needs size [x, y, z], all positive")
             self.size = tuple(float(v) for v in size)
             self.radius = float(np.linalg.norm(size)) / 2.0  # the bounding sphere
-        if self.shape == "cylinder" and not (np.isfinite(self.width) and self.width > 0.0):
+        if self.shape == BodyShape.CYLINDER and not (np.isfinite(self.width) and self.width > 0.0):
             raise ValueError(f"body {self.name}: a cylinder needs a positive width")
         for label, value in (("radius", self.radius), ("mass", self.mass)):
             if not (np.isfinite(value) and value > 0.0):
@@ -68,9 +66,9 @@ class RigidBody:
     def dimensions(self) -> tuple[float, float, float]:
         """What the contact kernel needs: sphere (r, 0, 0), cylinder (r, half-width, 0), box
         half-edges."""
-        if self.shape == "box":
+        if self.shape == BodyShape.BOX:
             return (0.5 * self.size[0], 0.5 * self.size[1], 0.5 * self.size[2])
-        if self.shape == "cylinder":
+        if self.shape == BodyShape.CYLINDER:
             return (self.radius, 0.5 * self.width, 0.0)
         return (self.radius, 0.0, 0.0)
 
@@ -80,10 +78,10 @@ class RigidBody:
         if self.inertia is not None:
             return (self.inertia,) * 3
         m, r = self.mass, self.radius
-        if self.shape == "cylinder":
+        if self.shape == BodyShape.CYLINDER:
             side = m * (3.0 * r * r + self.width * self.width) / 12.0
             return (side, 0.5 * m * r * r, side)
-        if self.shape == "box":
+        if self.shape == BodyShape.BOX:
             x, y, z = self.size
             return (m * (y * y + z * z) / 12.0, m * (x * x + z * z) / 12.0, m * (x * x + y * y) / 12.0)
         return (0.4 * m * r * r,) * 3
@@ -93,10 +91,10 @@ class RigidBody:
         """(Bekker width b, the largest plan area it presses with), m and m^2: a cylinder's width
         (a wheel), a box's shorter plan edge (a plate or foot), a sphere's radius (Bekker's
         circular plates take b as the radius)."""
-        if self.shape == "box":
+        if self.shape == BodyShape.BOX:
             x, y, _ = self.size
             return min(x, y), x * y
-        if self.shape == "cylinder":
+        if self.shape == BodyShape.CYLINDER:
             return min(self.width, 2.0 * self.radius), 2.0 * self.radius * self.width
         return self.radius, math.pi * self.radius * self.radius
 
@@ -160,7 +158,7 @@ def wheel_terms(orientation, velocity, angular_velocity, force, torque, radius: 
     driving slip 1 - v / (r w) when the rim is faster than the ground speed and his skid
     r w / v - 1 when slower (a locked wheel -1, one spinning in place 1); beyond +-1 only when rim
     and ground move opposite ways (a wheel spun forward while it slides back)."""
-    r = quaternion_matrix(orientation)
+    r = rotation(np.asarray(orientation, dtype=np.float64))
     axle = r[:, 1]
     heading = np.cross(axle, (0.0, 0.0, 1.0))
     norm = float(np.linalg.norm(heading))
@@ -178,33 +176,3 @@ def wheel_terms(orientation, velocity, angular_velocity, force, torque, radius: 
     axle_torque = float(np.dot(torque, axle))
     resistance = -axle_torque if spin >= 0.0 else axle_torque
     return WheelTerms(slip, angle, float(np.dot(force, heading)), resistance, v, spin)
-
-
-def quaternion_matrix(q) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z): body axes as columns."""
-    w, x, y, z = (float(c) for c in q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-MIN_QUATERNION_NORM = 1e-6  # shorter than this, a quaternion is taken for an unset (zero) one
-
-
-def unit_quaternion(q) -> np.ndarray:
-    """q (w, x, y, z) scaled to unit length; ValueError when it is not finite or about zero.
-
-    The norm is taken of q / max|q_i|, so components near 1e308 do not overflow it to inf (which
-    would normalise to the zero quaternion) and denormals do not underflow it to 0."""
-    q = np.asarray(q, dtype=np.float64)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        raise ValueError("orientation must be four finite numbers (w, x, y, z)")
-    scale = float(np.max(np.abs(q)))
-    if scale == 0.0:
-        raise ValueError("orientation is the zero quaternion")
-    unit = q / scale
-    length = float(np.linalg.norm(unit))  # in [1, 2]
-    if scale * length < MIN_QUATERNION_NORM:  # the product may be inf: that is long enough
-        raise ValueError(f"orientation quaternion has length {scale * length:.3g}, about zero")
-    return unit / length

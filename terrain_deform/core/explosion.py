@@ -23,6 +23,10 @@ import numpy as np
 
 from .materials import Material
 
+# A milligram of TNT: smaller charges are below the model's range (a denormal mass makes eq. 12's
+# pressure 0 and eq. 13's epicentre radius a division by zero).
+MIN_TNT_MASS_KG = 1e-6
+
 REFERENCE_PRESSURE_PA = 2.0e-5  # eq. 8: 0 dB (threshold of hearing)
 ATMOSPHERIC_PRESSURE_PA = 101325.0  # eq. 11
 SHOCK_PRESSURE_1T_DB = 210.6  # eq. 9: starting shock pressure of 1 t TNT

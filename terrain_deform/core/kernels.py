@@ -112,7 +112,7 @@ def column_yield(model, mass, bekker_k, z_virgin, z):
     return mass * model.gravity + model.area * bekker_k * sinkage ** model.bekker_n
 
 
-def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_damping):
+def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_damping, out_flowing):
     """All particle forces at (pos, vel) except body contact and global damping, into out_force
     (N); the global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the
     integrator to apply (implicitly in Euler steps). Pinned particles get zero.
@@ -165,8 +165,8 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
             # A column that yields under a body flows plastically: while the body pushes it, its
             # dissipation is the plastic work, not the elastic support's damping (which would add
             # a rate-dependent gamma v to the Bekker pressure ahead of a rolling wheel). Such a
-            # column's damping is handed over negative; the Euler update drops it while the
-            # column is pushed and applies it once the push stops, so it does not overshoot.
+            # column is flagged flowing; the Euler update drops its damping while the column is
+            # pushed and applies it once the push stops, so it does not overshoot.
             flowing = False
             if s > yield_force or bekker_k[i] > 0.0:
                 bearing = column_yield(model, m_i, bekker_k[i], z_virgin[i], pos[i, 2])
@@ -209,7 +209,7 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
                 fx += bond_damping * (vel[j, 0] - vel[i, 0])
                 fy += bond_damping * (vel[j, 1] - vel[i, 1])
                 fz += bond_damping * (vel[j, 2] - vel[i, 2])
-            g = -gamma if flowing else gamma
+            g = gamma
             if n_charges:
                 # Every active charge loads the ground; fields that overlap in time superpose.
                 p = 0.0
@@ -230,6 +230,7 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
                         g_blast = blast_damping[k]
                 if g_blast >= 0.0:
                     g = g_blast
+                    flowing = False
                 if p > p_cap:
                     p = p_cap
                 # Eq. 7 and 14 over the particle's surface patch: the pressure integrated over
@@ -237,8 +238,10 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
                 # horizontal part is borne by the column.
                 fz -= p * area
             out_damping[i] = g
+            out_flowing[i] = flowing
         else:
             out_damping[i] = 0.0
+            out_flowing[i] = False
         out_force[i, 0] = fx
         out_force[i, 1] = fy
         out_force[i, 2] = fz
@@ -251,12 +254,12 @@ PARALLEL_MIN_PARTICLES = 4000  # for the forces and the RK4 loops alike
 
 
 @njit(cache=True)
-def _forces(model, particles, pos, vel, bonds, blast, force, damping):
+def _forces(model, particles, pos, vel, bonds, blast, force, damping, flowing):
     """Threaded for large sets, serial for small ones."""
     if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
-        particle_forces(model, particles, pos, vel, bonds, blast, force, damping)
+        particle_forces(model, particles, pos, vel, bonds, blast, force, damping, flowing)
     else:
-        particle_forces_serial(model, particles, pos, vel, bonds, blast, force, damping)
+        particle_forces_serial(model, particles, pos, vel, bonds, blast, force, damping, flowing)
 
 
 @njit(cache=True, inline="always")
@@ -489,7 +492,8 @@ class Workspace(NamedTuple):
     """Scratch arrays of the substep loop: forces, and the RK4 stage state and sums."""
 
     force: np.ndarray  # (n, 3)
-    damping: np.ndarray  # (n,)
+    damping: np.ndarray  # (n,) N s/m, the global damping (eq. 3) each particle feels
+    flowing: np.ndarray  # (n,) bool, its column yields under a body (_particle_forces)
     contact: np.ndarray  # (n, 3)
     kx: np.ndarray  # (n_rk, 3); n_rk is n in blast steps, else 1
     kv: np.ndarray
@@ -531,7 +535,7 @@ def _rk4_derivative(particles, work, b):
             inv_m = 1.0 / mass[i]
             for d in range(3):
                 kx[i, d] = vel_s[i, d]
-                kv[i, d] = (force[i, d] + contact[i, d] - abs(damping[i]) * vel_s[i, d]) * inv_m
+                kv[i, d] = (force[i, d] + contact[i, d] - damping[i] * vel_s[i, d]) * inv_m
                 sum_x[i, d] += b * kx[i, d]
                 sum_v[i, d] += b * kv[i, d]
         else:
@@ -587,12 +591,13 @@ def _euler_update(model, particles, work, h):
     force = work.force
     contact = work.contact
     damping = work.damping
+    flowing = work.flowing
     for i in range(pos.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
             g = damping[i]
-            if g < 0.0:  # a flowing column (_particle_forces): undamped while a body pushes it
-                g = 0.0 if contact[i, 2] < 0.0 else -g
+            if flowing[i] and contact[i, 2] < 0.0:  # a flowing column: undamped while a body pushes it
+                g = 0.0
             relax = 1.0 / (1.0 + h * g * inv_m)
             for d in range(3):
                 vel[i, d] = (vel[i, d] + h * (force[i, d] + contact[i, d]) * inv_m) * relax
@@ -601,7 +606,7 @@ def _euler_update(model, particles, work, h):
                 pos[i, d] += h * vel[i, d]
             # A hardening column that was not at its yield bears its load elastically: its rest
             # height stays (the next force evaluation caps its support and flags it flowing).
-            if damping[i] >= 0.0 and particles.bekker_k[i] > 0.0:
+            if not flowing[i] and particles.bekker_k[i] > 0.0:
                 continue
             limit = pos[i, 2] + _yield_limit(model, particles, i)
             if z_rest[i] > limit:
@@ -630,7 +635,7 @@ def _integrate_particles(model, particles, bonds, blast, work, h):
         else:
             pos = particles.pos
             vel = particles.vel
-        _forces(model, particles, pos, vel, bonds, blast, work.force, work.damping)
+        _forces(model, particles, pos, vel, bonds, blast, work.force, work.damping, work.flowing)
         if rk4:
             if threaded:
                 rk4_derivative_threaded(particles, work, RK4_B[stage])
@@ -705,7 +710,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
     n = particles.pos.shape[0]
     n_bodies = bodies.pos.shape[0]
     n_rk = n if blast.position.shape[0] > 0 else 1
-    work = Workspace(np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)), np.zeros((n_rk, 3)),
+    work = Workspace(np.zeros((n, 3)), np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros((n, 3)), np.zeros((n_rk, 3)),
                      np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
                      np.empty((n_rk, 3)), np.empty((n_rk, 3)))
     loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, PATCH_WIDTH)),

@@ -10,27 +10,18 @@ import math
 import numpy as np
 from numba import njit
 
-SPHERE = 0
-CYLINDER = 1  # axis along the body's y (the ROS wheel convention): radius, half-width
-BOX = 2  # half-extents along the body's x, y, z
-SHAPES = {"sphere": SPHERE, "cylinder": CYLINDER, "box": BOX}
+from . import math3d
+from .types import BodyShape
+
+# The kernels' ints of the shapes (types.BodyShape). dims: a sphere's radius; a cylinder's
+# radius and half-width (axis along the body's y, the ROS wheel convention); a box's half-extents.
+SPHERE = int(BodyShape.SPHERE)
+CYLINDER = int(BodyShape.CYLINDER)
+BOX = int(BodyShape.BOX)
 
 
-@njit(cache=True, inline="always")
-def rotation(q):
-    """Rotation matrix (body to world) of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    r = np.empty((3, 3))
-    r[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    r[0, 1] = 2.0 * (x * y - w * z)
-    r[0, 2] = 2.0 * (x * z + w * y)
-    r[1, 0] = 2.0 * (x * y + w * z)
-    r[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    r[1, 2] = 2.0 * (y * z - w * x)
-    r[2, 0] = 2.0 * (x * z - w * y)
-    r[2, 1] = 2.0 * (y * z + w * x)
-    r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return r
+# The kernels' rotation matrix: math3d.rotation, compiled.
+rotation = njit(cache=True, inline="always")(math3d.rotation)
 
 
 @njit(cache=True, inline="always")

@@ -28,19 +28,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bodies import BodyReport, BodyState, RigidBody, unit_quaternion, wheel_terms
+from .bodies import BodyReport, BodyState, RigidBody, wheel_terms
 from .broad_phase import all_free, cell_corners, cell_sample_pattern, cell_samples, node_samples, particles_of
 from .bulldozing import BermMemory, update_berms
 from .contact_law import LAW_GAP, contact_law_from_columns
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
-from .explosion import Blast, Charge
+from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
 from .materials import Material
-from .shapes import SHAPES, lowest_point, rotation, world_half_extents
+from .math3d import unit_quaternion
+from .shapes import lowest_point, rotation, world_half_extents
 from .state import (
     MODE_KINEMATIC,
-    MODES,
     NO_BLAST,
     PATCH_AREA,
     PATCH_LOAD,
@@ -56,6 +56,7 @@ from .state import (
     step_loads,
 )
 from .surface import MAX_SUBSTEPS, SAFETY, SurfaceSim, checked_heights
+from .types import BodyMode, BodyShape
 
 log = logging.getLogger(__name__)
 
@@ -74,9 +75,6 @@ ACTIVATION_SLACK = 2.0
 CONTACT_LOAD_CAP = 4.0
 MAX_SAMPLES_PER_SIDE = 4  # contact samples per cell side where a body spans few columns
 MAX_QUEUED_BLASTS = 64
-# A milligram of TNT: smaller charges are below the model's range (a denormal mass makes eq. 12's
-# pressure 0 and eq. 13's epicentre radius a division by zero).
-MIN_TNT_MASS_KG = 1e-6
 STAGES = ("activation", "broad_phase", "neighbours", "substeps", "berms", "write_back", "retirement", "compaction")
 
 
@@ -193,13 +191,13 @@ class TerrainSimulator:
             omega=np.zeros((n, 3)),
             path_start=np.zeros((n, 3)),
             path_velocity=np.zeros((n, 3)),
-            shape=np.array([SHAPES[x.shape] for x in b], dtype=np.int64),
+            shape=np.array([int(x.shape) for x in b], dtype=np.int64),
             dims=np.array([x.dimensions for x in b], dtype=np.float64).reshape(n, 3),
-            bound=np.array([x.radius if x.shape != "cylinder" else math.hypot(x.radius, 0.5 * x.width)
+            bound=np.array([x.radius if x.shape != BodyShape.CYLINDER else math.hypot(x.radius, 0.5 * x.width)
                             for x in b], dtype=np.float64),
             mass=np.array([x.mass for x in b], dtype=np.float64),
             inertia=np.array([x.principal_inertia for x in b], dtype=np.float64).reshape(n, 3),
-            mode=np.array([MODES[x.mode] for x in b], dtype=np.int64),
+            mode=np.array([int(x.mode) for x in b], dtype=np.int64),
             damping_ratio=np.array([x.contact_damping_ratio for x in b], dtype=np.float64),
             friction=np.array([material.friction if x.friction is None else x.friction for x in b], dtype=np.float64),
             bekker_k=np.array([material.bekker_modulus(x.footprint[0]) if material.hardens else 0.0 for x in b],
@@ -284,7 +282,7 @@ class TerrainSimulator:
         """Target pose of a kinematic body at the end of the next step; its angular velocity
         (rad/s, terrain frame: a wheel's spin, which sets its slip) when given."""
         i = self.body_index(name)
-        if self.bodies[i].mode != "kinematic":
+        if self.bodies[i].mode != BodyMode.KINEMATIC:
             raise ValueError(f"body {name!r} is {self.bodies[i].mode}; its pose is integrated, not set")
         p = np.asarray(position, dtype=np.float64)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
@@ -357,7 +355,7 @@ class TerrainSimulator:
             j = charge.blast.body_impulse(max(distance, body.radius), body.radius) * body.blast_exposure
             impulse = j * offset / distance
             impulses[i] += impulse
-            if body.mode == "dynamic":
+            if body.mode == BodyMode.DYNAMIC:
                 bodies.vel[i] += impulse / body.mass
         return charge
 
@@ -578,7 +576,7 @@ class TerrainSimulator:
             ground = grounds[i]
             sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
             wheel = wheel_terms(b.quat[i], b.vel[i], b.omega[i], force, torque, body.radius) \
-                if body.shape == "cylinder" else None
+                if body.shape == BodyShape.CYLINDER else None
             law_row = totals.law[i]
             if not np.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
                 law_row[LAW_GAP] = max(float(lowest - ground), 0.0) if np.isfinite(ground) else 0.0
@@ -639,7 +637,7 @@ class TerrainSimulator:
         model = self.model
         res = self.geometry.resolution
         dims = self.body_arrays.dims[body]
-        if self.body_arrays.shape[body] == SHAPES["sphere"]:
+        if self.body_arrays.shape[body] == BodyShape.SPHERE:
             fineness = 3.0 * res / dims[0]
         else:
             fineness = res / min(dims[0], dims[1])

@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from .contact_law import LAW_GAP, LAW_WIDTH
+from .types import BodyMode
 
 HEIGHT_DTYPE = np.float32  # grid heights: 2 cm cells need 1e-7 m, not 1e-16 m
 
@@ -246,10 +247,10 @@ class UndisturbedSurface(NamedTuple):
     disturbance: NodeIndex  # float32 TileMap of the blasts' height change, 0 elsewhere
 
 
-MODE_KINEMATIC = 0
-MODE_DYNAMIC = 1
-MODE_RIG = 2  # horizontal velocity and angular velocity held, free to sink
-MODES = {"kinematic": MODE_KINEMATIC, "dynamic": MODE_DYNAMIC, "rig": MODE_RIG}
+# The kernels' ints of the body modes (types.BodyMode).
+MODE_KINEMATIC = int(BodyMode.KINEMATIC)
+MODE_DYNAMIC = int(BodyMode.DYNAMIC)
+MODE_RIG = int(BodyMode.RIG)
 
 
 class Bodies(NamedTuple):
@@ -261,12 +262,12 @@ class Bodies(NamedTuple):
     omega: np.ndarray  # (b, 3) rad/s
     path_start: np.ndarray  # (b, 3) m, kinematic bodies: pose at the start of the step
     path_velocity: np.ndarray  # (b, 3) m/s, kinematic bodies: velocity along the step
-    shape: np.ndarray  # (b,) int64, shapes.SPHERE, CYLINDER or BOX
+    shape: np.ndarray  # (b,) int64, types.BodyShape
     dims: np.ndarray  # (b, 3) m, RigidBody.dimensions
     bound: np.ndarray  # (b,) m, radius of the bounding sphere
     mass: np.ndarray  # (b,) kg
     inertia: np.ndarray  # (b, 3) kg m^2, principal moments about the body axes
-    mode: np.ndarray  # (b,) int64, MODE_*
+    mode: np.ndarray  # (b,) int64, types.BodyMode
     damping_ratio: np.ndarray  # (b,) of the penalty contact (from the restitution)
     friction: np.ndarray  # (b,) tan(phi) against the soil
     bekker_k: np.ndarray  # (b,) N/m^(n+2), k_c / b + k_phi for the body's footprint; 0: no hardening

@@ -114,7 +114,7 @@ def test_a_pose_jump_teleports_and_dents_like_a_press_in_place():
 
 
 def test_quaternions_normalise_without_overflow_or_underflow_and_zero_is_refused():
-    from terrain_deform.core.bodies import unit_quaternion
+    from terrain_deform.core.math3d import unit_quaternion
     np.testing.assert_allclose(unit_quaternion([1e200, 1e200, 0.0, 0.0]), [0.5 ** 0.5, 0.5 ** 0.5, 0.0, 0.0])
     np.testing.assert_allclose(unit_quaternion([1.7e308, 0.0, -1.7e308, 0.0]), [0.5 ** 0.5, 0.0, -(0.5 ** 0.5), 0.0])
     for bad in ([0.0, 0.0, 0.0, 0.0], [5e-324, 0.0, 0.0, 0.0], [np.nan, 1.0, 0.0, 0.0], [np.inf, 0.0, 0.0, 0.0]):

@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+from terrain_deform.core.types import BodyMode
 
 EXAMPLES = int(os.environ.get("TERRAIN_MANY_BODIES_EXAMPLES", "12"))
 SHAPES = ("sphere", "cylinder", "box")
@@ -70,18 +71,18 @@ def run_and_leave(spacing, cells, bodies, material="sand"):
     sim = TerrainSimulator(GridGeometry(cells, cells, spacing), material_preset(material))
     for b in bodies:
         sim.add_body(b)
-        if b.mode == "rig":
+        if b.mode == BodyMode.RIG:
             sim.place_body(b.name, b.position, b.velocity, angular_velocity=(0.0, 0.0, 0.0))
     reports = []
     for k in range(STEPS_WITH_BODIES):
         for b in bodies:
-            if b.mode == "kinematic":
+            if b.mode == BodyMode.KINEMATIC:
                 p = np.asarray(b.position) + (k + 1) * sim.dt * np.asarray(b.velocity)
                 sim.set_body_pose(b.name, p)
         reports.append(sim.step())
     # The bodies leave: lifted far above the ground (the dynamic ones fall back long after).
     for b in bodies:
-        if b.mode == "kinematic":
+        if b.mode == BodyMode.KINEMATIC:
             sim.set_body_pose(b.name, (b.position[0], b.position[1], 500.0))
         else:
             sim.place_body(b.name, (b.position[0], b.position[1], 5000.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))

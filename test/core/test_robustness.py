@@ -83,8 +83,8 @@ def test_paper_scene_crater_changes_the_spheres_heading():
 
 
 def test_a_charge_below_a_milligram_is_refused():
-    from terrain_deform.input_guard import InputGuard
-    from terrain_deform.settings import Limits
+    from terrain_deform.shell.input_guard import InputGuard
+    from terrain_deform.shell.settings import Limits
     g = GridGeometry(20, 20, 0.1)
     sim = TerrainSimulator(g, material_preset("sand"))
     sim.add_body(RigidBody("ball", 0.2, 5.0, position=(1.0, 1.0, 0.2)))

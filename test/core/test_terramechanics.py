@@ -139,13 +139,14 @@ def test_mud_ruts_deeper_than_sand_and_asphalt_stays_flat():
     assert depth["asphalt"] < 0.01 * 0.3
 
 
-def _inside(kind, dims, r, centre, point):
-    b = r.T @ (point - centre)
+def _inside(kind, dims, r, centre, points):
+    """Whether each of the (n, 3) points lies in the body (its axes: the columns of r)."""
+    b = (np.atleast_2d(points) - centre) @ r
     if kind == SPHERE:
-        return b @ b <= dims[0] ** 2
+        return np.einsum("ij,ij->i", b, b) <= dims[0] ** 2
     if kind == BOX:
-        return bool(np.all(np.abs(b) <= dims))
-    return b[0] ** 2 + b[2] ** 2 <= dims[0] ** 2 and abs(b[1]) <= dims[1]
+        return np.all(np.abs(b) <= dims, axis=1)
+    return (b[:, 0] ** 2 + b[:, 2] ** 2 <= dims[0] ** 2) & (np.abs(b[:, 1]) <= dims[1])
 
 
 @pytest.mark.parametrize("kind", [SPHERE, CYLINDER, BOX])
@@ -162,7 +163,7 @@ def test_vertical_rays_against_brute_force(kind):
         qx, qy = c[0] + rng.uniform(-0.4, 0.4), c[1] + rng.uniform(-0.4, 0.4)
         z_in, z_out, nx, ny, nz = vertical_ray(kind, dims, r, c[0], c[1], c[2], qx, qy)
         ts = np.linspace(c[2] - 0.6, c[2] + 0.6, 6001)
-        inside = np.array([_inside(kind, dims, r, c, np.array([qx, qy, t])) for t in ts])
+        inside = _inside(kind, dims, r, c, np.column_stack([np.full_like(ts, qx), np.full_like(ts, qy), ts]))
         if not inside.any():
             assert z_in > z_out
             continue
@@ -172,7 +173,7 @@ def test_vertical_rays_against_brute_force(kind):
         n = np.array([nx, ny, nz])
         p = np.array([qx, qy, z_in])
         assert np.linalg.norm(n) == pytest.approx(1.0)
-        assert _inside(kind, dims, r, c, p - 1e-5 * n) and not _inside(kind, dims, r, c, p + 1e-5 * n)
+        assert _inside(kind, dims, r, c, p - 1e-5 * n)[0] and not _inside(kind, dims, r, c, p + 1e-5 * n)[0]
         assert lowest_point(kind, dims, r, c[2]) <= z_in + 1e-9
     assert hits > 50
 

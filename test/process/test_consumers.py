@@ -27,10 +27,11 @@ from terrain_deform_msgs.msg import HeightMap
 from terrain_deform_msgs.srv import Explode
 from tf2_msgs.msg import TFMessage
 
-from terrain_deform.bond import BOND_PUB_QOS, BOND_SUB_QOS
-from terrain_deform.convert import heightmap_array
-from terrain_deform.lifecycle_node import TerrainLifecycleNode
-from terrain_deform.node import TerrainNode
+from terrain_deform.core.types import BodyMode, BodyShape
+from terrain_deform.ros.bond import BOND_PUB_QOS, BOND_SUB_QOS
+from terrain_deform.ros.convert import heightmap_array
+from terrain_deform.ros.lifecycle_node import TerrainLifecycleNode
+from terrain_deform.ros.node import TerrainNode
 from terrain_deform.testing import LATCHED, TerrainHarness, grid_map_layers
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
@@ -75,7 +76,7 @@ def test_the_readmes_robot_params_give_four_wheels_on_tf(tmp_path):
         try:
             bodies = {b.name: b for b in node.sim.bodies}
             assert sorted(bodies) == ["wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr"]
-            assert all(b.shape == "cylinder" and b.mode == "kinematic" for b in bodies.values())
+            assert all(b.shape == BodyShape.CYLINDER and b.mode == BodyMode.KINEMATIC for b in bodies.values())
             assert node.body_frames == {name: f"rover/{name}" for name in bodies}
             assert node.tf_input is not None
         finally:

@@ -16,7 +16,7 @@ def test_short_demo_writes_every_file_and_a_decodable_recording(tmp_path):
     env.setdefault("AMENT_PREFIX_PATH", os.path.dirname(os.path.dirname(sys.executable)))
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])  # a laptop's other load
     try:
-        result = subprocess.run([sys.executable, "-m", "terrain_deform.demo", "--seconds", "1", "--out",
+        result = subprocess.run([sys.executable, "-m", "terrain_deform.apps.demo", "--seconds", "1", "--out",
                                  str(tmp_path)], cwd=REPO, env=env, capture_output=True, text=True, timeout=230)
     finally:
         hog.kill()

@@ -15,7 +15,7 @@ WHEELS = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
 def test_short_rover_demo_writes_every_file_and_a_decodable_recording(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID="63", PYTHONPATH=REPO)
     env.setdefault("AMENT_PREFIX_PATH", os.path.dirname(os.path.dirname(sys.executable)))
-    command = [sys.executable, "-m", "terrain_deform.rover_demo", "--seconds", "1", "--out", str(tmp_path)]
+    command = [sys.executable, "-m", "terrain_deform.apps.rover_demo", "--seconds", "1", "--out", str(tmp_path)]
     result = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True, timeout=230)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     for name in ("wheels.png", "chassis.png", "terrain.png", "traversability.png", "rover.mcap", "summary.json"):

@@ -13,7 +13,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.serialization import deserialize_message, serialize_message
 
-from terrain_deform.recording import SEPARATOR, full_definition
+from terrain_deform.apps.recording import SEPARATOR, full_definition
 
 tf2_msgs_msg = pytest.importorskip("tf2_msgs.msg", reason="tf2_msgs missing (run make setup)")
 grid_map_msgs_msg = pytest.importorskip("grid_map_msgs.msg", reason="grid_map_msgs missing (run make setup)")

@@ -32,8 +32,8 @@ from std_srvs.srv import Trigger
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate, TerrainEdit
 from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain, SaveMap
 
-from terrain_deform.convert import heightmap_array
-from terrain_deform.params import dynamic_parameters
+from terrain_deform.ros.convert import heightmap_array
+from terrain_deform.ros.params import dynamic_parameters
 from terrain_deform.testing import LATCHED, STREAM, TerrainHarness
 
 MESSAGES = int(os.environ.get("TERRAIN_FUZZ_MESSAGES", "1000"))  # make soak: 10 000

@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter
 from terrain_deform_msgs.msg import HeightMap
 from terrain_deform_msgs.srv import Explode, GetHeights
 
-from terrain_deform.lifecycle_node import TerrainLifecycleNode
+from terrain_deform.ros.lifecycle_node import TerrainLifecycleNode
 from terrain_deform.testing import LATCHED, TerrainHarness
 
 SMALL = [Parameter("grid.size_x", value=32), Parameter("grid.size_y", value=32),

@@ -44,8 +44,8 @@ def test_contact_law_reaches_a_client_as_the_core_reported_it():
     force at a displaced state."""
     from builtin_interfaces.msg import Time
 
-    from terrain_deform.convert import contact_law_from_msg, contact_msg
     from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+    from terrain_deform.ros.convert import contact_law_from_msg, contact_msg
 
     sim = TerrainSimulator(GridGeometry(60, 60, 0.02), material_preset("sand"))
     sim.add_body(RigidBody("wheel", 0.3, 25.0, mode="kinematic", shape="cylinder", width=0.2,
@@ -84,8 +84,8 @@ def test_heightmap_update_applied_to_the_full_map_reproduces_the_surface():
     import numpy as np
     from builtin_interfaces.msg import Time
 
-    from terrain_deform.convert import apply_update, heightmap_array, heightmap_msg, heightmap_update_msg
     from terrain_deform.core import GridGeometry
+    from terrain_deform.ros.convert import apply_update, heightmap_array, heightmap_msg, heightmap_update_msg
 
     g = GridGeometry(7, 5, 0.5)
     before = np.zeros((5, 7))
@@ -103,8 +103,8 @@ def test_serialized_mesh_is_the_message_rclpy_would_serialize(size_x, size_y, ti
     from builtin_interfaces.msg import Time
     from visualization_msgs.msg import MarkerArray
 
-    from terrain_deform.convert import MeshTiler
     from terrain_deform.core.grid import GridGeometry, hills_surface
+    from terrain_deform.ros.convert import MeshTiler
 
     geometry = GridGeometry(size_x, size_y, 0.1, origin_x=-3.0, origin_y=1.5)
     surface = hills_surface(geometry, 0.5)

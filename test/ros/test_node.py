@@ -18,9 +18,9 @@ from terrain_deform_msgs.msg import Explosion, HeightMap, HeightMapUpdate
 from terrain_deform_msgs.srv import Explode, GetHeights
 from visualization_msgs.msg import Marker, MarkerArray
 
-from terrain_deform.convert import heightmap_array
 from terrain_deform.core.explosion import crater_width
 from terrain_deform.core.measure import apparent_crater
+from terrain_deform.ros.convert import heightmap_array
 from terrain_deform.testing import LATCHED, TerrainHarness
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -176,7 +176,7 @@ def test_full_heightmaps_wait_for_their_period_while_updates_carry_the_change():
     """A big map is not copied whole at the heightmap rate: between full maps the changed
     rectangles go out; applied to the full map they give the terrain, and a new subscriber gets
     a full map at once."""
-    from terrain_deform.convert import apply_update
+    from terrain_deform.ros.convert import apply_update
     slow = [Parameter("heightmap_full_period_s", value=1000.0)]
     with TerrainHarness(parameter_overrides=SMALL + slow) as h:
         fulls = h.collect(HeightMap, "terrain/heightmap", LATCHED)

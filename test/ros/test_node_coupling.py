@@ -53,7 +53,7 @@ def _client_over_ros(delay: int, seconds: float, law: bool = True) -> np.ndarray
             sinkage.append(RADIUS - x[2])
             if abs(x[2]) > 5.0:
                 break
-        assert h.node.step_errors == 0 and h.node._overruns == 0
+        assert h.node.step_errors == 0 and h.node.step_clock.overruns == 0
         client.destroy_node()
         return np.array(sinkage)
 

@@ -12,7 +12,7 @@ from terrain_deform_msgs.msg import HeightMap, TerrainEdit
 from terrain_deform_msgs.srv import LoadMap, ModifyTerrain, SaveMap
 from visualization_msgs.msg import MarkerArray
 
-from terrain_deform.params import read_limits
+from terrain_deform.ros.params import read_limits
 from terrain_deform.testing import LATCHED, TerrainHarness, grid_map_layers, heightmap_array, occupancy_grid_array
 
 SPACING = 0.1

@@ -61,5 +61,5 @@ def test_a_pose_before_the_first_clock_does_not_start_the_step_grid():
         clock.publish(tick)
         h.spin_until(lambda: h.node.sim.time > 0.0, timeout_s=5.0)
         h.spin_until(lambda: False, timeout_s=0.3)
-        assert h.node.sim.time == pytest.approx(h.node.sim.dt) and h.node._overruns == 0
+        assert h.node.sim.time == pytest.approx(h.node.sim.dt) and h.node.step_clock.overruns == 0
         client.destroy_node()

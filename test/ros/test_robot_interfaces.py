@@ -11,6 +11,7 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.parameter import Parameter
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
 
+from terrain_deform.shell.tf_tree import Transform
 from terrain_deform.testing import (
     LATCHED,
     TerrainHarness,
@@ -20,7 +21,6 @@ from terrain_deform.testing import (
     heightmap_array,
     occupancy_grid_array,
 )
-from terrain_deform.tf_tree import Transform
 
 RADIUS, WIDTH = 0.1, 0.08
 
@@ -306,7 +306,7 @@ def test_malformed_and_flooding_tf_is_rejected_and_the_body_holds_its_pose():
     from geometry_msgs.msg import TransformStamped
     from tf2_msgs.msg import TFMessage
 
-    from terrain_deform.tf_input import TF_QOS
+    from terrain_deform.ros.tf_input import TF_QOS
     params = grid(40, 40, 0.05) + [Parameter("bodies.names", value=["wheel"])] + \
         wheel("wheel", (1.0, 1.0, 0.5), frame="rover/wheel")
     with TerrainHarness(parameter_overrides=params) as h:

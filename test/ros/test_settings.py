@@ -5,12 +5,12 @@ import yaml
 from rclpy.parameter import Parameter
 
 from terrain_deform import settings
-from terrain_deform.params import dynamic_parameters
-from terrain_deform.settings import BodySettings, Limits, declared_fields, default_of, parameters
+from terrain_deform.ros.params import dynamic_parameters
+from terrain_deform.shell.settings import BodySettings, Limits, declared_fields, default_of, parameters
 from terrain_deform.testing import TerrainHarness
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
-REGENERATE = "run `python -m terrain_deform.settings` after changing terrain_deform/settings.py"
+REGENERATE = "run `python -m terrain_deform.shell.settings` after changing terrain_deform/shell/settings.py"
 
 
 def test_the_config_file_is_the_generated_one():

@@ -4,13 +4,13 @@ import math
 import numpy as np
 import pytest
 
-from terrain_deform.tf_tree import (
+from terrain_deform.core.math3d import angular_velocity
+from terrain_deform.shell.tf_tree import (
     ExtrapolationError,
     StaleTransform,
     Transform,
     TransformGap,
     TransformTree,
-    angular_velocity,
 )
 
 

@@ -15,11 +15,12 @@ from std_msgs.msg import ColorRGBA, Header
 from terrain_deform_msgs.msg import BodyContact, HeightMap, HeightMapUpdate, TerrainEdit
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ..core import edits
+from ..core.bodies import BodyReport
+from ..core.contact_law import ContactLaw
+from ..core.grid import GridGeometry
+from ..core.math3d import rotation
 from .cdr import triangle_list_markers
-from .core import edits
-from .core.bodies import BodyReport, quaternion_matrix
-from .core.contact_law import ContactLaw
-from .core.grid import GridGeometry
 
 
 def header(frame_id: str, stamp: Time) -> Header:
@@ -170,7 +171,7 @@ def occupancy_grid_array(msg) -> np.ndarray:
 
 def _rotate_inverse(q_wxyz, v):
     """v expressed in the frame rotated by q (i.e. R(q)^T v)."""
-    return quaternion_matrix(q_wxyz).T @ np.asarray(v)
+    return rotation(np.asarray(q_wxyz, dtype=np.float64)).T @ np.asarray(v)
 
 
 def _set_header(msg, frame_id: str, stamp: Time) -> None:

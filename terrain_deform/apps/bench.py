@@ -6,7 +6,7 @@ as the paper's Figure 1 compares. Per step the simulator times its phases; the s
 integration, contact, all in compiled code) is split by timing its kernels alone on the final
 state. Results: out/bench/results.json, one record per case and phase.
 
-    python -m terrain_deform.bench [--quick] [--cases NAME ...]
+    python -m terrain_deform.apps.bench [--quick] [--cases NAME ...]
 """
 from __future__ import annotations
 
@@ -45,24 +45,25 @@ def _percentiles(samples_s):
 def _kernel_split(sim, reps=20):
     """Median seconds of one force evaluation on the current state, as the substeps run it
     (threaded above kernels.PARALLEL_MIN_PARTICLES)."""
-    from .core import kernels
-    from .core.state import NO_BLAST
+    from ..core import kernels
+    from ..core.state import NO_BLAST
     p = sim.particles
     force = np.zeros((len(p.pos), 3))
     damping = np.zeros(len(p.pos))
+    flowing = np.zeros(len(p.pos), dtype=np.bool_)
     t_f = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        kernels._forces(sim.model, p, p.pos, p.vel, sim.soil.neighbours.bonds, NO_BLAST, force, damping)
+        kernels._forces(sim.model, p, p.pos, p.vel, sim.soil.neighbours.bonds, NO_BLAST, force, damping, flowing)
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))
 
 
 def _run_case(name, optimise, steps, queue):
-    from .core import GridGeometry, RigidBody, TerrainSimulator, material_preset
-    from .core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb, paper_simulator
-    from .core.simulator import STAGES
-    from .core.warmup import warm_up
+    from ..core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+    from ..core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb, paper_simulator
+    from ..core.simulator import STAGES
+    from ..core.warmup import warm_up
     warm_up()
     base_mb = _current_rss_mb()  # interpreter, numpy, scipy, numba and the compiled kernels
     rk4_substeps = 0
@@ -71,7 +72,7 @@ def _run_case(name, optimise, steps, queue):
         sim = paper_simulator(optimise)
         if name == "paper_scene_fine":
             # The same scene at twice the resolution: about a thousand particles in the blast.
-            from .core.scenes import PAPER_GRID, PAPER_MATERIAL
+            from ..core.scenes import PAPER_GRID, PAPER_MATERIAL
             g = GridGeometry(2 * PAPER_GRID.size_x - 1, 2 * PAPER_GRID.size_y - 1, PAPER_GRID.resolution / 2)
             sim = TerrainSimulator(g, PAPER_MATERIAL.with_overrides(e0_reference_spacing=g.resolution),
                                    dt=sim.dt, particle_mass=1.0, optimise=optimise)
@@ -100,7 +101,7 @@ def _run_case(name, optimise, steps, queue):
         def before_step(k):
             pass
     elif name in WHEELS_CASES:
-        from .core.scenes import wheel_square
+        from ..core.scenes import wheel_square
         sim = wheel_square(WHEELS_CASES[name], 2048, 0.02, optimise=optimise)
 
         def before_step(k):
@@ -174,8 +175,8 @@ BLAST_CASES = {
 def _run_blast_case(name, optimise, queue):
     """From the first detonation until the last blast patch has ended: ms per step (mean, p90,
     max), wall time over simulated time, particles on the blast patches and on the terrain."""
-    from .core import GridGeometry, TerrainSimulator, material_preset
-    from .core.warmup import warm_up
+    from ..core import GridGeometry, TerrainSimulator, material_preset
+    from ..core.warmup import warm_up
     warm_up()
     base_mb = _current_rss_mb()
     cells, spacing, material, charges = BLAST_CASES[name]
@@ -217,10 +218,10 @@ def _run_map_case(name, queue):
     from rclpy.parameter import Parameter
     from terrain_deform_msgs.msg import HeightMap
 
-    from .core import GridGeometry, RigidBody, TerrainSimulator, material_preset
-    from .core.warmup import warm_up
-    from .qos import LATCHED
-    from .testing import TerrainHarness
+    from ..core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+    from ..core.warmup import warm_up
+    from ..ros.qos import LATCHED
+    from ..testing import TerrainHarness
     warm_up()
     base_mb = _current_rss_mb()
     cells = MAP_CASES[name]
@@ -267,8 +268,8 @@ def _run_node_shell(name, steps, queue):
     from geometry_msgs.msg import PoseStamped
     from rclpy.parameter import Parameter
 
-    from . import convert
-    from .testing import TerrainHarness, TfTreePublisher
+    from ..ros import convert
+    from ..testing import TerrainHarness, TfTreePublisher
     names = [f"wheel{i}" for i in range(4)]
     params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
               Parameter("grid.resolution", value=0.02), Parameter("bodies.names", value=names),
@@ -353,7 +354,7 @@ def _run_node_blast(name, queue):
     from rclpy.parameter import Parameter
     from terrain_deform_msgs.msg import Explosion
 
-    from .testing import TerrainHarness
+    from ..testing import TerrainHarness
     params = [Parameter("grid.size_x", value=1024), Parameter("grid.size_y", value=1024),
               Parameter("grid.resolution", value=0.02), Parameter("heightmap_rate_hz", value=5.0),
               Parameter("mesh_rate_hz", value=1.0), Parameter("limits.max_explosions_per_s", value=10.0)]
@@ -398,9 +399,9 @@ TRAVERSABILITY_REPEATS = 30
 
 
 def _run_traversability_case(name, queue):
-    from .core import GridGeometry, TerrainSimulator, material_preset
-    from .core.traversability import TraversabilityMap
-    from .core.warmup import warm_up
+    from ..core import GridGeometry, TerrainSimulator, material_preset
+    from ..core.traversability import TraversabilityMap
+    from ..core.warmup import warm_up
     warm_up()
     cells = TRAVERSABILITY_CASES[name]
     g = GridGeometry(cells, cells, 0.02)
@@ -456,8 +457,8 @@ COUPLING_SECONDS = 6.0
 def _run_lockstep_rover(name, queue):
     """The same rover as a client of terrain_node in lockstep (both in this process): the
     real-time factor and the round trip per step (poses out, clock, contact laws back)."""
-    from .bridges.lockstep_rover import drive
-    from .core import GridGeometry
+    from ..bridges.lockstep_rover import drive
+    from ..core import GridGeometry
 
     cells = COUPLING_CASES[name]
     run = drive(GridGeometry(cells, cells, 0.02), COUPLING_SECONDS, spin_rad_s=1.0 / 0.15, start_x=2.0)
@@ -474,9 +475,9 @@ def _run_mujoco_rover(name, queue):
     """MuJoCo's and the terrain's share of each terrain step, and the real-time factor."""
     import mujoco
 
-    from .bridges.mujoco import MujocoTerrainBridge
-    from .bridges.rover_model import WHEEL_RADIUS, WHEELS, rover_mjcf
-    from .core import GridGeometry, TerrainSimulator, material_preset
+    from ..bridges.mujoco import MujocoTerrainBridge
+    from ..bridges.rover_model import WHEEL_RADIUS, WHEELS, rover_mjcf
+    from ..core import GridGeometry, TerrainSimulator, material_preset
 
     cells = COUPLING_CASES[name]
     terrain = TerrainSimulator(GridGeometry(cells, cells, 0.02), material_preset("sand"))

@@ -14,8 +14,8 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from .core.grid import GridGeometry
-from .core.persistence import MapError, SnapshotBuffers, TerrainMap, confined_path, load_map, save_map
+from ..core.grid import GridGeometry
+from ..core.persistence import MapError, SnapshotBuffers, TerrainMap, confined_path, load_map, save_map
 
 log = logging.getLogger(__name__)
 

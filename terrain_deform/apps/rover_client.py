@@ -28,13 +28,13 @@ from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMap
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from .bridges.mujoco import MujocoTerrainBridge
-from .bridges.ros_terrain import TerrainOverRos, set_stamp, spin_until
-from .bridges.rover_model import HALF_TRACK, WHEEL_RADIUS, WHEELS, rover_mjcf
-from .convert import occupancy_grid_array
-from .qos import LATCHED, STREAM
+from ..bridges.mujoco import MujocoTerrainBridge
+from ..bridges.ros_terrain import TerrainOverRos, set_stamp, spin_until
+from ..bridges.rover_model import HALF_TRACK, WHEEL_RADIUS, WHEELS, rover_mjcf
+from ..ros.convert import occupancy_grid_array
+from ..ros.qos import LATCHED, STREAM
+from ..ros.tf_input import TF_QOS, TF_STATIC_QOS
 from .recording import McapRecorder
-from .tf_input import TF_QOS, TF_STATIC_QOS
 
 LEFT = np.array([w.endswith("l") for w in WHEELS])
 STEP_RATE_HZ = 60.0  # config/rover_scene.yaml's step_rate_hz

@@ -13,7 +13,7 @@ import math
 import sys
 import time
 import traceback
-from collections import Counter, deque
+from collections import Counter
 
 import numpy as np
 import rclpy
@@ -31,20 +31,24 @@ from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain,
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
+from ..core import StepReport, TerrainSimulator
+from ..core.edits import EditError, EditOperation, EditResult, EditShape
+from ..core.grid import add_box
+from ..core.persistence import MapError, PathError, load_initial_surface
+from ..core.traversability import TraversabilityMap
+from ..core.types import BodyMode
+from ..core.warmup import uncompiled, warm_up
+from ..shell.body_inputs import BodyInputs
+from ..shell.input_guard import InputGuard
+from ..shell.map_store import MapStore
+from ..shell.schedule import MapSchedule
+from ..shell.stats import ERROR, OK, WARN, StepStats, diagnose
+from ..shell.step_clock import StepClock
+from ..shell.tf_tree import StaleTransform, TransformGap
 from . import convert
-from .core import StepReport, TerrainSimulator
-from .core.edits import EditError, EditOperation, EditResult, EditShape
-from .core.grid import add_box
-from .core.persistence import MapError, PathError, load_initial_surface
-from .core.traversability import TraversabilityMap
-from .core.warmup import uncompiled, warm_up
-from .input_guard import InputGuard
-from .map_store import MapStore
 from .params import declare_all, read_limits, read_traversability
 from .qos import LATCHED, STREAM
-from .shell.schedule import MapSchedule
 from .tf_input import TF_QOS, make_tf_input
-from .tf_tree import StaleTransform, TransformGap, angular_velocity
 
 STEP_HISTORY = 600  # steps kept for the step-time statistics
 RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
@@ -52,9 +56,7 @@ TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
 MAX_CATCH_UP = 15  # most steps one timer callback takes to catch up with the clock (0.25 s at 60 Hz)
 HEAP_TRIM_PERIOD_S = 30.0
 MESH_TILES_PER_MESSAGE = 8  # about 2 MB at 32 x 32 cells a tile
-TWIST_HOLD_S = 0.5  # a body's twist message sets its spin for this long; after it, poses do
 TF_SPIN_WINDOW_S = 0.05  # a tf body's angular velocity: its turn over this long before the step
-NOT_TURNING = np.zeros(3)
 
 
 def _load_libc():
@@ -160,11 +162,9 @@ class TerrainShell(Node):
         self.mesh_pub = self._publisher(MarkerArray, "terrain/mesh", STREAM)
         self.diag_pub = self._publisher(DiagnosticArray, "/diagnostics", STREAM)
         self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
-        self._pending_pose: dict[str, tuple] = {}
-        self._last_pose_stamp: dict[str, float] = {}
-        self._applied_orientation: dict[str, tuple[float, tuple]] = {}  # sample time, quaternion
-        self._twist_spin: dict[str, tuple[float, np.ndarray]] = {}  # node time, angular velocity (world)
         self.body_frames = dict(cfg.body_frames)
+        self.inputs = BodyInputs(self.guard, [b.name for b in cfg.bodies if b.mode == BodyMode.KINEMATIC],
+                                 self.body_frames)
         # Dynamic bodies' poses on /tf under their odometry's child frame, as a simulator's
         # ground truth (tf2_ros's TransformBroadcaster QoS).
         self._body_transforms = {name: TransformStamped() for name in cfg.dynamic_frames}
@@ -181,11 +181,11 @@ class TerrainShell(Node):
             n = body.name
             self.wrench_pubs[n] = self._publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
             self.contact_pubs[n] = self._publisher(BodyContact, f"bodies/{n}/contact", STREAM)
-            if body.mode == "dynamic":
+            if body.mode == BodyMode.DYNAMIC:
                 self.odom_pubs[n] = self._publisher(Odometry, f"bodies/{n}/odom", STREAM)
             entities.append(self.create_subscription(PoseStamped, f"bodies/{n}/pose",
                                                      functools.partial(self._on_pose, n), STREAM))
-            if body.mode == "kinematic":
+            if body.mode == BodyMode.KINEMATIC:
                 entities.append(self.create_subscription(TwistStamped, f"bodies/{n}/twist",
                                                          functools.partial(self._on_twist, n), STREAM))
         self.tf_input = None
@@ -211,17 +211,13 @@ class TerrainShell(Node):
         self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
         self._heightmap_subscribers = 0
         self._grid_map_subscribers = 0
-        self._heightmap_publish_ms: list[float] = []  # full HeightMap build + publish, the first ones
         self._last_mesh = -math.inf
         self._mesh_subscribers = 0
-        self._step_ms: deque[float] = deque(maxlen=STEP_HISTORY)
-        self._ros_ms: deque[float] = deque(maxlen=STEP_HISTORY)
-        self._overruns = 0
+        self.step_stats = StepStats(STEP_HISTORY)
+        self.step_clock = StepClock(sim.dt, MAX_CATCH_UP, RTF_WINDOW_STEPS)
         self.step_errors = 0
         self.teleported: Counter = Counter()  # per body: poses that teleported it
         self._teleport_logged: dict[str, float] = {}
-        self._rtf_window: deque[tuple[float, float]] = deque(maxlen=RTF_WINDOW_STEPS)
-        self._restart_clock()
         self._last_report: StepReport | None = None
         self.get_logger().info(
             f"terrain {cfg.geometry.size_x} x {cfg.geometry.size_y} at {cfg.geometry.resolution} m, "
@@ -229,7 +225,7 @@ class TerrainShell(Node):
 
     def _start(self) -> None:
         """Step and publish; the clock restarts, so a pause is not caught up afterwards."""
-        self._restart_clock()
+        self.step_clock.restart()
         self.active = True
         self._set_timer("step", 1.0 / self._param("step_rate_hz"), self._on_step)
         self._set_timer("diagnostics", 1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
@@ -277,24 +273,11 @@ class TerrainShell(Node):
     def stats(self) -> dict:
         """The figures /diagnostics reports, as numbers, the last STEP_HISTORY step times (core
         and ROS shell, ms) and the times of the first full HeightMaps (build and publish, ms)."""
-        core = np.asarray(self._step_ms, dtype=np.float64)
-        shell = np.asarray(self._ros_ms, dtype=np.float64)
-        steps = core if len(core) else np.zeros(1)
-        ros = shell if len(shell) else np.zeros(1)
-        if len(self._rtf_window) >= 2:
-            (w0, s0), (w1, s1) = self._rtf_window[0], self._rtf_window[-1]
-            rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
-        else:
-            rtf = 0.0
-        return {"step_time_median_ms": float(np.median(steps)), "step_time_p90_ms": float(np.percentile(steps, 90)),
-                "ros_overhead_median_ms": float(np.median(ros)), "real_time_factor": rtf,
-                "overruns": self._overruns, "core_ms": core, "ros_ms": shell,
-                "heightmap_publish_ms": np.asarray(self._heightmap_publish_ms, dtype=np.float64)}
+        return self.step_stats.summary(self.step_clock.real_time_factor, self.step_clock.overruns)
 
     def reset_stats(self) -> None:
         """Forget the step times so far (overruns are counted on)."""
-        self._step_ms.clear()
-        self._ros_ms.clear()
+        self.step_stats.reset()
 
 
     # ------------------------------------------------------------------ helpers
@@ -359,28 +342,13 @@ class TerrainShell(Node):
         if self.config.node.lockstep and self.active:
             self._on_step()  # a step due on the clock may have been waiting for this pose
 
-    def _poses_in_for(self, step_time: float) -> bool:
-        """Lockstep: whether every kinematic body on a pose topic has its pose for step_time (a
-        stamp within half a step of it: a client's /clock may lead its stamps a little)."""
-        since = step_time - 0.5 * self.sim.dt
-        return all(self._last_pose_stamp.get(b.name, -math.inf) >= since
-                   for b in self.sim.bodies if b.mode == "kinematic" and b.name not in self.body_frames)
-
     def _on_twist(self, name: str, msg: TwistStamped) -> None:
         """bodies/<name>/twist: the body's angular velocity (a wheel's spin), in the terrain frame
         or, when header.frame_id names the body (or its tf frame), in the body's own axes."""
         self.received["twist"] += 1
         w = msg.twist.angular
-        omega = np.array([w.x, w.y, w.z])
-        if not np.all(np.isfinite(omega)):
-            self.guard.reject("not_finite", f"twist of {name!r} with NaN or inf")
-            return
-        frame = msg.header.frame_id
-        if frame in (name, self.body_frames.get(name)):
-            omega = convert.quaternion_matrix(self.sim.body_state(name).orientation) @ omega
-        elif self.guard.check_frame(frame, f"twist of {name!r}"):
-            return
-        self._twist_spin[name] = (self._now_s(), omega)
+        self.inputs.accept_twist(name, msg.header.frame_id, (w.x, w.y, w.z), self.sim.body_state(name).orientation,
+                                 self._now_s())
 
     def _poses_from_tf(self, step_time: float) -> None:
         """Each tf body's pose in the terrain frame at the step's time (node clock); a stale or
@@ -398,33 +366,11 @@ class TerrainShell(Node):
             except TransformGap as error:
                 self.guard.reject("tf_gap", f"body {name!r} holds its pose: {error}")
                 continue
-            index = self.sim.body_index(name)
-            if self.guard.check_pose(frame, pose.translation, pose.rotation, self.sim.body_positions[index]):
-                continue
-            self.received["tf_pose"] += 1
-            spin = tf_input.spin(frame, body_frame, step_time, TF_SPIN_WINDOW_S)
-            self._pending_pose[name] = (tuple(pose.translation), tuple(pose.rotation), step_time, spin)
-
-    def _spin_of(self, name: str, orientation, sample_time: float | None, spin) -> np.ndarray | None:
-        """Angular velocity for a body's new pose: its twist while fresh, else tf's (spin), else
-        the turn from the last pose applied over the time between the two (their stamps; the
-        simulated time where a pose is unstamped). None: keep the one it has."""
-        twist = self._twist_spin.get(name)
-        if twist is not None and self._now_s() - twist[0] <= TWIST_HOLD_S:
-            return twist[1]
-        if spin is not None:
-            return spin
-        t = self.sim.time if sample_time is None else sample_time
-        last = self._applied_orientation.get(name)
-        if last is not None and t <= last[0]:
-            return None
-        self._applied_orientation[name] = (t, orientation)
-        if last is None:
-            return None
-        if last[1] == orientation:  # not turning (the common case for a pose topic's bodies)
-            return NOT_TURNING
-        norm = math.sqrt(sum(c * c for c in orientation))  # the guard has checked it is not ~0
-        return angular_velocity(last[1], tuple(c / norm for c in orientation), t - last[0])
+            current = self.sim.body_positions[self.sim.body_index(name)]
+            if self.inputs.accept_tf_pose(name, frame, pose.translation, pose.rotation, current, step_time,
+                                          functools.partial(tf_input.spin, frame, body_frame, step_time,
+                                                            TF_SPIN_WINDOW_S)):
+                self.received["tf_pose"] += 1
 
     def _on_transform(self, msg: TransformStamped) -> None:
         """bodies/transforms: any body's pose, named by child_frame_id (as tf carries it)."""
@@ -438,19 +384,9 @@ class TerrainShell(Node):
         self._accept_pose(name, msg.header, (t.x, t.y, t.z), (q.w, q.x, q.y, q.z))
 
     def _accept_pose(self, name: str, header, position, orientation) -> None:
-        index = self.sim.body_index(name)
-        if self.sim.bodies[index].mode != "kinematic":
-            self.guard.reject("dynamic_body", f"pose for {name!r}, which is dynamic (its pose is integrated)")
-            return
-        if self.guard.check_pose(header.frame_id, position, orientation, self.sim.body_positions[index]):
-            return
         stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
-        if self.guard.check_stamp(stamp, self._now_s(), self._last_pose_stamp.get(name), f"pose of {name!r}"):
-            return
-        if stamp != 0.0:
-            self._last_pose_stamp[name] = stamp
-        # Latest wins: a flood of poses costs nothing but the conversion.
-        self._pending_pose[name] = (position, orientation, stamp if stamp != 0.0 else None, None)
+        self.inputs.accept_pose(name, header.frame_id, stamp, position, orientation,
+                                self.sim.body_positions[self.sim.body_index(name)], self._now_s())
 
     def _accept_explosion(self, header, position, tnt_mass_kg: float) -> tuple[bool, str, float]:
         if not self.active:
@@ -558,59 +494,39 @@ class TerrainShell(Node):
 
     def _terrain_replaced(self) -> None:
         """After a reset or a load: nothing pending, the clock restarted, everything republished."""
-        self._pending_pose.clear()
-        self._restart_clock()
+        self.inputs.terrain_replaced()
+        self.step_clock.restart()
         self.maps.terrain_replaced(self.sim.surface)
         g = self.config.geometry
         whole = (0, 0, g.size_y - 1, g.size_x - 1)
         self.map_schedule.replaced(whole)
         self._traversability_boxes = [whole]
         self._dirty_tiles = set(range(self.tiler.tile_count))
-        self._applied_orientation.clear()
         self._publish_heightmap(force=True)
         self._publish_traversability(force=True)
 
     # ----------------------------------------------------------------- stepping
-    def _restart_clock(self) -> None:
-        self._clock_origin: float | None = None
-        self._steps_since_origin = 0
-        self._rtf_window.clear()
-
     def _on_step(self) -> None:
-        """Advance as many steps as the node clock says are due (at most MAX_CATCH_UP): the
-        simulation tracks the clock (wall or /clock) instead of drifting with timer jitter, and an
-        overrun is counted and dropped, never queued."""
+        """Advance as many steps as the node clock says are due (shell.step_clock.StepClock: at
+        most MAX_CATCH_UP, an overrun counted and dropped, never queued)."""
         now = self.get_clock().now().nanoseconds * 1e-9
-        if now <= 0.0:
-            return  # use_sim_time and no /clock yet (a lockstep pose may come first): no step grid
-        dt = self.sim.dt
-        if self._clock_origin is None or now < self._clock_origin:  # start, reset or clock jump back
-            self._clock_origin = now - dt
-            self._steps_since_origin = 0
-        due = int((now - self._clock_origin) / dt + 1e-6) - self._steps_since_origin
-        if due <= 0:
-            return
-        if due > MAX_CATCH_UP:
-            self._overruns += due - MAX_CATCH_UP
-            self._steps_since_origin += due - MAX_CATCH_UP
-            due = MAX_CATCH_UP
-        for _ in range(due):
-            step_time = self._clock_origin + (self._steps_since_origin + 1) * dt
-            if self.config.node.lockstep and not self._poses_in_for(step_time):
+        due = self.step_clock.due(now)
+        if not due:
+            return  # nothing due, or use_sim_time and no /clock yet (a lockstep pose may come first)
+        for step_time in due:
+            if self.config.node.lockstep and not self.inputs.poses_in_for(step_time, self.sim.dt):
                 break  # the pose that arrives last steps it (_on_pose)
-            self._steps_since_origin += 1
+            self.step_clock.taken()
             self._step_once(step_time)
-        # Sampled after catching up, so the ratio is exact to one step over the window.
-        self._rtf_window.append((now, self.sim.time))
+        self.step_clock.sample(now, self.sim.time)
 
     def _step_once(self, step_time: float) -> None:
         """One step that ends at step_time on the node clock."""
         t0 = time.perf_counter()
         if self.tf_input is not None:
             self._poses_from_tf(step_time - self._param("tf_lookup_delay_s"))
-        for name, (position, orientation, stamp, spin) in self._pending_pose.items():
-            self.sim.set_body_pose(name, position, orientation, self._spin_of(name, orientation, stamp, spin))
-        self._pending_pose.clear()
+        for name, position, orientation, spin in self.inputs.take(self._now_s(), self.sim.time):
+            self.sim.set_body_pose(name, position, orientation, spin)
         t_core = time.perf_counter()
         try:
             report = self.sim.step()
@@ -647,9 +563,7 @@ class TerrainShell(Node):
         self._publish_heightmap()
         self._publish_mesh()
         self._publish_traversability()
-        total_ms = (time.perf_counter() - t0) * 1e3
-        self._step_ms.append(core_ms)
-        self._ros_ms.append(total_ms - core_ms)
+        self.step_stats.add_step(core_ms, (time.perf_counter() - t0) * 1e3)
 
     def _note_terrain_change(self, changed_box, loaded_box=None) -> None:
         """Heights changed over a node box (a step's or an edit's): every output and the autosave
@@ -683,8 +597,7 @@ class TerrainShell(Node):
             t0 = time.perf_counter()
             self.heightmap_pub.publish(convert.heightmap_msg(geometry, self.sim.surface, frame, stamp,
                                                              self._elevation))
-            if len(self._heightmap_publish_ms) < STEP_HISTORY:
-                self._heightmap_publish_ms.append((time.perf_counter() - t0) * 1e3)
+            self.step_stats.add_heightmap((time.perf_counter() - t0) * 1e3)
         if due.full_grid_map and grid_map_subscribers:
             self.grid_map_pub.publish(convert.grid_map_msg(geometry, self._grid_map_layers(None), None, frame, stamp))
         if due.heightmap_update is not None:
@@ -741,46 +654,25 @@ class TerrainShell(Node):
         self._last_mesh = now
 
     def _publish_diagnostics(self) -> None:
-        stats = self.stats()
-        rtf = stats["real_time_factor"]
         report = self._last_report
-        values = {
-            "sim_time_s": f"{self.sim.time:.3f}",
-            "step_time_median_ms": f"{stats['step_time_median_ms']:.3f}",
-            "step_time_p90_ms": f"{stats['step_time_p90_ms']:.3f}",
-            "ros_overhead_median_ms": f"{stats['ros_overhead_median_ms']:.3f}",
-            "bodies": str(len(self.sim.bodies)),
-            "step_time_per_body_ms": f"{stats['step_time_median_ms'] / max(len(self.sim.bodies), 1):.3f}",
-            "real_time_factor": f"{rtf:.3f}",
-            "free_particles": str(report.free_particles if report else 0),
-            "total_particles": str(report.total_particles if report else 0),
-            "substeps_per_step": str(report.substeps if report else 0),
-            "overruns": str(self._overruns),
-            "step_errors": str(self.step_errors),
-            "explosions_accepted": str(self.explosions_accepted),
-            "edits_accepted": str(self.edits_accepted),
-            "rejected_total": str(sum(self.guard.rejected.values())),
-            "autosaves": str(self.maps.autosaves),
-            "autosave_failures": str(self.maps.autosave_failures),
-            "autosaves_skipped": str(self.maps.autosaves_skipped),
-            "autosave_snapshot_max_ms": f"{self.maps.max_snapshot_ms:.3f}",
-            "tf_input": self.tf_input.path if self.tf_input else "none",
-        }
-        for reason, count in sorted(self.guard.rejected.items()):
-            values[f"rejected.{reason}"] = str(count)
-        for kind, count in sorted(self.received.items()):
-            values[f"received.{kind}"] = str(count)
-        for name, count in sorted(self.teleported.items()):
-            values[f"teleported.{name}"] = str(count)
+        maps = self.maps
+        diagnosis = diagnose(
+            self.stats(),
+            {"free_particles": report.free_particles if report else 0,
+             "total_particles": report.total_particles if report else 0,
+             "substeps_per_step": report.substeps if report else 0, "step_errors": self.step_errors,
+             "explosions_accepted": self.explosions_accepted, "edits_accepted": self.edits_accepted,
+             "rejected_total": sum(self.guard.rejected.values()), "autosaves": maps.autosaves,
+             "autosave_failures": maps.autosave_failures, "autosaves_skipped": maps.autosaves_skipped},
+            {"sim_time_s": f"{self.sim.time:.3f}", "autosave_snapshot_max_ms": f"{maps.max_snapshot_ms:.3f}",
+             "tf_input": self.tf_input.path if self.tf_input else "none"},
+            {"rejected": self.guard.rejected, "received": self.received, "teleported": self.teleported},
+            len(self.sim.bodies))
         # diagnostic_updater's conventions: "<node name>: <task>", and "none" for what is no device.
-        status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id="none")
-        if self.step_errors:
-            status.level, status.message = DiagnosticStatus.ERROR, "steps failed (see the log)"
-        elif self._overruns and rtf < 0.95:
-            status.level, status.message = DiagnosticStatus.WARN, "behind real time"
-        else:
-            status.level, status.message = DiagnosticStatus.OK, "running"
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        level = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}[diagnosis.level]
+        status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id="none", level=level,
+                                  message=diagnosis.message,
+                                  values=[KeyValue(key=k, value=v) for k, v in diagnosis.values.items()])
         self.diag_pub.publish(DiagnosticArray(header=convert.header("", self._stamp()), status=[status]))
 
 

@@ -7,10 +7,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .core.bodies import RigidBody
-from .core.grid import GridGeometry
-from .core.materials import Material, material_preset
-from .settings import (
+from ..core.bodies import RigidBody
+from ..core.grid import GridGeometry
+from ..core.materials import Material, material_preset
+from ..shell.settings import (
     BODY_NAMES,
     BODY_NAMES_DESCRIPTION,
     GROUPS,
@@ -26,7 +26,7 @@ from .settings import (
     default_of,
     parameters,
 )
-from .tf_tree import strip_slash
+from ..shell.tf_tree import strip_slash
 
 BIG = 1.0e12
 MATERIAL_FLOAT_FIELDS = [f.name for f in fields(Material) if f.type in ("float", float)]

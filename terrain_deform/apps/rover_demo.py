@@ -1,6 +1,6 @@
 """`make demo-rover`: a four-wheel rover drives through a crater's rim on sand, through terrain_node.
 
-Starts terrain_node on config/rover_scene.yaml and the rover client (terrain_deform/rover_client.py,
+Starts terrain_node on config/rover_scene.yaml and the rover client (terrain_deform/apps/rover_client.py,
 a separate process that runs the rover in MuJoCo on the wheels' contact laws, in lockstep with
 the node on the client's /clock; the two talk only over topics), then renders what the client saw.
 Writes out/rover/: wheels.png (per-wheel sinkage, slip and load over time), chassis.png,
@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 
-from .bridges.rover_model import ROVER_MASS, STATIC_WHEEL_LOAD, WHEEL_RADIUS, WHEEL_WIDTH, WHEELS
-from .core.explosion import crater_width
-from .core.grid import GridGeometry, bilinear_heights
-from .core.materials import rigid_wheel_sinkage_closed_form
-from .core.measure import apparent_crater
+from ..bridges.rover_model import ROVER_MASS, STATIC_WHEEL_LOAD, WHEEL_RADIUS, WHEEL_WIDTH, WHEELS
+from ..core.explosion import crater_width
+from ..core.grid import GridGeometry, bilinear_heights
+from ..core.materials import rigid_wheel_sinkage_closed_form
+from ..core.measure import apparent_crater
 from .demo import config_path, report_checks, run_client_beside_node
 from .rover_client import LEFT as LEFT_WHEELS
 from .rover_client import RoverScene
@@ -407,7 +407,8 @@ def main(argv=None) -> int:
     t_start = time.monotonic()
     print(f"terrain_deform rover demo: {ROVER_MASS:g} kg four-wheel MuJoCo rover on sand, {scene.charge_kg:g} kg "
           f"TNT beside its path, {args.seconds:g} s of driving at {scene.speed:g} m/s", flush=True)
-    code = run_client_beside_node(config_path("rover_scene.yaml"), "terrain_deform.rover_client", out, args.seconds)
+    code = run_client_beside_node(config_path("rover_scene.yaml"), "terrain_deform.apps.rover_client", out,
+                                  args.seconds)
     if code != 0:
         print("rover demo: the client failed", file=sys.stderr)
         return code

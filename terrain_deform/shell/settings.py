@@ -3,7 +3,7 @@
 Each group is a frozen dataclass whose fields are the parameters under one prefix; a field's
 metadata says what it means, its range and whether it may change at run time. From these:
 params.py declares the ROS parameters (descriptors with ranges and read-only flags) and reads
-them back into these same classes; `python -m terrain_deform.settings` writes
+them back into these same classes; `python -m terrain_deform.shell.settings` writes
 config/terrain.yaml and the table of docs/PARAMETERS.md; test_settings.py fails when either has
 drifted from what is declared here.
 """
@@ -15,7 +15,7 @@ import re
 import sys
 from dataclasses import dataclass, field
 
-from .core.grid import MAX_CELLS_PER_SIDE
+from ..core.grid import MAX_CELLS_PER_SIDE
 
 
 @dataclass(frozen=True)
@@ -180,8 +180,8 @@ def parameters():
 EXAMPLE_BODY = "wheel"
 EXAMPLE_BODY_VALUES = {"initial_position": [2.0, 6.4, 0.3], "initial_velocity": [1.0, 0.0, 0.0]}
 YAML_HEADER = """\
-# terrain_node parameters, every one with its default; written by `python -m terrain_deform.settings`
-# from terrain_deform/settings.py (edit there). Units are SI; positions are in the terrain frame (ENU).
+# terrain_node parameters, every one with its default; written by `python -m terrain_deform.shell.settings`
+# from terrain_deform/shell/settings.py (edit there). Units are SI; positions are in the terrain frame (ENU).
 # Run: ros2 run terrain_deform terrain_node --ros-args --params-file config/terrain.yaml
 # Parameters marked (run time) may be set while the node runs; the others are read at start.
 # The key /** matches the node under any name and namespace (-r __ns:=/sim, -r __node:=...):
@@ -242,7 +242,7 @@ def table_rows() -> str:
     return "\n".join(rows)
 
 
-TABLE_BEGIN = "<!-- parameters: begin (python -m terrain_deform.settings) -->"
+TABLE_BEGIN = "<!-- parameters: begin (python -m terrain_deform.shell.settings) -->"
 TABLE_END = "<!-- parameters: end -->"
 PARAMETERS_DOC = "docs/PARAMETERS.md"
 

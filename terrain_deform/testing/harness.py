@@ -31,10 +31,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from .convert import grid_map_arrays, grid_map_corner, heightmap_array, occupancy_grid_array
-from .node import TerrainNode
-from .qos import LATCHED, STREAM
-from .tf_input import TF_QOS, TF_STATIC_QOS
+from ..ros.convert import grid_map_arrays, grid_map_corner, heightmap_array, occupancy_grid_array
+from ..ros.node import TerrainNode
+from ..ros.qos import LATCHED, STREAM
+from ..ros.tf_input import TF_QOS, TF_STATIC_QOS
 
 __all__ = ["LATCHED", "STREAM", "TerrainHarness", "TfTreePublisher", "grid_map_corner", "grid_map_layers",
            "heightmap_array", "occupancy_grid_array"]

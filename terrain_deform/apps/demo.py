@@ -18,10 +18,10 @@ import time
 
 import numpy as np
 
-from .core.explosion import crater_width
-from .core.measure import apparent_crater
-from .core.scenes import PAPER_TNT_KG, run_paper_scene
-from .core.simulator import STAGES
+from ..core.explosion import crater_width
+from ..core.measure import apparent_crater
+from ..core.scenes import PAPER_TNT_KG, run_paper_scene
+from ..core.simulator import STAGES
 
 FULL_SECONDS = 8.0
 WIDTH_BAND = 0.15  # crater width within +-15 % of eq. 10
@@ -51,7 +51,7 @@ def run_client_beside_node(params_file: pathlib.Path, client_module: str, out: p
     --out out --seconds seconds`, two processes that talk only over ROS; the node is stopped with
     SIGINT when the client ends. Returns the client's exit code."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    node = subprocess.Popen([sys.executable, "-m", "terrain_deform.node", "--ros-args", "--params-file",
+    node = subprocess.Popen([sys.executable, "-m", "terrain_deform.ros.node", "--ros-args", "--params-file",
                              str(params_file), *node_args, "--log-level", "warn"], env=env)
     try:
         client = subprocess.run([sys.executable, "-m", client_module, "--out", str(out), "--seconds", str(seconds)],
@@ -167,7 +167,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     print(f"terrain_deform demo: the paper's scene, {args.seconds:g} s without and with a 5000 t bomb", flush=True)
-    code = run_client_beside_node(config_path("paper_scene.yaml"), "terrain_deform.demo_client", out, args.seconds,
+    code = run_client_beside_node(config_path("paper_scene.yaml"), "terrain_deform.apps.demo_client", out, args.seconds,
                                   node_args=("-p", "use_sim_time:=true"))
     if code != 0:
         print("demo: the client failed", file=sys.stderr)

@@ -13,9 +13,9 @@ from collections import Counter
 
 import numpy as np
 
-from .core.bodies import unit_quaternion
-from .core.grid import GridGeometry
-from .core.simulator import MIN_TNT_MASS_KG
+from ..core.explosion import MIN_TNT_MASS_KG
+from ..core.grid import GridGeometry
+from ..core.math3d import unit_quaternion
 from .settings import Limits
 
 log = logging.getLogger(__name__)

@@ -27,7 +27,7 @@ import bisect
 import math
 from dataclasses import dataclass
 
-import numpy as np
+from ..core.math3d import conjugate, quaternion_product, rotate, slerp
 
 MAX_DEPTH = 256  # links from a frame to its root; more means a cycle
 
@@ -56,62 +56,12 @@ class Transform:
         return Transform((tx + rx, ty + ry, tz + rz), quaternion_product(self.rotation, inner.rotation))
 
     def inverse(self) -> Transform:
-        w, x, y, z = self.rotation
-        conjugate = (w, -x, -y, -z)
-        rx, ry, rz = rotate(conjugate, self.translation)
-        return Transform((-rx, -ry, -rz), conjugate)
+        inverse = conjugate(self.rotation)
+        rx, ry, rz = rotate(inverse, self.translation)
+        return Transform((-rx, -ry, -rz), inverse)
 
 
 IDENTITY = Transform((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-
-
-def quaternion_product(a, b) -> tuple:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-def rotate(q, v) -> tuple:
-    """R(q) v, as v + 2 w (u x v) + 2 u x (u x v)."""
-    w, ux, uy, uz = q
-    vx, vy, vz = v
-    tx = 2.0 * (uy * vz - uz * vy)
-    ty = 2.0 * (uz * vx - ux * vz)
-    tz = 2.0 * (ux * vy - uy * vx)
-    return (vx + w * tx + uy * tz - uz * ty,
-            vy + w * ty + uz * tx - ux * tz,
-            vz + w * tz + ux * ty - uy * tx)
-
-
-def slerp(a, b, s: float) -> tuple:
-    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
-    if dot < 0.0:  # the shorter way round
-        b, dot = tuple(-c for c in b), -dot
-    if dot > 0.9995:  # nearly equal: linear, renormalised
-        q = [ca + s * (cb - ca) for ca, cb in zip(a, b)]
-        norm = math.sqrt(sum(c * c for c in q))
-        return tuple(c / norm for c in q)
-    theta = math.acos(dot)
-    wa, wb = math.sin((1.0 - s) * theta), math.sin(s * theta)
-    st = math.sin(theta)
-    return tuple((wa * ca + wb * cb) / st for ca, cb in zip(a, b))
-
-
-def angular_velocity(q_from, q_to, dt: float) -> np.ndarray:
-    """The constant angular velocity (rad/s, in the frame both orientations are given in) that
-    turns q_from into q_to in dt seconds, the short way round."""
-    w, x, y, z = q_from
-    delta = quaternion_product(q_to, (w, -x, -y, -z))
-    if delta[0] < 0.0:
-        delta = tuple(-c for c in delta)
-    s = math.sqrt(delta[1] * delta[1] + delta[2] * delta[2] + delta[3] * delta[3])
-    if s < 1e-12:
-        return np.zeros(3)
-    angle = 2.0 * math.atan2(s, delta[0])
-    return np.array(delta[1:]) / s * (angle / dt)
 
 
 class ExtrapolationError(StaleTransform):

@@ -6,7 +6,7 @@ come and go. The node's RSS is sampled from /proc; its real-time factor, overrun
 rejections come from /diagnostics. Every heightmap, wrench and contact that arrives is checked
 for finite values.
 
-    python -m terrain_deform.soak --duration-s 1800 --out out/soak
+    python -m terrain_deform.apps.soak --duration-s 1800 --out out/soak
 """
 from __future__ import annotations
 
@@ -33,8 +33,8 @@ from rclpy.node import Node
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap
 from visualization_msgs.msg import MarkerArray
 
-from .convert import heightmap_array
-from .qos import LATCHED, STREAM
+from ..ros.convert import heightmap_array
+from ..ros.qos import LATCHED, STREAM
 
 BODY_NAMES = ("fl", "fr", "rl", "rr")
 GRID_CELLS = 256

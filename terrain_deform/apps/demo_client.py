@@ -32,10 +32,10 @@ from std_srvs.srv import Trigger
 from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate
 from visualization_msgs.msg import MarkerArray
 
-from .convert import heightmap_array
-from .core.grid import GridGeometry, bilinear_heights
-from .core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb
-from .qos import LATCHED, STREAM
+from ..core.grid import GridGeometry, bilinear_heights
+from ..core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb
+from ..ros.convert import heightmap_array
+from ..ros.qos import LATCHED, STREAM
 from .recording import McapRecorder
 
 NODE = "terrain_deform"

@@ -12,7 +12,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 
-from .tf_tree import StaleTransform, Transform, TransformGap, TransformTree, angular_velocity
+from ..core.math3d import angular_velocity
+from ..shell.tf_tree import StaleTransform, Transform, TransformGap, TransformTree
 
 # What tf2_ros's listener subscribes with, so that its publishers match ours.
 TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
