@@ -94,12 +94,13 @@ $(VENV)/.kernels-boundscheck.stamp: $(VENV)/.kernels.stamp
 # their tests); the layers are folders of test/ (test/conftest.py).
 PYTEST := $(PY) -m pytest -n $(shell nproc 2>/dev/null || echo 2) --dist loadfile
 
-# The inner loop: the physics, the node's ROS-free logic and the static checks.
+# The inner loop: the physics (less its slow sweeps), the node's ROS-free logic, the static checks.
 check: setup
-	$(PYTEST) -q test/core test/shell test/static
+	$(PYTEST) -q -m "not slow" test/core test/shell test/static
 
+# The process tests first: the longest files start while there is work to put beside them.
 test: setup $(VENV)/.kernels-boundscheck.stamp
-	$(PYTEST) test
+	$(PYTEST) test/process test/ros test/core test/shell test/static
 	$(BOUNDSCHECK) $(PYTEST) -q test/core
 
 demo: setup

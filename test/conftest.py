@@ -6,8 +6,9 @@
   process/  terrain_node, the demos and colcon as processes
   static/   ruff and mypy over the tree
 
-`make check` runs core, shell and static (the inner loop); `make test` runs everything, with
-pytest-xdist across the cores, then the core tests again under numba's bounds checks.
+`make check` runs core, shell and static without the tests marked slow (the inner loop); `make
+test` runs everything, with pytest-xdist across the cores, then the core tests again under numba's
+bounds checks.
 """
 import os
 import pathlib
@@ -35,6 +36,7 @@ def pytest_configure(config):
     for layer, what in zip(LAYERS, ("ROS-free physics", "the node's ROS-free logic", "the node in-process on rclpy",
                                     "processes: terrain_node, demos, colcon", "ruff and mypy")):
         config.addinivalue_line("markers", f"{layer}: {what} (test/{layer}/)")
+    config.addinivalue_line("markers", "slow: physics checks of seconds each, left out of make check")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -8,6 +8,8 @@ import pytest
 from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
 from terrain_deform.core.measure import apparent_crater, crater_scene, reference_crater_width
 
+pytestmark = pytest.mark.slow  # physics at the scales users run: make test, not make check
+
 MATERIALS = ("mud", "sand", "wheat_field", "asphalt")
 CHARGES_KG = (1.0, 1000.0, 1.0e5, 5.0e6)
 

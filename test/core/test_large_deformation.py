@@ -18,11 +18,14 @@ import math
 import os
 
 import numpy as np
+import pytest
 from deformation_cases import drag
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from terrain_deform.core import material_preset
+
+pytestmark = pytest.mark.slow  # physics at the scales users run: make test, not make check
 
 SPACINGS = (0.01, 0.02, 0.05, 0.10)
 MATERIALS = ("mud", "sand", "wheat_field", "asphalt")

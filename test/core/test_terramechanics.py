@@ -18,6 +18,7 @@ from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, mater
 from terrain_deform.core.shapes import BOX, CYLINDER, SPHERE, lowest_point, rotation, vertical_ray
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spacing", [0.01, 0.02])
 @pytest.mark.parametrize("width", [0.1, 0.25, 0.5])
 def test_plate_follows_bekker_from_1_to_20_cm(spacing, width):
@@ -178,6 +179,7 @@ def test_vertical_rays_against_brute_force(kind):
     assert hits > 50
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("optimise", [True, False])
 @pytest.mark.parametrize("shape", ["sphere", "cylinder", "box"])
 def test_every_shape_stays_finite_under_random_poses(shape, optimise):
