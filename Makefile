@@ -82,9 +82,10 @@ $(VENV)/.kernels.stamp: $(VENV)/.pkg.stamp $(CORE_SOURCES)
 	$(PY) -m terrain_deform.core.warmup
 	touch $@
 
-# The ROS-free core tests run a second time with numba's bounds checks (an index past an array
-# that has grown is an IndexError instead of a read of foreign memory), from a cache of their own
-# that setup fills too, so that the normal build stays fast and `make test` compiles nothing.
+# The ROS-free core tests run with numba's bounds checks (an index past an array that has grown is
+# an IndexError instead of a read of foreign memory): the same arithmetic, checked. They use a
+# cache of their own, which setup fills too, so that the normal build stays fast and `make test`
+# compiles nothing; the node, process and demo tests run the normal build.
 BOUNDSCHECK := NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=$(VENV)/numba-boundscheck
 $(VENV)/.kernels-boundscheck.stamp: $(VENV)/.kernels.stamp
 	$(BOUNDSCHECK) $(PY) -m terrain_deform.core.warmup
@@ -98,10 +99,11 @@ PYTEST := $(PY) -m pytest -n $(shell nproc 2>/dev/null || echo 2) --dist loadfil
 check: setup
 	$(PYTEST) -q -m "not slow" test/core test/shell test/static
 
-# The process tests first: the longest files start while there is work to put beside them.
+# Everything: the process tests first (the longest files start while there is work to put beside
+# them), then the core tests, all of them, under bounds checks.
 test: setup $(VENV)/.kernels-boundscheck.stamp
-	$(PYTEST) test/process test/ros test/core test/shell test/static
-	$(BOUNDSCHECK) $(PYTEST) -q test/core
+	$(PYTEST) test/process test/ros test/shell test/static
+	$(BOUNDSCHECK) $(PYTEST) test/core
 
 demo: setup
 	$(PY) -m terrain_deform.apps.demo

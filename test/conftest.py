@@ -7,8 +7,8 @@
   static/   ruff and mypy over the tree
 
 `make check` runs core, shell and static without the tests marked slow (the inner loop); `make
-test` runs everything, with pytest-xdist across the cores, then the core tests again under numba's
-bounds checks.
+test` runs everything with pytest-xdist across the cores, the core tests under numba's bounds
+checks.
 """
 import os
 import pathlib

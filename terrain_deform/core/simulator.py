@@ -376,19 +376,13 @@ class TerrainSimulator:
         self.timers.steps += 1
         mark = bool(self.bodies)  # only bodies query the BVH
         with clock("berms"):
-            if self.bodies and self.timers.steps % BERM_PERIOD_STEPS == 0:
-                update_berms(self.berms, self.soil.particles, self.soil.neighbours.bonds, self.body_arrays.pos,
-                             self.body_arrays.vel, self.material.compaction_fraction,
-                             self.material.angle_of_repose_deg, self.geometry.resolution)
+            self._update_berms()
         with clock("write_back"):
-            self._guard_finite_bodies()
-            changed = self.soil.write_back(mark)
+            changed = self._write_back(mark)
         with clock("retirement"):
             retired = self.soil.retire(totals.touched, False, mark)
         with clock("compaction"):
-            if self.timers.steps % COMPACT_EVERY_STEPS == 0:
-                self.soil.compact()
-                self.berms.start(self.soil.particles.z_rest)
+            self._compact()
         return self._report(n_sub, totals, impulses, detonations, union_box(union_box(changed, retired), patch_box),
                             loaded_box, teleported)
 
@@ -399,6 +393,25 @@ class TerrainSimulator:
         queued, self.queued = self.queued, []
         detonations = [self._detonate(charge, impulses) for charge in queued]
         return impulses, detonations, self._advance_patches()
+
+    def _update_berms(self) -> None:
+        """Every BERM_PERIOD_STEPS steps with bodies: what they pressed out goes beside them."""
+        if self.bodies and self.timers.steps % BERM_PERIOD_STEPS == 0:
+            update_berms(self.berms, self.soil.particles, self.soil.neighbours.bonds, self.body_arrays.pos,
+                         self.body_arrays.vel, self.material.compaction_fraction, self.material.angle_of_repose_deg,
+                         self.geometry.resolution)
+
+    def _write_back(self, mark: bool):
+        """Bodies that went non-finite back to their start; the free particles into the surface."""
+        self._guard_finite_bodies()
+        return self.soil.write_back(mark)
+
+    def _compact(self) -> None:
+        """Every COMPACT_EVERY_STEPS steps (a berm step): drop unused pinned particles, and start
+        the berm memory afresh on the new order."""
+        if self.timers.steps % COMPACT_EVERY_STEPS == 0:
+            self.soil.compact()
+            self.berms.start(self.soil.particles.z_rest)
 
     def _plan_paths(self) -> list[str]:
         """Each body's path over the step: kinematic ones from where they are to their target

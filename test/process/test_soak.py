@@ -1,20 +1,21 @@
-"""A one-minute soak of terrain_node as a process: alive, finite, bounded memory (no timing)."""
+"""A short soak of terrain_node as a process: alive, finite, bounded memory (no timing)."""
 import os
 import sys
 
 import pytest
 
-from terrain_deform import soak
+from terrain_deform.apps import soak
 
 pytestmark = pytest.mark.skipif(not os.path.exists(os.path.join(os.path.dirname(sys.executable), "terrain_node")),
                                 reason="terrain_node is not installed (run make setup)")
 
 
-def test_a_minute_of_mixed_load_leaves_the_node_alive_finite_and_bounded(tmp_path):
-    report = soak.run(60.0, tmp_path, warm_up_s=15.0, progress=lambda _: None)
+def test_forty_seconds_of_mixed_load_leave_the_node_alive_finite_and_bounded(tmp_path):
+    # 40 s: eight single charges and the salvo at 30 s; `make soak` runs 30 minutes.
+    report = soak.run(40.0, tmp_path, warm_up_s=15.0, progress=lambda _: None)
     assert report["node_alive_at_end"], (tmp_path / "node.log").read_text()[-4000:]
     assert report["node_exit_code"] == 0, (tmp_path / "node.log").read_text()[-4000:]  # a clean stop on SIGINT
-    assert report["duration_s"] >= 59.0
+    assert report["duration_s"] >= 39.0
     assert not report["non_finite_messages"], report
     assert report["messages_checked"].get("wrench", 0) > 1000
     assert report["messages_checked"].get("heightmap", 0) > 0

@@ -36,7 +36,7 @@ from terrain_deform.ros.convert import heightmap_array
 from terrain_deform.ros.params import dynamic_parameters
 from terrain_deform.testing import LATCHED, STREAM, TerrainHarness
 
-MESSAGES = int(os.environ.get("TERRAIN_FUZZ_MESSAGES", "1000"))  # make soak: 10 000
+MESSAGES = int(os.environ.get("TERRAIN_FUZZ_MESSAGES", "500"))  # make soak: 10 000
 BATCH = 9  # below the subscriptions' queue depth of 10: nothing a batch sends is dropped
 EXAMPLES = -(-MESSAGES // BATCH)
 # What the in-process suites generated, replayed into terrain_node as a process, whose RSS

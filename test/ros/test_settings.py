@@ -4,8 +4,8 @@ import pathlib
 import yaml
 from rclpy.parameter import Parameter
 
-from terrain_deform import settings
 from terrain_deform.ros.params import dynamic_parameters
+from terrain_deform.shell import settings
 from terrain_deform.shell.settings import BodySettings, Limits, declared_fields, default_of, parameters
 from terrain_deform.testing import TerrainHarness
 
