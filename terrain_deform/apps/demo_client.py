@@ -36,6 +36,7 @@ from ..core.grid import GridGeometry, bilinear_heights
 from ..core.scenes import BOMB_RADIUS, BOMB_START, PAPER_TNT_KG, FallingBomb
 from ..ros.convert import heightmap_array
 from ..ros.qos import LATCHED, STREAM
+from ..testing.process import spin_until
 from .recording import McapRecorder
 
 NODE = "terrain_deform"
@@ -97,13 +98,6 @@ def _set_time(stamp, seconds: float) -> None:
     stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
 
-def _spin_until(executor, condition, timeout_s):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not condition():
-        executor.spin_once(timeout_sec=0.01)
-    return condition()
-
-
 CLOCK_START_S = 1.0  # simulated time 0 means "no clock yet" to ROS
 CLOCK_LEAD_S = 1e-6  # each tick passes the step's timer deadline for sure (rounding to ns)
 STEP_WAIT_S = 120.0  # one step's odometry, at worst: a blast step on a loaded machine
@@ -122,7 +116,7 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
     try:
         ready = lambda: client.heightmap is not None and client.reset_client.service_is_ready()  # noqa: E731
         waited = 0.0
-        while not _spin_until(executor, ready, 10.0):
+        while not spin_until(executor, ready, 10.0):
             waited += 10.0
             if waited >= 600.0:
                 print("demo client: terrain_node did not come up in 10 minutes", file=sys.stderr)
@@ -134,7 +128,7 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
         snapshots: list[dict] = []
         for label in ("without_bomb", "with_bomb"):
             future = client.reset_client.call_async(Trigger.Request())
-            _spin_until(executor, future.done, 10.0)
+            spin_until(executor, future.done, 10.0)
             client.odometry.clear()
             bomb = FallingBomb(np.array(BOMB_START), np.zeros(3), BOMB_RADIUS, PAPER_TNT_KG)
             bomb_path, detonated_at, done = [], None, 0
@@ -145,7 +139,7 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
                 time.sleep(max(0.0, wall0 + done * dt - time.monotonic()))
                 sim_clock += dt
                 client.publish_clock(sim_clock + CLOCK_LEAD_S)
-                if not _spin_until(executor, lambda done=done: len(client.odometry) > done, STEP_WAIT_S):
+                if not spin_until(executor, lambda done=done: len(client.odometry) > done, STEP_WAIT_S):
                     print(f"demo client: no odometry for step {done + 1} in {STEP_WAIT_S:.0f} s", file=sys.stderr)
                     return 1
                 while done < len(client.odometry) and done < steps:
@@ -178,7 +172,7 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
         for _ in range(2):  # the clock on by a second: one more diagnostics message (on the node clock)
             sim_clock += 0.6
             client.publish_clock(sim_clock)
-            _spin_until(executor, lambda: False, 0.6)
+            spin_until(executor, lambda: False, 0.6)
         assert client.heightmap is not None
         final = heightmap_array(client.heightmap).copy()
         info = client.heightmap.info

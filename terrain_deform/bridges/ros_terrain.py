@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -32,16 +32,6 @@ from ..ros.qos import LATCHED, STREAM
 CLOCK_START_S = 1.0  # simulated time 0 means "no clock yet" to ROS
 CLOCK_LEAD_S = 1e-6  # /clock a hair past the step time, so that the node's floor counts the step
 RESEND_S = 1.0  # a step not answered in this long is sent again (a node that came up meanwhile)
-
-
-def spin_until(executor, condition: Callable[[], bool], timeout_s: float) -> bool:
-    """Spin an executor until condition() holds or timeout_s of wall time passes."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        executor.spin_once(timeout_sec=0.005)
-    return True
 
 
 @dataclass

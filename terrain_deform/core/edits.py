@@ -163,6 +163,14 @@ def footprint(edit: TerrainEdit, geometry: GridGeometry) -> Footprint:
     EditError when it covers no node of the grid or more than MAX_EDIT_NODES."""
     x0, y0, x1, y1 = _plan_bounds(edit)
     res = geometry.resolution
+    # Compared as floats first: a shape near 1e308 m has bounds that overflow to inf.
+    gx0, gy0 = geometry.origin_x, geometry.origin_y
+    gx1, gy1 = gx0 + geometry.extent_x, gy0 + geometry.extent_y
+    if not (x1 >= gx0 and x0 <= gx1 and y1 >= gy0 and y0 <= gy1):
+        raise EditError("off_grid", f"the edit covers no node of the grid (x {x0:.3g}..{x1:.3g}, "
+                                    f"y {y0:.3g}..{y1:.3g} m)")
+    x0, x1 = max(x0, gx0 - res), min(x1, gx1 + res)
+    y0, y1 = max(y0, gy0 - res), min(y1, gy1 + res)
     col0 = max(0, int(math.ceil((x0 - geometry.origin_x) / res - 0.5)))
     col1 = min(geometry.size_x - 1, int(math.floor((x1 - geometry.origin_x) / res - 0.5)))
     row0 = max(0, int(math.ceil((y0 - geometry.origin_y) / res - 0.5)))

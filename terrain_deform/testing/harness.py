@@ -35,6 +35,7 @@ from ..ros.convert import grid_map_arrays, grid_map_corner, heightmap_array, occ
 from ..ros.node import TerrainNode
 from ..ros.qos import LATCHED, STREAM
 from ..ros.tf_input import TF_QOS, TF_STATIC_QOS
+from .process import spin_until
 
 __all__ = ["LATCHED", "STREAM", "TerrainHarness", "TfTreePublisher", "grid_map_corner", "grid_map_layers",
            "heightmap_array", "occupancy_grid_array"]
@@ -80,12 +81,7 @@ class TerrainHarness:
 
     def spin_until(self, condition, timeout_s: float = 10.0, step_s: float = 0.01) -> bool:
         """Spin until condition() is true or timeout_s of wall time passes."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=step_s)
-        return bool(condition())
+        return spin_until(self.executor, condition, timeout_s, step_s)
 
     def spin_for(self, seconds: float, every=None) -> None:
         """Spin for `seconds` of wall time, calling every() (e.g. TfTreePublisher.publish) before

@@ -123,3 +123,19 @@ def test_dig_and_deposit_of_the_same_volume_keep_the_soil():
     put = sim.modify(TerrainEdit(Op.DEPOSIT, Shape.RASTER, (3.01, 3.01), raster=pile, raster_resolution=0.02))
     assert put.added_m3 == pytest.approx(dug.removed_m3, rel=1e-5)
     assert _volume(sim) - before == pytest.approx(dug.removed_m3, rel=1e-4)
+
+
+@pytest.mark.parametrize("shape", [Shape.CIRCLE, Shape.ELLIPSE, Shape.POLYGON, Shape.RASTER])
+@pytest.mark.parametrize("far", [1e308, -1e308, 3.4e38])
+def test_an_edit_placed_near_the_largest_float_is_refused_off_the_grid(shape, far):
+    """Found by the node's fuzz: a centre of 1e308 m made the shape's bounds inf and their node
+    index an OverflowError instead of a refusal."""
+    sim = TerrainSimulator(GridGeometry(32, 32, 0.25), material_preset("sand"))
+    polygon = np.array([[far, 1.0], [far, 2.0], [far * 0.5, 2.0]]) if shape == Shape.POLYGON else None
+    edit = TerrainEdit(Op.DIG, shape, centre=(far, 4.0), radius_x=1.0, radius_y=0.5, amount=0.1,
+                       polygon=polygon, raster=np.ones((3, 3)) if shape == Shape.RASTER else None,
+                       raster_resolution=0.25)
+    with pytest.raises(EditError) as refused:
+        sim.modify(edit)
+    assert refused.value.reason == "off_grid"
+    assert np.array_equal(sim.surface, sim.initial_heights)

@@ -6,7 +6,6 @@ import os
 import pathlib
 import subprocess
 import sys
-import time
 import uuid
 import xml.etree.ElementTree as ET
 
@@ -33,6 +32,7 @@ from terrain_deform.ros.convert import heightmap_array
 from terrain_deform.ros.lifecycle_node import TerrainLifecycleNode
 from terrain_deform.ros.node import TerrainNode
 from terrain_deform.testing import LATCHED, TerrainHarness, grid_map_layers
+from terrain_deform.testing.process import NodeProcess, spin_until
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 SMALL = [Parameter("grid.size_x", value=48), Parameter("grid.size_y", value=48),
@@ -270,9 +270,8 @@ def test_the_readmes_command_line_as_a_process_configures_bonds_and_publishes(tm
     if not os.path.exists(exe):
         pytest.skip("terrain_lifecycle_node is not installed (run make setup)")
     domain = 60
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
-    proc = subprocess.Popen([exe, "--ros-args", "--params-file", str(REPO / "config" / "terrain.yaml"),
-                             "-r", "__ns:=/sim"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    node = NodeProcess(["--params-file", REPO / "config" / "terrain.yaml", "-r", "__ns:=/sim"],
+                       program="terrain_lifecycle_node", domain_id=domain, output="pipe")
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     executor = SingleThreadedExecutor(context=context)
@@ -286,32 +285,25 @@ def test_the_readmes_command_line_as_a_process_configures_bonds_and_publishes(tm
         bond_pub = manager.create_publisher(Status, "/sim/bond", BOND_PUB_QOS)
         change = manager.create_client(ChangeState, "/sim/terrain_deform/change_state")
 
-        def spin_until(condition, timeout_s):
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline and not condition():
-                executor.spin_once(timeout_sec=0.05)
-            return condition()
-
         def transition(transition_id):
             future = change.call_async(ChangeState.Request(transition=Transition(id=transition_id)))
-            assert spin_until(future.done, 60.0), "no answer from change_state"
+            assert spin_until(executor, future.done, 60.0), "no answer from change_state"
             return future.result().success
 
-        assert spin_until(change.service_is_ready, 60.0), "the node's lifecycle services never came up"
+        assert spin_until(executor, change.service_is_ready, 60.0), "the node's lifecycle services never came up"
         assert transition(Transition.TRANSITION_CONFIGURE)
         assert transition(Transition.TRANSITION_ACTIVATE)
         manager_id = str(uuid.uuid4())
-        assert spin_until(lambda: any(m.id == "terrain_deform" and m.active for m in heard), 2.0), \
+        assert spin_until(executor, lambda: any(m.id == "terrain_deform" and m.active for m in heard), 2.0), \
             "nav2_lifecycle_manager would abort the bringup: no bond within bond_timeout / 2"
         bond_pub.publish(Status(id="terrain_deform", instance_id=manager_id, active=True,
                                 heartbeat_timeout=4.0, heartbeat_period=0.1))
-        assert spin_until(lambda: len(contacts) > 5, 10.0), "the params file's body is not there"
+        assert spin_until(executor, lambda: len(contacts) > 5, 10.0), "the params file's body is not there"
         assert transition(Transition.TRANSITION_DEACTIVATE)
-        assert spin_until(lambda: any(m.id == "terrain_deform" and not m.active for m in heard), 2.0)
+        assert spin_until(executor, lambda: any(m.id == "terrain_deform" and not m.active for m in heard), 2.0)
         manager.destroy_node()
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-        proc.send_signal(2)
-        out, _ = proc.communicate(timeout=20)
+        _, out = node.stop()
     assert "Traceback" not in out, out

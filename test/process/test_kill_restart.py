@@ -1,7 +1,6 @@
 """terrain_node as a process: kill -9 it, start it again on its autosave, find the terrain."""
 import os
 import signal
-import subprocess
 import sys
 import time
 
@@ -16,6 +15,7 @@ from terrain_deform_msgs.msg import Explosion
 from terrain_deform_msgs.srv import GetHeights
 
 from terrain_deform.core.persistence import TEMP_PREFIX, load_map
+from terrain_deform.testing.process import NodeProcess, spin_until
 
 EXE = os.path.join(os.path.dirname(sys.executable), "terrain_node")
 DOMAIN_ID = 57  # away from the default domain, so other ROS processes on the machine do not interfere
@@ -37,9 +37,7 @@ def _params_file(tmp_path, size, resolution, autosave_period_s, initial_surface=
 
 
 def _start(params_file):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    return subprocess.Popen([EXE, "--ros-args", "--params-file", str(params_file)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return NodeProcess(["--params-file", params_file], domain_id=DOMAIN_ID).proc
 
 
 class Client:
@@ -61,10 +59,7 @@ class Client:
         rclpy.try_shutdown(context=self.context)
 
     def spin_until(self, condition, timeout_s):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not condition():
-            self.executor.spin_once(timeout_sec=0.01)
-        return condition()
+        return spin_until(self.executor, condition, timeout_s)
 
     def wait_for_node(self, timeout_s=240.0):  # a fresh install compiles the kernels first
         assert self.spin_until(lambda: self.heights.service_is_ready() and self.explosions.get_subscription_count()

@@ -11,9 +11,9 @@ import array
 import math
 import os
 import signal
-import subprocess
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -35,6 +35,7 @@ from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain,
 from terrain_deform.ros.convert import heightmap_array
 from terrain_deform.ros.params import dynamic_parameters
 from terrain_deform.testing import LATCHED, STREAM, TerrainHarness
+from terrain_deform.testing.process import NodeProcess, spin_until
 
 MESSAGES = int(os.environ.get("TERRAIN_FUZZ_MESSAGES", "500"))  # make soak: 10 000
 BATCH = 9  # below the subscriptions' queue depth of 10: nothing a batch sends is dropped
@@ -493,6 +494,7 @@ class _ProcessClient:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.diagnostics = {}
+        self.sent: Counter = Counter()
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STREAM)
         self.publishers = {"pose": self.node.create_publisher(PoseStamped, "/bodies/press/pose", STREAM),
                            "transform": self.node.create_publisher(TransformStamped, "/bodies/transforms", STREAM),
@@ -505,10 +507,7 @@ class _ProcessClient:
             self.diagnostics = {kv.key: kv.value for kv in status.values}
 
     def spin_until(self, condition, timeout_s):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not condition():
-            self.executor.spin_once(timeout_sec=0.005)
-        return condition()
+        return spin_until(self.executor, condition, timeout_s)
 
     def close(self):
         self.executor.shutdown()
@@ -521,7 +520,10 @@ class _ProcessClient:
             for start in range(0, len(specs), BATCH):
                 for spec in specs[start:start + BATCH]:
                     pub.publish(_replayed_message(kind, spec))
-                self.spin_until(lambda: False, 0.002)  # paced: the node's queues hold 10
+                self.sent[kind] += len(specs[start:start + BATCH])
+                # Paced by the node's own count (its queues hold 10): a loaded machine slows the
+                # replay down instead of dropping messages.
+                self.spin_until(lambda: int(self.diagnostics.get(f"received.{kind}", 0)) >= self.sent[kind], 10.0)
             return
         client = self.clients[kind]
         for start in range(0, len(specs), BATCH):
@@ -553,13 +555,11 @@ def test_the_node_process_memory_stays_flat_through_the_replayed_fuzz(tmp_path):
     params.write_text("""/**:
   ros__parameters:
     grid: {size_x: 32, size_y: 32, resolution: 0.25}
-    diagnostics_rate_hz: 10.0
+    diagnostics_rate_hz: 50.0
     limits: {max_explosions_per_s: 0.05}
     bodies: {names: [press], press: {mode: kinematic, radius: 0.5, initial_position: [4.0, 4.0, 5.0]}}
 """)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(PROCESS_DOMAIN_ID))
-    proc = subprocess.Popen([EXE, "--ros-args", "--params-file", str(params)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = NodeProcess(["--params-file", params], domain_id=PROCESS_DOMAIN_ID).proc
     client = _ProcessClient()
     try:
         up = lambda: client.diagnostics and all(c.service_is_ready() for c in client.clients.values()) \
