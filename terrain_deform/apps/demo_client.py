@@ -98,6 +98,10 @@ def _set_time(stamp, seconds: float) -> None:
     stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
 
+def _odometry_beyond(client, steps: int) -> bool:
+    return len(client.odometry) > steps
+
+
 CLOCK_START_S = 1.0  # simulated time 0 means "no clock yet" to ROS
 CLOCK_LEAD_S = 1e-6  # each tick passes the step's timer deadline for sure (rounding to ns)
 STEP_WAIT_S = 120.0  # one step's odometry, at worst: a blast step on a loaded machine
@@ -139,7 +143,7 @@ def run(out: pathlib.Path, seconds: float, step_rate: float = 60.0) -> int:
                 time.sleep(max(0.0, wall0 + done * dt - time.monotonic()))
                 sim_clock += dt
                 client.publish_clock(sim_clock + CLOCK_LEAD_S)
-                if not spin_until(executor, lambda done=done: len(client.odometry) > done, STEP_WAIT_S):
+                if not spin_until(executor, functools.partial(_odometry_beyond, client, done), STEP_WAIT_S):
                     print(f"demo client: no odometry for step {done + 1} in {STEP_WAIT_S:.0f} s", file=sys.stderr)
                     return 1
                 while done < len(client.odometry) and done < steps:

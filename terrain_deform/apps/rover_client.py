@@ -29,11 +29,12 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from ..bridges.mujoco import MujocoTerrainBridge
-from ..bridges.ros_terrain import TerrainOverRos, set_stamp, spin_until
+from ..bridges.ros_terrain import TerrainOverRos, set_stamp
 from ..bridges.rover_model import HALF_TRACK, WHEEL_RADIUS, WHEELS, rover_mjcf
 from ..ros.convert import occupancy_grid_array
 from ..ros.qos import LATCHED, STREAM
 from ..ros.tf_input import TF_QOS, TF_STATIC_QOS
+from ..testing.process import spin_until
 from .recording import McapRecorder
 
 LEFT = np.array([w.endswith("l") for w in WHEELS])

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from typing import IO
 
 
 def spin_until(executor, condition: Callable[[], bool], timeout_s: float, step_s: float = 0.005) -> bool:
@@ -37,7 +38,8 @@ class NodeProcess:
         env = dict(os.environ)
         if domain_id is not None:
             env["ROS_DOMAIN_ID"] = str(domain_id)
-        self._log = None
+        self._log: IO[str] | None = None
+        stdout: int | IO[str]
         if output == "discard":
             stdout = subprocess.DEVNULL
         elif output == "pipe":
