@@ -35,7 +35,7 @@ from .contact_law import LAW_GAP, contact_law_from_columns
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
-from .grid import GridGeometry, bilinear_heights, flat_surface, union_box
+from .grid import GridGeometry, bilinear_heights, union_box
 from .materials import Material
 from .math3d import unit_quaternion
 from .shapes import lowest_point, rotation, world_half_extents
@@ -153,21 +153,23 @@ class TerrainSimulator:
             raise ValueError("max_body_speed must be positive")
         self.max_body_speed = float(max_body_speed)
         self._explicit_particle_mass = particle_mass
-        self.soil = SurfaceSim(geometry, material, flat_surface(geometry) if heights is None else heights,
-                               particle_mass, optimise)
+        self.soil = SurfaceSim(geometry, material, heights, particle_mass, optimise)
         self.model = self.soil.model
         self.bodies: list[RigidBody] = []
         self._body_index: dict[str, int] = {}
         self.timers = StageTimes()
-        self.reset()
+        self._reset_terrain()  # the soil starts reset: its grids are not built twice
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Back to the initial surface, no particles, bodies at their initial states. Every
-        mutable thing of the terrain is built here."""
+        """Back to the initial surface, no particles, bodies at their initial states."""
+        self.soil.reset()
+        self._reset_terrain()
+
+    def _reset_terrain(self) -> None:
+        """Every mutable thing of the terrain beside its soil is built here."""
         g = self.geometry
         self.time = 0.0
-        self.soil.reset()
         self.pressure = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # last contact pressure a body put on a node
         self.berms = BermMemory(np.zeros(0))
         self.queued: list[Charge] = []  # accepted, going off at the next step

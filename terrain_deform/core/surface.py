@@ -21,7 +21,7 @@ from . import kernels
 from .activation import activate_nodes, add_halo, compact
 from .bulldozing import relax_slopes
 from .bvh import TerrainBVH
-from .grid import GridGeometry, bilinear_heights
+from .grid import GridGeometry, bilinear_heights, flat_surface
 from .materials import Material
 from .model import BLAST_LOAD_CAP, build_model
 from .neighbors import BondList
@@ -64,14 +64,15 @@ def _box(box: np.ndarray):
 
 
 class SurfaceSim:
-    def __init__(self, geometry: GridGeometry, material: Material, heights: np.ndarray,
+    def __init__(self, geometry: GridGeometry, material: Material, heights: np.ndarray | None = None,
                  particle_mass: float | None = None, optimise: bool = True):
         self.geometry = geometry
         self.material = material
         self.optimise = optimise
         self.model = build_model(geometry, material, particle_mass)
         self.rest_speed = REST_SPEED_RATIO * geometry.resolution
-        self.initial = checked_heights(geometry, heights)
+        # A flat start's float64 array is dropped before the grids are built (a 2048^2 grid's is 34 MB).
+        self.initial = checked_heights(geometry, flat_surface(geometry) if heights is None else heights)
         self.node_x, self.node_y = geometry.node_xy()
         self.reset()
 
