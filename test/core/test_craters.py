@@ -104,3 +104,15 @@ def test_two_equal_charges_far_apart_both_end_without_a_failed_step():
         if sim.settled:
             break
     assert sim.settled and not sim.blasts
+
+
+def test_a_charge_too_far_off_the_terrain_to_reach_it_leaves_nothing_in_progress():
+    """A charge whose blast cannot reach the grid has no patch, and nothing waits on it: the
+    terrain settles and takes edits (it used to stay in progress for ever)."""
+    from terrain_deform.core.edits import EditOperation, EditShape, TerrainEdit
+    sim = TerrainSimulator(GridGeometry(32, 32, 0.25), material_preset("sand"))
+    sim.explode((5000.0, 5000.0, 0.0), 1.0)
+    for _ in range(3):
+        report = sim.step()
+    assert report.changed_box is None and not sim.blasts and sim.settled
+    sim.modify(TerrainEdit(EditOperation.DIG, EditShape.CIRCLE, centre=(4.0, 4.0), radius_x=1.0, amount=0.1))
