@@ -2,7 +2,7 @@
 
 A charge's particles live on a grid of their own, a *blast patch*, whose spacing follows the crater
 (W/48, or the terrain's spacing where that is coarser) over a square around the charges. The patch
-is a TerrainSimulator of its own, stepped with the terrain; each step its height change is
+is a soil grid of its own (a SurfaceSim), stepped with the terrain; each step its height change is
 interpolated onto the terrain grid and added there, so the terrain keeps its own detail (ruts,
 bodies' particles) and the crater is the same at any terrain resolution. When the charges have
 acted and the patch's particles have settled, the soil the crater lost, less the material's
@@ -23,7 +23,7 @@ from .explosion import Charge, crater_width
 from .grid import GridGeometry, bilinear_heights
 from .materials import Material
 from .state import BlastField, no_bodies, no_samples, step_loads
-from .surface import MAX_SUBSTEPS, SurfaceSim
+from .surface import COMPACT_EVERY_STEPS, MAX_SUBSTEPS, SurfaceSim
 
 CELLS_ACROSS_CRATER = 48  # patch spacing: the crater's width over this, or the terrain's spacing
 # ... and never finer than eq. 10's width (the sand crater of the charge) over this: a strong
@@ -38,7 +38,6 @@ RELAX_TOLERANCE = 1e-3  # of the patch spacing: slopes within this of the limit 
 BILINEAR_SLOPE_MARGIN = 1.08
 BLAST_REACH = 1.15  # particles freed out to this multiple of the yield radius
 BLAST_DAMPING_RATIO = 1.0  # critical for the soil's approach to the yield surface: no overshoot
-COMPACT_EVERY_STEPS = 10  # the patch's unused pinned particles are dropped this often
 
 
 def patch_spacing(terrain_spacing: float, yield_radius: float, tnt_kg: float) -> float:

@@ -55,12 +55,11 @@ from .state import (
     set_at_nodes,
     step_loads,
 )
-from .surface import MAX_SUBSTEPS, SAFETY, SurfaceSim, checked_heights
+from .surface import COMPACT_EVERY_STEPS, MAX_SUBSTEPS, SAFETY, SurfaceSim, checked_heights
 from .types import BodyMode, BodyShape
 
 log = logging.getLogger(__name__)
 
-COMPACT_EVERY_STEPS = 10
 BERM_PERIOD_STEPS = 5  # berms are updated every this many steps
 # Compaction reorders the particles the berm memory follows: it may run only on a berm update's
 # step, right after it.

@@ -48,6 +48,9 @@ RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omeg
 COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
 REST_SPEED_RATIO = 0.25  # particle at rest below this many grid spacings per second
 RETIRE_AFTER_STEPS = 4  # steps at rest before a particle returns to the grid
+# Unused pinned particles are dropped this often: compaction reorders the particles, so the bond
+# list is rebuilt after it.
+COMPACT_EVERY_STEPS = 10
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
 MAX_SUBSTEPS = 4000
 
@@ -262,4 +265,4 @@ class SurfaceSim:
             self.neighbours.invalidate()
 
 
-__all__ = ["MAX_SUBSTEPS", "NO_BLAST", "SurfaceSim", "checked_heights"]
+__all__ = ["COMPACT_EVERY_STEPS", "MAX_SUBSTEPS", "NO_BLAST", "SurfaceSim", "checked_heights"]
