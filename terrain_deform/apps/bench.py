@@ -291,7 +291,7 @@ def _run_node_shell(name, steps, queue):
             t0 = time.perf_counter()
             msg = convert.heightmap_msg(node.config.geometry, node.sim.surface, "map", stamp)
             t1 = time.perf_counter()
-            node.heightmap_pub.publish(msg)
+            node.outputs.heightmap_pub.publish(msg)
             t2 = time.perf_counter()
             build.append(t1 - t0)
             publish.append(t2 - t1)

@@ -19,35 +19,32 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped, WrenchStamped
-from nav_msgs.msg import OccupancyGrid, Odometry
+from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from std_srvs.srv import Trigger
-from terrain_deform_msgs.msg import BodyContact, Explosion, HeightMap, HeightMapUpdate, TerrainEdit
+from terrain_deform_msgs.msg import BodyContact, Explosion, TerrainEdit
 from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain, SaveMap
 from tf2_msgs.msg import TFMessage
-from visualization_msgs.msg import MarkerArray
 
 from ..core import StepReport, TerrainSimulator
 from ..core.edits import EditError, EditOperation, EditResult, EditShape
-from ..core.grid import add_box
 from ..core.persistence import MapError, PathError, load_initial_surface
-from ..core.traversability import TraversabilityMap
 from ..core.types import BodyMode
 from ..core.warmup import uncompiled, warm_up
 from ..shell.body_inputs import BodyInputs
 from ..shell.input_guard import InputGuard
 from ..shell.map_store import MapStore
-from ..shell.schedule import MapSchedule
 from ..shell.stats import ERROR, OK, WARN, StepStats, diagnose
 from ..shell.step_clock import StepClock
 from ..shell.tf_tree import StaleTransform, TransformGap
 from . import convert
+from .map_outputs import MapOutputs
 from .params import declare_all, read_limits, read_traversability
-from .qos import LATCHED, STREAM
+from .qos import STREAM
 from .tf_input import TF_QOS, make_tf_input
 
 STEP_HISTORY = 600  # steps kept for the step-time statistics
@@ -55,7 +52,6 @@ RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this ma
 TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
 MAX_CATCH_UP = 15  # most steps one timer callback takes to catch up with the clock (0.25 s at 60 Hz)
 HEAP_TRIM_PERIOD_S = 30.0
-MESH_TILES_PER_MESSAGE = 8  # about 2 MB at 32 x 32 cells a tile
 TF_SPIN_WINDOW_S = 0.05  # a tf body's angular velocity: its turn over this long before the step
 
 
@@ -144,22 +140,10 @@ class TerrainShell(Node):
         self.sim = sim
         self.guard = InputGuard(cfg.geometry, cfg.frame_id, read_limits(self),
                                 warn=self.get_logger().warning)
-        span = float(heights.max() - heights.min())
-        self._z_range = (float(heights.min()) - max(1.0, 0.5 * span), float(heights.max()) + 0.1 * max(span, 1.0))
-        self.tiler = convert.MeshTiler(cfg.geometry, cfg.mesh.tile_cells, cfg.mesh.max_cells)
 
         # Publishers, subscriptions and services, all with relative names.
-        self.heightmap_pub = self._publisher(HeightMap, "terrain/heightmap", LATCHED)
-        self._elevation = convert.elevation_buffer(cfg.geometry)  # reused by every full HeightMap
-        self.update_pub = self._publisher(HeightMapUpdate, "terrain/heightmap_updates", STREAM)
-        from grid_map_msgs.msg import GridMap  # built in the venv where the ROS install lacks it
-        self.grid_map_pub = self._publisher(GridMap, "terrain/grid_map", LATCHED)
-        self.grid_map_update_pub = self._publisher(GridMap, "terrain/grid_map_updates", STREAM)
-        self.traversability_pub = self._publisher(OccupancyGrid, "terrain/traversability", LATCHED)
-        trav = cfg.traversability
-        self.traversability = TraversabilityMap(cfg.geometry, trav.max_slope_deg, trav.max_step_m,
-                                                trav.footprint_radius_m)
-        self.mesh_pub = self._publisher(MarkerArray, "terrain/mesh", STREAM)
+        self.step_stats = StepStats(STEP_HISTORY)
+        self.outputs = MapOutputs(self, sim, heights, self.step_stats)
         self.diag_pub = self._publisher(DiagnosticArray, "/diagnostics", STREAM)
         self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
         self.body_frames = dict(cfg.body_frames)
@@ -204,16 +188,6 @@ class TerrainShell(Node):
         ]
         self._terrain_entities = entities
 
-        # State of the publication schedule.
-        self.map_schedule = MapSchedule()
-        self._traversability_boxes: list[tuple] = []  # heights changed since the costs, apart where apart
-        self._last_traversability = -math.inf
-        self._dirty_tiles: set[int] = set(range(self.tiler.tile_count))
-        self._heightmap_subscribers = 0
-        self._grid_map_subscribers = 0
-        self._last_mesh = -math.inf
-        self._mesh_subscribers = 0
-        self.step_stats = StepStats(STEP_HISTORY)
         self.step_clock = StepClock(sim.dt, MAX_CATCH_UP, RTF_WINDOW_STEPS)
         self.step_errors = 0
         self.teleported: Counter = Counter()  # per body: poses that teleported it
@@ -231,8 +205,8 @@ class TerrainShell(Node):
         self._set_timer("diagnostics", 1.0 / self._param("diagnostics_rate_hz"), self._publish_diagnostics)
         self._set_timer("heap_trim", HEAP_TRIM_PERIOD_S, trim_heap)
         self._schedule_autosave()
-        self._publish_heightmap(force=True)
-        self._publish_traversability(force=True)
+        self.outputs.publish_heightmap(force=True)
+        self.outputs.publish_traversability(force=True)
 
     def _stop(self) -> None:
         self.active = False
@@ -256,8 +230,7 @@ class TerrainShell(Node):
             self.tf_input = None
         if self.tf_pub is not None:
             self._destroy_publisher(self.tf_pub)
-        for pub in [self.heightmap_pub, self.update_pub, self.mesh_pub, self.diag_pub, self.grid_map_pub,
-                    self.grid_map_update_pub, self.traversability_pub,
+        for pub in [*self.outputs.publishers, self.diag_pub,
                     *self.wrench_pubs.values(), *self.contact_pubs.values(), *self.odom_pubs.values()]:
             self._destroy_publisher(pub)
         self.sim = None  # type: ignore[assignment]
@@ -311,13 +284,10 @@ class TerrainShell(Node):
         if any(p.name.startswith("traversability.") for p in params):
             t = read_traversability(self)
             try:
-                self.traversability.set_limits(t.max_slope_deg, t.max_step_m, t.footprint_radius_m)
+                self.outputs.traversability_limits_changed(t.max_slope_deg, t.max_step_m, t.footprint_radius_m,
+                                                           self.active)
             except ValueError as error:  # a footprint below a cell, say: keep the costs as they were
                 self.get_logger().warning(f"traversability limits refused: {error}")
-            else:
-                self._last_traversability = -math.inf
-                if self.active:
-                    self._publish_traversability(force=True)
         if not self.active:  # _start creates the timers from the current values
             return
         if any(p.name == "diagnostics_rate_hz" for p in params):
@@ -497,13 +467,7 @@ class TerrainShell(Node):
         self.inputs.terrain_replaced()
         self.step_clock.restart()
         self.maps.terrain_replaced(self.sim.surface)
-        g = self.config.geometry
-        whole = (0, 0, g.size_y - 1, g.size_x - 1)
-        self.map_schedule.replaced(whole)
-        self._traversability_boxes = [whole]
-        self._dirty_tiles = set(range(self.tiler.tile_count))
-        self._publish_heightmap(force=True)
-        self._publish_traversability(force=True)
+        self.outputs.terrain_replaced()
 
     # ----------------------------------------------------------------- stepping
     def _on_step(self) -> None:
@@ -560,9 +524,7 @@ class TerrainShell(Node):
                 transforms.append(convert.body_transform(body, frame, child, stamp, self._body_transforms[body.name]))
         if transforms and self.tf_pub is not None:
             self.tf_pub.publish(TFMessage(transforms=transforms))
-        self._publish_heightmap()
-        self._publish_mesh()
-        self._publish_traversability()
+        self.outputs.after_step()
         self.step_stats.add_step(core_ms, (time.perf_counter() - t0) * 1e3)
 
     def _note_terrain_change(self, changed_box, loaded_box=None) -> None:
@@ -570,88 +532,7 @@ class TerrainShell(Node):
         take it from here."""
         if changed_box is not None:
             self.maps.note_change(changed_box)
-            self._traversability_boxes = add_box(self._traversability_boxes, changed_box,
-                                                 self.traversability.window_half_width)
-            self._dirty_tiles.update(self.tiler.tiles_in_box(changed_box))
-        self.map_schedule.note_change(changed_box, loaded_box)
-
-    def _publish_heightmap(self, force: bool = False) -> None:
-        """Heightmap and GridMap topics on the schedule of shell.schedule.MapSchedule: updates of
-        the changed sub-rectangle at most heightmap_rate_hz, the latched full maps when forced, for
-        a new subscriber, and heightmap_full_period_s after the last one while they lag the
-        terrain (a 16M-node map is not copied whole at the update rate). GridMap messages are
-        built only while someone subscribes."""
-        subscribers = self.heightmap_pub.get_subscription_count()
-        grid_map_subscribers = self.grid_map_pub.get_subscription_count()
-        newcomer = subscribers > self._heightmap_subscribers or grid_map_subscribers > self._grid_map_subscribers
-        self._heightmap_subscribers = subscribers
-        self._grid_map_subscribers = grid_map_subscribers
-        due = self.map_schedule.due(time.monotonic(), self._param("heightmap_rate_hz"),
-                                    self._param("heightmap_full_period_s"), force, newcomer)
-        if due is None:
-            return
-        stamp = self._stamp()
-        frame = self.config.frame_id
-        geometry = self.config.geometry
-        if due.full_heightmap:
-            t0 = time.perf_counter()
-            self.heightmap_pub.publish(convert.heightmap_msg(geometry, self.sim.surface, frame, stamp,
-                                                             self._elevation))
-            self.step_stats.add_heightmap((time.perf_counter() - t0) * 1e3)
-        if due.full_grid_map and grid_map_subscribers:
-            self.grid_map_pub.publish(convert.grid_map_msg(geometry, self._grid_map_layers(None), None, frame, stamp))
-        if due.heightmap_update is not None:
-            self.update_pub.publish(convert.heightmap_update_msg(self.sim.surface, due.heightmap_update, frame, stamp))
-        if due.grid_map_update is not None and self.grid_map_update_pub.get_subscription_count():
-            box = due.grid_map_update
-            self.grid_map_update_pub.publish(convert.grid_map_msg(geometry, self._grid_map_layers(box), box, frame,
-                                                                  stamp))
-
-    def _grid_map_layers(self, box) -> dict[str, np.ndarray]:
-        """The GridMap layers over a node box (None: the whole grid), HeightMap order."""
-        g = self.config.geometry
-        r0, c0, r1, c1 = box if box is not None else (0, 0, g.size_y - 1, g.size_x - 1)
-        elevation = self.sim.surface[r0:r1 + 1, c0:c1 + 1]
-        return {"elevation": elevation,
-                "deformation": elevation - self.sim.initial_heights[r0:r1 + 1, c0:c1 + 1],
-                "sinkage_load": self.sim.contact_pressure((r0, c0, r1, c1))}
-
-    def _publish_traversability(self, force: bool = False) -> None:
-        """The cost layer, latched, at most every traversability.period_s and only when the
-        heights changed; the costs are recomputed only around what changed."""
-        period = self._param("traversability.period_s")
-        now = time.monotonic()
-        if not force and (period <= 0.0 or not self._traversability_boxes
-                          or now - self._last_traversability < period):
-            return
-        if not self._traversability_boxes:
-            self.traversability.update(self.sim.surface)  # the first time: everything; else nothing
-        for box in self._traversability_boxes:
-            self.traversability.update(self.sim.surface, box)
-        self._traversability_boxes = []
-        self._last_traversability = now
-        self.traversability_pub.publish(convert.occupancy_grid_msg(self.config.geometry, self.traversability.cost,
-                                                                   self.config.frame_id, self._stamp()))
-
-    def _publish_mesh(self) -> None:
-        now = time.monotonic()
-        rate = self._param("mesh_rate_hz")
-        subscribers = self.mesh_pub.get_subscription_count()
-        if subscribers > self._mesh_subscribers:  # someone new: they need every tile
-            self._dirty_tiles = set(range(self.tiler.tile_count))
-        self._mesh_subscribers = subscribers
-        if rate <= 0.0 or not self._dirty_tiles or now - self._last_mesh < 1.0 / rate or subscribers == 0:
-            return
-        tiles = sorted(self._dirty_tiles)
-        stamp = self._stamp()
-        # In messages of at most MESH_TILES_PER_MESSAGE tiles: the middleware keeps a payload
-        # buffer per sample of the writer's history, as large as the largest sample it held.
-        for start in range(0, len(tiles), MESH_TILES_PER_MESSAGE):
-            chunk = tiles[start:start + MESH_TILES_PER_MESSAGE]
-            self.mesh_pub.publish(self.tiler.serialized_markers(chunk, self.sim.surface, self.config.frame_id,
-                                                                stamp, self._z_range))
-        self._dirty_tiles.clear()
-        self._last_mesh = now
+        self.outputs.note_change(changed_box, loaded_box)
 
     def _publish_diagnostics(self) -> None:
         report = self._last_report

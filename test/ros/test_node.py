@@ -165,7 +165,7 @@ def test_late_subscribers_get_the_latest_heightmap_and_a_valid_mesh(harness):
                                       predicate=lambda m: min(m.elevation) < -0.3)
     assert min(latest.elevation) == pytest.approx(float(harness.node.sim.surface.min()), abs=0.3)
     meshes = harness.collect(MarkerArray, "terrain/mesh")
-    every_tile = set(range(harness.node.tiler.tile_count))
+    every_tile = set(range(harness.node.outputs.tiler.tile_count))
     # A new subscriber gets every tile (in messages of at most MESH_TILES_PER_MESSAGE tiles).
     assert harness.spin_until(lambda: {m.id for msg in meshes for m in msg.markers} == every_tile, 10.0)
     for m in (m for msg in meshes for m in msg.markers):
