@@ -259,13 +259,14 @@ class BermMemory:
         self.mark = np.array(z_rest, dtype=np.float64)
         self.pressed = np.zeros(len(self.mark), dtype=np.bool_)
 
-    def note_pressed(self, pressed: np.ndarray, new_rest: np.ndarray) -> None:
+    def note_pressed(self, pressed: np.ndarray, homes: np.ndarray, heights: np.ndarray) -> None:
         """Mark the columns bodies pressed this step. Particles created since the last call (the
-        tail of pressed beyond the memory) join with new_rest, their columns' static heights
-        when they were created (they have lost nothing yet)."""
+        tail of pressed beyond the memory) join with their columns' static heights (heights at
+        their home nodes): they have lost nothing yet."""
         n = len(pressed)
         if len(self.mark) < n:
-            self.mark = np.concatenate([self.mark, np.asarray(new_rest, dtype=np.float64)])
+            rows, cols = np.divmod(homes[len(self.mark):n], heights.shape[1])
+            self.mark = np.concatenate([self.mark, heights[rows, cols].astype(np.float64)])
             self.pressed = np.concatenate([self.pressed, np.zeros(n - len(self.pressed), bool)])
         self.pressed[:n] |= pressed
 

@@ -443,9 +443,7 @@ class TerrainSimulator:
         particles = soil.particles
         totals = step_loads(len(self.bodies), len(particles.pos))
         soil.run_substeps(n_sub, self.dt / n_sub, NO_BLAST, samples, self.body_arrays, totals)
-        n = len(totals.touched)
-        rows, cols = np.divmod(particles.home[len(self.berms.mark):n], self.geometry.size_x)
-        self.berms.note_pressed(totals.touched, soil.heights[rows, cols])
+        self.berms.note_pressed(totals.touched, particles.home, soil.heights)
         loaded_box = self._note_pressure(particles, totals.push)
         totals.touched[held] = True  # and those a body holds free (not retired under it)
         self.timers.substep_count += n_sub
