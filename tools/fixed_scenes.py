@@ -6,8 +6,10 @@ what a restructuring of the core must leave unchanged.
     .venv/bin/python tools/fixed_scenes.py compare before.npz after.npz
 
 The scenes: four rolling rig wheels on 256^2 at 2 cm for 60 steps (berm updates, compaction, the
-contact laws), a 3 cm dig under them and 20 steps more; a 2 kg charge beside a dynamic sphere, then
-two overlapping 1 kg charges (patch merging, ejecta, slope relaxation), to 1200 steps.
+contact laws), a 3 cm dig under them and 20 steps more; bodies that share soil (two wheels in tandem
+and a foot pressed between them) beside two that share none, 60 steps; a 2 kg charge beside a
+dynamic sphere, then two overlapping 1 kg charges (patch merging, ejecta, slope relaxation), to
+1200 steps.
 """
 import argparse
 import sys
@@ -35,6 +37,20 @@ def run() -> dict[str, np.ndarray]:
         sim.step()
     out["edit_surface"] = np.array(sim.surface)
     out["edit_pos"] = np.array(sim.body_positions)
+    sim = TerrainSimulator(GridGeometry(256, 256, 0.02), material_preset("sand"))
+    wheels = [(1.0, 1.0), (1.45, 1.0), (1.0, 3.5), (3.5, 3.5)]  # the first two overlap
+    for k, (x, y) in enumerate(wheels):
+        sim.add_body(RigidBody(f"wheel{k}", 0.3, 50.0, mode="rig", shape="cylinder", width=0.2,
+                               position=(x, y, 0.29)))
+        sim.place_body(f"wheel{k}", (x, y, 0.29), (1.0, 0.0, 0.0), angular_velocity=(0.0, 1.0 / 0.3, 0.0))
+    sim.add_body(RigidBody("foot", 0.1, 20.0, mode="kinematic", shape="box", size=(0.25, 0.15, 0.05),
+                           position=(1.3, 1.2, 0.02)))
+    for k in range(60):
+        sim.set_body_pose("foot", (1.3 + 0.01 * k, 1.2, 0.02))
+        report = sim.step()
+    out["shared_surface"] = np.array(sim.surface)
+    out["shared_force"] = np.array([b.force for b in report.bodies])
+    out["shared_pos"] = np.array(sim.body_positions)
     sim = TerrainSimulator(GridGeometry(96, 96, 0.1), material_preset("sand"))
     sim.add_body(RigidBody("ball", 0.3, 45.0, position=(2.0, 4.8, 0.3)))
     sim.explode((4.8, 4.8, 0.0), 2.0)

@@ -8,7 +8,6 @@ from typing import NamedTuple
 import numpy as np
 
 from .contact_law import ContactLaw
-from .math3d import rotation
 from .types import BodyMode, BodyShape
 
 
@@ -158,21 +157,21 @@ def wheel_terms(orientation, velocity, angular_velocity, force, torque, radius: 
     driving slip 1 - v / (r w) when the rim is faster than the ground speed and his skid
     r w / v - 1 when slower (a locked wheel -1, one spinning in place 1); beyond +-1 only when rim
     and ground move opposite ways (a wheel spun forward while it slides back)."""
-    r = rotation(np.asarray(orientation, dtype=np.float64))
-    axle = r[:, 1]
-    heading = np.cross(axle, (0.0, 0.0, 1.0))
-    norm = float(np.linalg.norm(heading))
+    # Plain floats: this runs per wheel and step, where numpy's small-array calls cost 10x more.
+    w, x, y, z = (float(c) for c in orientation)
+    axle = (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x))  # body y axis
+    norm = math.hypot(axle[0], axle[1])
     if norm < 1e-9:  # axle vertical: no rolling direction
         return WheelTerms(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    heading /= norm
-    lateral = np.cross((0.0, 0.0, 1.0), heading)
-    v = float(np.dot(velocity, heading))
-    v_lat = float(np.dot(velocity, lateral))
-    spin = float(np.dot(angular_velocity, axle))
+    hx, hy = axle[1] / norm, -axle[0] / norm  # heading: axle x up; lateral: up x heading = (-hy, hx)
+    vx, vy = float(velocity[0]), float(velocity[1])
+    v = vx * hx + vy * hy
+    v_lat = vy * hx - vx * hy
+    spin = sum(float(a) * b for a, b in zip(angular_velocity, axle))
     rim = radius * spin
     scale = max(abs(rim), abs(v))
     slip = (rim - v) / scale if scale > ROLLING_EPSILON else 0.0
     angle = math.atan2(v_lat, abs(v)) if math.hypot(v, v_lat) > ROLLING_EPSILON else 0.0
-    axle_torque = float(np.dot(torque, axle))
+    axle_torque = sum(float(a) * b for a, b in zip(torque, axle))
     resistance = -axle_torque if spin >= 0.0 else axle_torque
-    return WheelTerms(slip, angle, float(np.dot(force, heading)), resistance, v, spin)
+    return WheelTerms(slip, angle, float(force[0]) * hx + float(force[1]) * hy, resistance, v, spin)

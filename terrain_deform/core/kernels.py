@@ -272,6 +272,69 @@ def _add_outer(law, ib, column, scale, ax, ay, az):
 
 
 @njit(cache=True)
+def contact_groups(samples, n_particles, n_bodies):
+    """Bodies that may run their contact loops concurrently: two bodies whose samples name a
+    common particle (they write its contact load, shear and modulus, and read them) are in one
+    group. Returns (the bodies ordered by group then index, where each group starts in that order
+    and, last, the body count, each body's first and end sample); one group where the samples
+    are not ordered by body (the loop then runs serially over them)."""
+    first = np.zeros(n_bodies, dtype=np.int64)
+    end = np.zeros(n_bodies, dtype=np.int64)
+    parent = np.arange(n_bodies)
+    owner = np.full(n_particles, -1, dtype=np.int64)
+    n_samples = samples.body.shape[0]
+    ordered = True
+    for t in range(n_samples):
+        ib = samples.body[t]
+        if t > 0 and ib < samples.body[t - 1]:
+            ordered = False
+        if t == 0 or ib != samples.body[t - 1]:
+            first[ib] = t
+        end[ib] = t + 1
+        for k in range(4):
+            j = samples.particle[t, k]
+            other = owner[j]
+            if other < 0:
+                owner[j] = ib
+            elif other != ib:  # union of the two bodies' groups
+                a = other
+                while parent[a] != a:
+                    a = parent[a]
+                b = ib
+                while parent[b] != b:
+                    b = parent[b]
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+    group = np.empty(n_bodies, dtype=np.int64)
+    n_groups = 0
+    root_group = np.full(n_bodies, -1, dtype=np.int64)
+    for ib in range(n_bodies):
+        a = ib
+        while parent[a] != a:
+            a = parent[a]
+        if not ordered:
+            a = 0
+        if root_group[a] < 0:
+            root_group[a] = n_groups
+            n_groups += 1
+        group[ib] = root_group[a]
+    counts = np.zeros(n_groups + 1, dtype=np.int64)
+    for ib in range(n_bodies):
+        counts[group[ib] + 1] += 1
+    starts = np.cumsum(counts)
+    order = np.empty(n_bodies, dtype=np.int64)
+    filled = starts[:-1].copy()
+    for ib in range(n_bodies):  # ascending: each group's bodies stay in index order
+        order[filled[group[ib]]] = ib
+        filled[group[ib]] += 1
+    if not ordered:
+        first[:] = 0
+        end[:] = 0
+        end[0] = n_samples
+    return order, starts, first, end
+
+
+@njit(cache=True)
 def body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon=0.0):
     """Penalty contact of bodies with the soil columns (vertical rays, as terramechanics
     height-field models do).
@@ -298,184 +361,220 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, law_hori
     yield margin; the damping of the series (the penalty's and the column's, each acting on its
     own share of the motion); the normal, and the least clearance elsewhere. The law is the last
     substep's, so only that substep computes it.
+
+    Bodies whose samples share no particle are independent (contact_groups): their groups run on
+    threads, each group's bodies in order, so the result is the serial loop's bit for bit.
     """
-    with_law = law_horizon > 0.0
-    pos = particles.pos
-    vel = particles.vel
+    grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon,
+                          contact_groups(samples, particles.pos.shape[0], bodies.pos.shape[0]))
+
+
+@njit(cache=True, parallel=True)
+def grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon, groups):
+    """body_contacts with the step's contact_groups (the samples do not change within a step)."""
     n_bodies = bodies.pos.shape[0]
     rotations = np.empty((n_bodies, 3, 3))
     for ib in range(n_bodies):
         rotations[ib] = rotation(bodies.quat[ib])
-    shear_k = model.shear_modulus_k
+    order, starts, first, end = groups
+    n_groups = starts.shape[0] - 1
+    force = loads.force
+    torque = loads.torque
+    patch = loads.patch
+    touched = loads.touched
+    push = loads.push
     law = loads.law
+    bekker_k = particles.bekker_k
+    shear = particles.shear
+    if n_groups <= 1:
+        for t in range(samples.body.shape[0]):
+            _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon, t,
+                            contact, force, torque, patch, touched, push, law, bekker_k, shear)
+        return
+    for g in prange(n_groups):
+        for rank in range(starts[g], starts[g + 1]):
+            ib = order[rank]
+            for t in range(first[ib], end[ib]):
+                _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon, t,
+                                contact, force, torque, patch, touched, push, law, bekker_k, shear)
+
+
+@njit(cache=True, inline="always")
+def _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon, t,
+                    contact, force, torque, patch, touched, pushed, law, bekker_k, shear):
+    """One contact sample's penalty, shear and share of its body's contact law (body_contacts);
+    what it writes comes as arrays of their own (a threaded loop does not write through a tuple)."""
+    with_law = law_horizon > 0.0
+    pos = particles.pos
+    vel = particles.vel
+    shear_k = model.shear_modulus_k
     band = model.resolution
     gamma = model.gamma
-    for t in range(samples.body.shape[0]):
-        ib = samples.body[t]
-        cx = bodies.pos[ib, 0]
-        cy = bodies.pos[ib, 1]
-        cz = bodies.pos[ib, 2]
-        qx = samples.xy[t, 0]
-        qy = samples.xy[t, 1]
-        ex = qx - cx
-        ey = qy - cy
-        bound = bodies.bound[ib]
-        if ex * ex + ey * ey >= bound * bound:
-            continue
-        z_in, z_out, ox, oy, oz = vertical_ray(bodies.shape[ib], bodies.dims[ib], rotations[ib], cx, cy, cz, qx, qy)
-        if z_in > z_out:
-            continue
-        z = 0.0
-        vpx = 0.0
-        vpy = 0.0
-        vpz = 0.0
-        m_ground = 0.0
-        bearing = 0.0
-        j_shear = 0.0
-        share_of_column = samples.area[t] / model.area
-        k_column = model.support_k * share_of_column
-        k_yielding = 0.0  # the columns' stiffness once they yield: the slope of their yield
-        margin = 0.0  # N, what they bear elastically before they yield
-        for k in range(4):
-            j = samples.particle[t, k]
-            w = samples.weight[t, k]
-            z += w * pos[j, 2]
-            vpx += w * vel[j, 0]
-            vpy += w * vel[j, 1]
-            vpz += w * vel[j, 2]
-            m_ground += w * particles.mass[j]
-        rise = z - z_in
-        if z >= z_out or (rise <= 0.0 and not with_law):
-            continue  # most samples of a body's box: the columns' strength is not needed
-        for k in range(4):
-            j = samples.particle[t, k]
-            w = samples.weight[t, k]
-            if w > 0.0:
-                k_bekker = bodies.bekker_k[ib] if bodies.bekker_k[ib] > 0.0 else particles.bekker_k[j]
-                yield_j = column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
-                bearing += w * yield_j
-                j_shear += w * particles.shear[j]
-                if not with_law:
-                    continue
-                support = particles.mass[j] * model.gravity + model.support_k * (particles.z_rest[j] - pos[j, 2])
-                if support < yield_j:
-                    margin += w * (yield_j - support) * share_of_column
-                if k_bekker > 0.0:  # hardening: its yield rises along the Bekker curve
-                    sunk = max(particles.z_virgin[j] - pos[j, 2], MIN_YIELD_SINKAGE)
-                    slope = k_bekker * model.bekker_n * sunk ** (model.bekker_n - 1.0) * samples.area[t]
-                    k_yielding += w * min(slope, k_column)
-        # Inward normal at the contact point q (from the soil into the body).
-        nx = -ox
-        ny = -oy
-        nz = -oz
-        delta = rise * nz
-        k_c = samples.stiffness[t]
-        k_elastic = k_c * k_column / (k_c + k_column)
-        if with_law:
-            k_loading = k_c * k_yielding / (k_c + k_yielding) if k_yielding > 0.0 else 0.0
-            if rise <= 0.0:
-                if -delta < law[ib, LAW_GAP]:
-                    law[ib, LAW_GAP] = -delta
-                if -delta < band:  # loading the body reaches it: the contact widens along Bekker's curve
-                    law[ib, LAW_LOADING_STIFFNESS] += k_loading
-                closing = -(bodies.vel[ib, 0] * nx + bodies.vel[ib, 1] * ny + bodies.vel[ib, 2] * nz)
-                if -delta < closing * law_horizon:  # touched before the next law: part of the elastic line
-                    _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
-                    law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
-            else:
+    ib = samples.body[t]
+    cx = bodies.pos[ib, 0]
+    cy = bodies.pos[ib, 1]
+    cz = bodies.pos[ib, 2]
+    qx = samples.xy[t, 0]
+    qy = samples.xy[t, 1]
+    ex = qx - cx
+    ey = qy - cy
+    bound = bodies.bound[ib]
+    if ex * ex + ey * ey >= bound * bound:
+        return
+    z_in, z_out, ox, oy, oz = vertical_ray(bodies.shape[ib], bodies.dims[ib], rotations[ib], cx, cy, cz, qx, qy)
+    if z_in > z_out:
+        return
+    z = 0.0
+    vpx = 0.0
+    vpy = 0.0
+    vpz = 0.0
+    m_ground = 0.0
+    bearing = 0.0
+    j_shear = 0.0
+    share_of_column = samples.area[t] / model.area
+    k_column = model.support_k * share_of_column
+    k_yielding = 0.0  # the columns' stiffness once they yield: the slope of their yield
+    margin = 0.0  # N, what they bear elastically before they yield
+    for k in range(4):
+        j = samples.particle[t, k]
+        w = samples.weight[t, k]
+        z += w * pos[j, 2]
+        vpx += w * vel[j, 0]
+        vpy += w * vel[j, 1]
+        vpz += w * vel[j, 2]
+        m_ground += w * particles.mass[j]
+    rise = z - z_in
+    if z >= z_out or (rise <= 0.0 and not with_law):
+        return  # most samples of a body's box: the columns' strength is not needed
+    for k in range(4):
+        j = samples.particle[t, k]
+        w = samples.weight[t, k]
+        if w > 0.0:
+            k_bekker = bodies.bekker_k[ib] if bodies.bekker_k[ib] > 0.0 else bekker_k[j]
+            yield_j = column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
+            bearing += w * yield_j
+            j_shear += w * shear[j]
+            if not with_law:
+                continue
+            support = particles.mass[j] * model.gravity + model.support_k * (particles.z_rest[j] - pos[j, 2])
+            if support < yield_j:
+                margin += w * (yield_j - support) * share_of_column
+            if k_bekker > 0.0:  # hardening: its yield rises along the Bekker curve
+                sunk = max(particles.z_virgin[j] - pos[j, 2], MIN_YIELD_SINKAGE)
+                slope = k_bekker * model.bekker_n * sunk ** (model.bekker_n - 1.0) * samples.area[t]
+                k_yielding += w * min(slope, k_column)
+    # Inward normal at the contact point q (from the soil into the body).
+    nx = -ox
+    ny = -oy
+    nz = -oz
+    delta = rise * nz
+    k_c = samples.stiffness[t]
+    k_elastic = k_c * k_column / (k_c + k_column)
+    if with_law:
+        k_loading = k_c * k_yielding / (k_c + k_yielding) if k_yielding > 0.0 else 0.0
+        if rise <= 0.0:
+            if -delta < law[ib, LAW_GAP]:
+                law[ib, LAW_GAP] = -delta
+            if -delta < band:  # loading the body reaches it: the contact widens along Bekker's curve
+                law[ib, LAW_LOADING_STIFFNESS] += k_loading
+            closing = -(bodies.vel[ib, 0] * nx + bodies.vel[ib, 1] * ny + bodies.vel[ib, 2] * nz)
+            if -delta < closing * law_horizon:  # touched before the next law: part of the elastic line
                 _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
                 law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
-                law[ib, LAW_LOADING_STIFFNESS] += k_loading
-                law[ib, LAW_YIELD_MARGIN] += margin
-        if rise <= 0.0:
-            continue
-        # Velocity of the body's surface point relative to the ground.
-        rx = ex
-        ry = ey
-        rz = z_in - cz
-        wx = bodies.omega[ib, 0]
-        wy = bodies.omega[ib, 1]
-        wz = bodies.omega[ib, 2]
-        vrx = bodies.vel[ib, 0] + wy * rz - wz * ry - vpx
-        vry = bodies.vel[ib, 1] + wz * rx - wx * rz - vpy
-        vrz = bodies.vel[ib, 2] + wx * ry - wy * rx - vpz
-        vn = vrx * nx + vry * ny + vrz * nz
-        # Damped for the pair's reduced mass: the light ground side sets the stable step.
-        body_mass = bodies.mass[ib]
-        m_eff = body_mass * m_ground / (body_mass + m_ground)
-        damping = 2.0 * bodies.damping_ratio[ib] * math.sqrt(k_c * m_eff)
-        fn = k_c * delta - damping * vn
-        if fn <= 0.0:
-            continue
-        # Overloaded soil flows at a bounded rate instead of being shot away: a body driven
-        # into it faster than that meets its strength, not an ever stiffer spring.
-        capacity = samples.share[t] * bearing
-        if fn > capacity:
-            fn = capacity
-        tx = vrx - vn * nx
-        ty = vry - vn * ny
-        tz = vrz - vn * nz
-        vt = math.sqrt(tx * tx + ty * ty + tz * tz)
-        fx = fn * nx
-        fy = fn * ny
-        fz = fn * nz
-        if with_law:
-            # The penalty and the column in series: each damper acts on its own share of the
-            # body's motion (k_column / (k_c + k_column) of it the penalty's, the rest the column's).
-            penalty_share = k_column / (k_c + k_column)
-            column_share = 1.0 - penalty_share
-            c_series = (damping * penalty_share * penalty_share
-                        + gamma * share_of_column * column_share * column_share)
-            _add_outer(law, ib, LAW_DAMPING, -c_series, nx, ny, nz)
-            law[ib, LAW_NORMAL_DAMPING] += c_series
-            law[ib, LAW_NORMAL] += fn * nx
-            law[ib, LAW_NORMAL + 1] += fn * ny
-            law[ib, LAW_NORMAL + 2] += fn * nz
-        strength = model.cohesion * samples.area[t] + fn * bodies.friction[ib]
-        if shear_k > 0.0:
-            strength *= 1.0 - math.exp(-j_shear / shear_k)
-        ft = 0.0
-        if vt > 1e-12:
-            ft = strength * min(vt / model.friction_slip_speed, 1.0)
-            fx -= ft * tx / vt
-            fy -= ft * ty / vt
-            fz -= ft * tz / vt
-        # Shear against the slip: dF/dv = -(strength / v_slip) over the tangent plane while
-        # regularised, -(f_t / v_t) across the slip direction once it slides.
-        if with_law and vt < model.friction_slip_speed:
-            c_t = strength / model.friction_slip_speed
-            _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
-            for d in range(3):
-                law[ib, LAW_DAMPING + 4 * d] -= c_t
-        elif with_law:
-            c_t = ft / vt
-            _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
-            _add_outer(law, ib, LAW_DAMPING, c_t, tx / vt, ty / vt, tz / vt)
-            for d in range(3):
-                law[ib, LAW_DAMPING + 4 * d] -= c_t
-        loads.force[ib, 0] += fx
-        loads.force[ib, 1] += fy
-        loads.force[ib, 2] += fz
-        loads.torque[ib, 0] += ry * fz - rz * fy
-        loads.torque[ib, 1] += rz * fx - rx * fz
-        loads.torque[ib, 2] += rx * fy - ry * fx
-        loads.patch[ib, PATCH_MX] += fn * qx
-        loads.patch[ib, PATCH_MY] += fn * qy
-        loads.patch[ib, PATCH_MZ] += fn * z_in
-        loads.patch[ib, PATCH_LOAD] += fn
-        loads.patch[ib, PATCH_AREA] += samples.area[t]
-        # A column carries compression only: shear that would lift it goes into the ground.
-        push = -fz if fz > 0.0 else 0.0
-        for k in range(4):
-            j = samples.particle[t, k]
-            w = samples.weight[t, k]
-            contact[j, 2] += w * push
-            if w > 0.0:
-                loads.touched[j] = True
-                loads.push[j] -= w * push * h  # push is the downward force on the column
-                if bodies.bekker_k[ib] > 0.0:
-                    particles.bekker_k[j] = bodies.bekker_k[ib]
-                particles.shear[j] += w * vt * h
+        else:
+            _add_outer(law, ib, LAW_STIFFNESS, -k_elastic, nx, ny, nz)
+            law[ib, LAW_NORMAL_STIFFNESS] += k_elastic
+            law[ib, LAW_LOADING_STIFFNESS] += k_loading
+            law[ib, LAW_YIELD_MARGIN] += margin
+    if rise <= 0.0:
+        return
+    # Velocity of the body's surface point relative to the ground.
+    rx = ex
+    ry = ey
+    rz = z_in - cz
+    wx = bodies.omega[ib, 0]
+    wy = bodies.omega[ib, 1]
+    wz = bodies.omega[ib, 2]
+    vrx = bodies.vel[ib, 0] + wy * rz - wz * ry - vpx
+    vry = bodies.vel[ib, 1] + wz * rx - wx * rz - vpy
+    vrz = bodies.vel[ib, 2] + wx * ry - wy * rx - vpz
+    vn = vrx * nx + vry * ny + vrz * nz
+    # Damped for the pair's reduced mass: the light ground side sets the stable step.
+    body_mass = bodies.mass[ib]
+    m_eff = body_mass * m_ground / (body_mass + m_ground)
+    damping = 2.0 * bodies.damping_ratio[ib] * math.sqrt(k_c * m_eff)
+    fn = k_c * delta - damping * vn
+    if fn <= 0.0:
+        return
+    # Overloaded soil flows at a bounded rate instead of being shot away: a body driven
+    # into it faster than that meets its strength, not an ever stiffer spring.
+    capacity = samples.share[t] * bearing
+    if fn > capacity:
+        fn = capacity
+    tx = vrx - vn * nx
+    ty = vry - vn * ny
+    tz = vrz - vn * nz
+    vt = math.sqrt(tx * tx + ty * ty + tz * tz)
+    fx = fn * nx
+    fy = fn * ny
+    fz = fn * nz
+    if with_law:
+        # The penalty and the column in series: each damper acts on its own share of the
+        # body's motion (k_column / (k_c + k_column) of it the penalty's, the rest the column's).
+        penalty_share = k_column / (k_c + k_column)
+        column_share = 1.0 - penalty_share
+        c_series = (damping * penalty_share * penalty_share
+                    + gamma * share_of_column * column_share * column_share)
+        _add_outer(law, ib, LAW_DAMPING, -c_series, nx, ny, nz)
+        law[ib, LAW_NORMAL_DAMPING] += c_series
+        law[ib, LAW_NORMAL] += fn * nx
+        law[ib, LAW_NORMAL + 1] += fn * ny
+        law[ib, LAW_NORMAL + 2] += fn * nz
+    strength = model.cohesion * samples.area[t] + fn * bodies.friction[ib]
+    if shear_k > 0.0:
+        strength *= 1.0 - math.exp(-j_shear / shear_k)
+    ft = 0.0
+    if vt > 1e-12:
+        ft = strength * min(vt / model.friction_slip_speed, 1.0)
+        fx -= ft * tx / vt
+        fy -= ft * ty / vt
+        fz -= ft * tz / vt
+    # Shear against the slip: dF/dv = -(strength / v_slip) over the tangent plane while
+    # regularised, -(f_t / v_t) across the slip direction once it slides.
+    if with_law and vt < model.friction_slip_speed:
+        c_t = strength / model.friction_slip_speed
+        _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
+        for d in range(3):
+            law[ib, LAW_DAMPING + 4 * d] -= c_t
+    elif with_law:
+        c_t = ft / vt
+        _add_outer(law, ib, LAW_DAMPING, c_t, nx, ny, nz)
+        _add_outer(law, ib, LAW_DAMPING, c_t, tx / vt, ty / vt, tz / vt)
+        for d in range(3):
+            law[ib, LAW_DAMPING + 4 * d] -= c_t
+    force[ib, 0] += fx
+    force[ib, 1] += fy
+    force[ib, 2] += fz
+    torque[ib, 0] += ry * fz - rz * fy
+    torque[ib, 1] += rz * fx - rx * fz
+    torque[ib, 2] += rx * fy - ry * fx
+    patch[ib, PATCH_MX] += fn * qx
+    patch[ib, PATCH_MY] += fn * qy
+    patch[ib, PATCH_MZ] += fn * z_in
+    patch[ib, PATCH_LOAD] += fn
+    patch[ib, PATCH_AREA] += samples.area[t]
+    # A column carries compression only: shear that would lift it goes into the ground.
+    push = -fz if fz > 0.0 else 0.0
+    for k in range(4):
+        j = samples.particle[t, k]
+        w = samples.weight[t, k]
+        contact[j, 2] += w * push
+        if w > 0.0:
+            touched[j] = True
+            pushed[j] -= w * push * h  # push is the downward force on the column
+            if bodies.bekker_k[ib] > 0.0:
+                bekker_k[j] = bodies.bekker_k[ib]
+            shear[j] += w * vt * h
 
 
 @njit(cache=True, inline="always")
@@ -578,11 +677,10 @@ def _yield_limit(model, particles, i):
     return (force - m * model.gravity) / model.support_k
 
 
-@njit(cache=True)
 def _euler_update(model, particles, work, h):
     """Symplectic Euler: velocity first, then position with the new velocity. The global damping
     (eq. 3) is taken implicitly, v' = (v + h F/m) / (1 + h gamma/m), so it never limits the step.
-    Then the column's plastic flow. Serial: a light loop, cheaper than launching threads."""
+    Then the column's plastic flow. Each particle on its own: threaded for large sets."""
     pos = particles.pos
     vel = particles.vel
     free = particles.free
@@ -592,7 +690,8 @@ def _euler_update(model, particles, work, h):
     contact = work.contact
     damping = work.damping
     flowing = work.flowing
-    for i in range(pos.shape[0]):
+    bekker_k = particles.bekker_k
+    for i in prange(pos.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
             g = damping[i]
@@ -606,11 +705,14 @@ def _euler_update(model, particles, work, h):
                 pos[i, d] += h * vel[i, d]
             # A hardening column that was not at its yield bears its load elastically: its rest
             # height stays (the next force evaluation caps its support and flags it flowing).
-            if not flowing[i] and particles.bekker_k[i] > 0.0:
+            if not flowing[i] and bekker_k[i] > 0.0:
                 continue
             limit = pos[i, 2] + _yield_limit(model, particles, i)
             if z_rest[i] > limit:
                 z_rest[i] = limit
+
+
+euler_update_threaded, euler_update_serial = threaded_and_serial(_euler_update)
 
 
 @njit(cache=True)
@@ -642,7 +744,10 @@ def _integrate_particles(model, particles, bonds, blast, work, h):
             else:
                 rk4_derivative_serial(particles, work, RK4_B[stage])
     if not rk4:
-        _euler_update(model, particles, work, h)
+        if threaded:
+            euler_update_threaded(model, particles, work, h)
+        else:
+            euler_update_serial(model, particles, work, h)
         return
     if threaded:
         rk4_combine_threaded(particles, work, h)
@@ -715,6 +820,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
                      np.empty((n_rk, 3)), np.empty((n_rk, 3)))
     loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, PATCH_WIDTH)),
                       totals.touched, totals.push, totals.law)
+    groups = contact_groups(samples, n, n_bodies)
     for s in range(n_sub):
         work.contact[:, :] = 0.0
         loads.force[:, :] = 0.0
@@ -722,7 +828,8 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
         loads.patch[:, :] = 0.0
         loads.law[:, :] = 0.0
         loads.law[:, LAW_GAP] = np.inf
-        body_contacts(model, particles, samples, bodies, work.contact, loads, h, n_sub * h if s == n_sub - 1 else 0.0)
+        grouped_body_contacts(model, particles, samples, bodies, work.contact, loads, h,
+                              n_sub * h if s == n_sub - 1 else 0.0, groups)
         for b in range(n_bodies):  # the law's force and torque are this substep's
             for d in range(3):
                 loads.law[b, LAW_FORCE + d] = loads.force[b, d]

@@ -36,7 +36,7 @@ def _slab(a, d, half):
     return min(t1, t2), max(t1, t2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def vertical_ray(kind, dims, r, cx, cy, cz, qx, qy):
     """(z_in, z_out, n_x, n_y, n_z): where the vertical line through (qx, qy) enters and leaves
     the body (z_in > z_out: it misses), and the body's outward unit normal (world) at z_in."""

@@ -142,3 +142,40 @@ def test_128_overlapping_bodies_in_a_corner():
 def test_64_bodies_spread_over_a_grid_and_off_it():
     check(*run_and_leave(0.02, 200, every_kind(64, 2.0, 2.0, 3.0, size=0.15)))
 
+
+
+def test_bodies_that_share_no_soil_run_their_contacts_apart_and_give_the_serial_loops_result():
+    """The contact loop runs groups of bodies on threads: bodies whose samples name a common
+    particle are one group (they read and write its load, shear and modulus). Two wheels in
+    tandem with a foot between them are one group, two distant wheels one each; the threaded
+    loop's loads, particle loads, shear and laws equal the serial loop's bit for bit."""
+    from terrain_deform.core.kernels import contact_groups, grouped_body_contacts
+    from terrain_deform.core.state import step_loads
+
+    sim = TerrainSimulator(GridGeometry(256, 256, 0.02), material_preset("sand"))
+    for k, (x, y) in enumerate([(1.0, 1.0), (1.45, 1.0), (1.0, 3.5), (3.5, 3.5)]):
+        sim.add_body(RigidBody(f"wheel{k}", 0.3, 50.0, mode="rig", shape="cylinder", width=0.2, position=(x, y, 0.29)))
+        sim.place_body(f"wheel{k}", (x, y, 0.29), (1.0, 0.0, 0.0), angular_velocity=(0.0, 1.0 / 0.3, 0.0))
+    sim.add_body(RigidBody("foot", 0.1, 20.0, mode="kinematic", shape="box", size=(0.25, 0.15, 0.05),
+                           position=(1.3, 1.2, 0.02)))
+    for _ in range(10):
+        sim.step()
+    samples, _ = sim._broad_phase()
+    sim.soil.bond_new_particles()
+    particles, bodies = sim.soil.particles, sim.body_arrays
+    n, n_bodies = len(particles.pos), len(sim.bodies)
+    groups = contact_groups(samples, n, n_bodies)
+    order, starts = groups[0], groups[1]
+    assert [sorted(order[starts[g]:starts[g + 1]]) for g in range(len(starts) - 1)] == [[0, 1, 4], [2], [3]]
+    one_group = (np.arange(n_bodies), np.array([0, n_bodies]), groups[2], groups[3])
+
+    def run(which):
+        p = particles._replace(bekker_k=particles.bekker_k.copy(), shear=particles.shear.copy())
+        loads = step_loads(n_bodies, n)
+        contact = np.zeros((n, 3))
+        grouped_body_contacts(sim.model, p, samples, bodies, contact, loads, sim.dt / 12, sim.dt, which)
+        return [contact, p.bekker_k, p.shear, *loads]
+
+    for threaded, serial in zip(run(groups), run(one_group)):
+        assert np.array_equal(threaded, serial)
+    assert np.count_nonzero(run(groups)[0][:, 2]) > 100  # the bodies press on the soil
