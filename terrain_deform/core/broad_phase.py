@@ -1,5 +1,7 @@
 """Compiled broad phase: from a body's cells (BVH query) to the nodes it must free and the
-contact samples it is tested against (state.ContactSamples)."""
+contact samples it is tested against (state.ContactSamples). The *_of_bodies functions do it for
+every body in one call, their results concatenated in body order with offsets (B + 1): a step
+with many bodies pays one compiled call a stage, not one a body."""
 from __future__ import annotations
 
 import functools
@@ -7,6 +9,7 @@ import functools
 import numpy as np
 from numba import njit
 
+from .bvh import _query
 from .state import particle_at
 
 
@@ -123,3 +126,83 @@ def cell_sample_pattern(per_side: int) -> tuple[np.ndarray, np.ndarray]:
     ty, tx = (a.ravel() for a in np.meshgrid(t, t, indexing="ij"))
     weight = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty], axis=1)
     return np.stack([tx, ty], axis=1), weight
+
+
+@njit(cache=True)
+def cells_of_bodies(tree, surface, lo, hi, centre, reach, x0, y0, res):
+    """Each body's BVH query (bvh.BVH.query_cells, the tree refitted): (cells, offsets, nodes
+    visited)."""
+    n = lo.shape[0]
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    parts = []
+    visited = 0
+    for b in range(n):
+        cells, seen = _query(tree, surface, lo[b], hi[b], centre[b], reach[b], x0, y0, res)
+        parts.append(cells)
+        visited += seen
+        offsets[b + 1] = offsets[b] + cells.shape[0]
+    out = np.empty(offsets[n], dtype=np.int64)
+    for b in range(n):
+        out[offsets[b]:offsets[b + 1]] = parts[b]
+    return out, offsets, visited
+
+
+@njit(cache=True)
+def corners_of_bodies(cells, offsets, size_x):
+    """cell_corners of each body's cells: (corners, offsets)."""
+    n = offsets.shape[0] - 1
+    out_offsets = np.zeros(n + 1, dtype=np.int64)
+    parts = []
+    for b in range(n):
+        corners = cell_corners(cells[offsets[b]:offsets[b + 1]], size_x)
+        parts.append(corners)
+        out_offsets[b + 1] = out_offsets[b] + corners.shape[0]
+    out = np.empty(out_offsets[n], dtype=np.int64)
+    for b in range(n):
+        out[out_offsets[b]:out_offsets[b + 1]] = parts[b]
+    return out, out_offsets
+
+
+@njit(cache=True)
+def interleave(first, first_offsets, first_of, second, second_offsets):
+    """Body by body, its part of `first` (row first_of[b] of it; none where < 0) then its part of
+    `second`: the nodes to free in the order a body-by-body loop frees them."""
+    n = second_offsets.shape[0] - 1
+    total = second.shape[0]
+    for b in range(n):
+        k = first_of[b]
+        if k >= 0:
+            total += first_offsets[k + 1] - first_offsets[k]
+    out = np.empty(total, dtype=np.int64)
+    m = 0
+    for b in range(n):
+        k = first_of[b]
+        if k >= 0:
+            for t in range(first_offsets[k], first_offsets[k + 1]):
+                out[m] = first[t]
+                m += 1
+        for t in range(second_offsets[b], second_offsets[b + 1]):
+            out[m] = second[t]
+            m += 1
+    return out
+
+
+@njit(cache=True)
+def missing_particles(index, nodes):
+    """How many of these nodes hold no particle (an upper bound of the particles freeing them
+    creates: a node listed twice counts twice)."""
+    count = 0
+    for k in range(nodes.shape[0]):
+        if particle_at(index, nodes[k] // index.size_x, nodes[k] % index.size_x) < 0:
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def node_samples_of_bodies(index, corners, offsets, node_x, node_y, stiffness, share, area):
+    """node_samples of each body's corners, with the same stiffness, share and area for all."""
+    n = offsets.shape[0] - 1
+    xy, particle, weight, k, sh, ar, body = node_samples(index, corners, node_x, node_y, stiffness, share, area, 0)
+    for b in range(n):
+        body[offsets[b]:offsets[b + 1]] = b
+    return xy, particle, weight, k, sh, ar, body

@@ -29,7 +29,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bodies import BodyReport, BodyState, RigidBody, wheel_terms
-from .broad_phase import all_free, cell_corners, cell_sample_pattern, cell_samples, node_samples, particles_of
+from .broad_phase import (
+    cell_sample_pattern,
+    cell_samples,
+    cells_of_bodies,
+    corners_of_bodies,
+    interleave,
+    node_samples,
+    node_samples_of_bodies,
+    particles_of,
+)
 from .bulldozing import BermMemory, update_berms
 from .contact_law import LAW_GAP, contact_law_from_columns
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
@@ -605,55 +614,88 @@ class TerrainSimulator:
     def _broad_phase(self) -> tuple[ContactSamples, np.ndarray]:
         """Free the particles under each body's swept box (its shape's box as oriented now, grown
         by its travel and half a cell); the contact samples of its cells, and the particles under
-        the bodies (they stay free while a body is there: retiring them would only re-free them)."""
+        the bodies (they stay free while a body is there: retiring them would only re-free them).
+
+        Every body at once (broad_phase.*_of_bodies): the boxes' cells, then one free of the nodes
+        in the order a body-by-body loop frees them (its slack box where it moved beyond the
+        slack, then its own box: freeing a free node does nothing), then the samples."""
         g = self.geometry
         soil = self.soil
         b = self.body_arrays
-        held, samples = [], []
-        extents = world_half_extents(b.shape, b.dims, b.quat)
-        for i in range(len(self.bodies)):
-            pos = b.pos[i]
-            kinematic = b.mode[i] == MODE_KINEMATIC
-            travel = np.abs(self._kin_target[i] - pos) if kinematic else np.abs(b.vel[i]) * self.dt
-            longest = float(travel.max())
-            margin = extents[i] + travel + 0.5 * g.resolution
-            reach = float(b.bound[i] + longest + 0.5 * g.resolution)
-            slack = max(ACTIVATION_SLACK * g.resolution, 2.0 * longest)
-            centre = self._activation_centre.get(i)
-            if centre is None or float(np.abs(pos - centre).max()) > 0.5 * slack - longest:
-                wide = soil.bvh.query_cells(pos - margin - slack, pos + margin + slack, pos, reach + slack)
-                self._activation_centre[i] = pos.copy()
-                soil.free_nodes(cell_corners(wide, g.size_x))
-            cells = soil.bvh.query_cells(pos - margin, pos + margin, pos, reach)
-            if len(cells) == 0:
-                continue
-            # The wide box can miss nodes whose height was outside it; free them too.
-            corners = cell_corners(cells, g.size_x)
-            # free_nodes may grow the node index and the particle store: read both afresh.
-            if not all_free(soil.nodes.index, soil.particles.free, corners):
-                soil.free_nodes(corners)
-            held.append(particles_of(soil.nodes.index, corners))
-            samples.append(self._contact_samples(cells, corners, i))
-        if not held:
+        n = len(self.bodies)
+        if n == 0:
             return no_samples(), np.zeros(0, dtype=np.int64)
-        held_particles = np.concatenate(held) if len(held) > 1 else held[0]
+        extents = world_half_extents(b.shape, b.dims, b.quat)
+        kinematic = (b.mode == MODE_KINEMATIC)[:, None]
+        with np.errstate(invalid="ignore", over="ignore"):
+            travel = np.where(kinematic, np.abs(self._kin_target - b.pos), np.abs(b.vel) * self.dt)
+        longest = travel.max(axis=1)
+        margin = extents + travel + 0.5 * g.resolution
+        reach = b.bound + longest + 0.5 * g.resolution
+        slack = np.maximum(ACTIVATION_SLACK * g.resolution, 2.0 * longest)
+        unset = np.full(3, np.nan)
+        centres = np.array([self._activation_centre.get(i, unset) for i in range(n)])
+        with np.errstate(invalid="ignore"):
+            moved = np.abs(b.pos - centres).max(axis=1) > 0.5 * slack - longest
+        wide = np.nonzero(np.isnan(centres[:, 0]) | moved)[0]
+        for i in wide:
+            self._activation_centre[int(i)] = b.pos[i].copy()
+        wide_cells = self._cells(b.pos[wide] - margin[wide] - slack[wide, None],
+                                 b.pos[wide] + margin[wide] + slack[wide, None], b.pos[wide], reach[wide] + slack[wide])
+        wide_corners, wide_offsets = corners_of_bodies(*wide_cells, g.size_x)
+        cells, cell_offsets = self._cells(b.pos - margin, b.pos + margin, b.pos, reach)
+        corners, corner_offsets = corners_of_bodies(cells, cell_offsets, g.size_x)
+        wide_rank = np.full(n, -1, dtype=np.int64)
+        wide_rank[wide] = np.arange(len(wide))
+        soil.free_nodes(interleave(wide_corners, wide_offsets, wide_rank, corners, corner_offsets))
+        if len(corners) == 0:
+            return no_samples(), np.zeros(0, dtype=np.int64)
+        # free_nodes may grow the node index and the particle store: read both afresh.
+        index = soil.nodes.index
+        held = particles_of(index, corners)
+        per_side = self._samples_per_side()
+        if np.all(per_side == 1):
+            area = self.model.area
+            return ContactSamples(*node_samples_of_bodies(index, corners, corner_offsets, soil.node_x, soil.node_y,
+                                                          self.model.contact_modulus * area, CONTACT_LOAD_CAP,
+                                                          area)), held
+        samples = [self._contact_samples(cells[cell_offsets[i]:cell_offsets[i + 1]],
+                                         corners[corner_offsets[i]:corner_offsets[i + 1]], i, int(per_side[i]))
+                   for i in range(n) if corner_offsets[i + 1] > corner_offsets[i]]
         if len(samples) == 1:
-            return samples[0], held_particles
-        return ContactSamples(*(np.concatenate(parts) for parts in zip(*samples))), held_particles
+            return samples[0], held
+        return ContactSamples(*(np.concatenate(parts) for parts in zip(*samples))), held
 
-    def _contact_samples(self, cells: np.ndarray, corners: np.ndarray, body: int) -> ContactSamples:
-        """Contact samples for one body: its nodes, or where the body spans few columns (coarse
-        grids), points inside its cells: for a sphere at a spacing of at most a third of its
-        radius, for flat-bottomed shapes at most their half-width (a plate's columns are its
-        nodes, so that the area it presses on is its own, not the cells it touches)."""
+    def _cells(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray, reach: np.ndarray):
+        """The cells of each row's box within reach of its centre (BVH.query_cells for every body
+        in one call): (cells, offsets)."""
+        bvh = self.soil.bvh
+        bvh.refit()
+        g = self.geometry
+        cells, offsets, visited = cells_of_bodies(bvh.tree, bvh.surface, np.ascontiguousarray(lo),
+                                                  np.ascontiguousarray(hi), np.ascontiguousarray(centre),
+                                                  np.ascontiguousarray(reach, dtype=np.float64),
+                                                  g.origin_x + 0.5 * g.resolution, g.origin_y + 0.5 * g.resolution,
+                                                  g.resolution)
+        bvh.nodes_visited += visited
+        return cells, offsets
+
+    def _samples_per_side(self) -> np.ndarray:
+        """Contact samples per cell side of each body: one (its nodes), or where a body spans few
+        columns (coarse grids) more, for a sphere at a spacing of at most a third of its radius,
+        for flat-bottomed shapes at most their half-width (a plate's columns are its nodes, so
+        that the area it presses on is its own, not the cells it touches)."""
+        b = self.body_arrays
+        res = self.geometry.resolution
+        with np.errstate(divide="ignore"):  # a sphere's second dimension is 0: that branch is not taken
+            fineness = np.where(b.shape == BodyShape.SPHERE, 3.0 * res / b.dims[:, 0],
+                                res / np.minimum(b.dims[:, 0], b.dims[:, 1]))
+        return np.minimum(MAX_SAMPLES_PER_SIDE, np.maximum(1, np.ceil(fineness))).astype(np.int64)
+
+    def _contact_samples(self, cells: np.ndarray, corners: np.ndarray, body: int, per_side: int) -> ContactSamples:
+        """Contact samples for one body: its nodes (per_side 1), or points inside its cells."""
         model = self.model
         res = self.geometry.resolution
-        dims = self.body_arrays.dims[body]
-        if self.body_arrays.shape[body] == BodyShape.SPHERE:
-            fineness = 3.0 * res / dims[0]
-        else:
-            fineness = res / min(dims[0], dims[1])
-        per_side = int(min(MAX_SAMPLES_PER_SIDE, max(1, math.ceil(fineness))))
         area = model.area / (per_side * per_side)
         k = model.contact_modulus * area
         share = CONTACT_LOAD_CAP / (per_side * per_side)

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import kernels
 from .activation import activate_nodes, add_halo, compact
+from .broad_phase import missing_particles
 from .bulldozing import relax_slopes
 from .bvh import TerrainBVH
 from .grid import GridGeometry, bilinear_heights, flat_surface
@@ -156,8 +157,8 @@ class SurfaceSim:
         nodes = np.asarray(nodes, dtype=np.int64)
         if len(nodes) == 0:
             return
-        self.store.reserve(len(nodes))
         self.nodes.ensure_tiles(nodes)
+        self.store.reserve(missing_particles(self.nodes.index, nodes))
         count, created, freed = activate_nodes(self.nodes.index, self.store.buffer, self.store.count, nodes,
                                                self.heights, self.undisturbed(), self.node_x, self.node_y,
                                                self.model.particle_mass)
