@@ -167,11 +167,13 @@ def wheel_terms(orientation, velocity, angular_velocity, force, torque, radius: 
     vx, vy = float(velocity[0]), float(velocity[1])
     v = vx * hx + vy * hy
     v_lat = vy * hx - vx * hy
-    spin = sum(float(a) * b for a, b in zip(angular_velocity, axle))
+    wx, wy, wz = (float(c) for c in angular_velocity)
+    spin = wx * axle[0] + wy * axle[1] + wz * axle[2]
     rim = radius * spin
     scale = max(abs(rim), abs(v))
     slip = (rim - v) / scale if scale > ROLLING_EPSILON else 0.0
     angle = math.atan2(v_lat, abs(v)) if math.hypot(v, v_lat) > ROLLING_EPSILON else 0.0
-    axle_torque = sum(float(a) * b for a, b in zip(torque, axle))
+    tx, ty, tz = (float(c) for c in torque)
+    axle_torque = tx * axle[0] + ty * axle[1] + tz * axle[2]
     resistance = -axle_torque if spin >= 0.0 else axle_torque
     return WheelTerms(slip, angle, float(force[0]) * hx + float(force[1]) * hy, resistance, v, spin)

@@ -277,6 +277,23 @@ class BermMemory:
             self.mark[particles] += dz
 
 
+@njit(cache=True)
+def nearest_body(home_xy, columns, body_xy):
+    """The body nearest in plan to each of these columns (the first of equals)."""
+    out = np.zeros(columns.shape[0], dtype=np.int64)
+    for t in range(columns.shape[0]):
+        i = columns[t]
+        best = np.inf
+        for b in range(body_xy.shape[0]):
+            dx = home_xy[i, 0] - body_xy[b, 0]
+            dy = home_xy[i, 1] - body_xy[b, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+                out[t] = b
+    return out
+
+
 def update_berms(memory: BermMemory, particles, bonds, body_pos: np.ndarray, body_vel: np.ndarray,
                  compaction_fraction: float, angle_of_repose_deg: float, resolution: float) -> None:
     """The uncompacted share of what the columns under bodies lost since the last update, pushed
@@ -288,14 +305,13 @@ def update_berms(memory: BermMemory, particles, bonds, body_pos: np.ndarray, bod
     if share <= 0.0 or not np.any(pressed):
         return
     under = np.nonzero(pressed)[0]
-    offsets = particles.home_xy[under, None, :] - body_pos[None, :, :2]
-    nearest = np.argmin(np.einsum("tbk,tbk->tb", offsets, offsets), axis=1)
+    nearest = nearest_body(particles.home_xy, under, np.ascontiguousarray(body_pos[:, :2]))
     velocity = body_vel[nearest, :2]
     speed = np.linalg.norm(velocity, axis=1)
     heading = np.zeros((len(particles.pos), 2))
     moving = speed > 1e-3
     heading[under[moving]] = velocity[moving] / speed[moving, None]
-    offset = offsets[np.arange(len(under)), nearest]
+    offset = particles.home_xy[under] - body_pos[nearest, :2]
     distance = np.linalg.norm(offset, axis=1)
     outward = np.zeros((len(particles.pos), 2))
     off_centre = distance > 1e-9
