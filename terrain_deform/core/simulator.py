@@ -640,9 +640,10 @@ class TerrainSimulator:
         wide = np.nonzero(np.isnan(centres[:, 0]) | moved)[0]
         for i in wide:
             self._activation_centre[int(i)] = b.pos[i].copy()
-        wide_cells = self._cells(b.pos[wide] - margin[wide] - slack[wide, None],
-                                 b.pos[wide] + margin[wide] + slack[wide, None], b.pos[wide], reach[wide] + slack[wide])
-        wide_corners, wide_offsets = corners_of_bodies(*wide_cells, g.size_x)
+        wide_cells, wide_cell_offsets = self._cells(b.pos[wide] - margin[wide] - slack[wide, None],
+                                                    b.pos[wide] + margin[wide] + slack[wide, None], b.pos[wide],
+                                                    reach[wide] + slack[wide])
+        wide_corners, wide_offsets = corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x)
         cells, cell_offsets = self._cells(b.pos - margin, b.pos + margin, b.pos, reach)
         corners, corner_offsets = corners_of_bodies(cells, cell_offsets, g.size_x)
         wide_rank = np.full(n, -1, dtype=np.int64)

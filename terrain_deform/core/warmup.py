@@ -23,10 +23,11 @@ WARM_UP_STAGES = ("contact, forces and Euler", "blast patch, RK4 and ejecta", "t
 
 
 def warm_up(progress: Callable[[str], None] | None = None) -> None:
-    """A tiny scene that takes every code path: contact (cell samples under the small body, node
-    samples under the large one), Euler, a blast patch through RK4, ejecta and slope relaxation,
-    the traversability costs of what that left, a read of the contact pressures and a polygon
-    edit. progress(text) hears of each stage as it starts and when it is done."""
+    """Tiny scenes that take every code path: contact (cell samples under the small body, node
+    samples under the large one, and a scene of node samples only), Euler, a blast patch through
+    RK4, ejecta and slope relaxation, the traversability costs of what that left, a read of the
+    contact pressures and a polygon edit. progress(text) hears of each stage as it starts and
+    when it is done."""
     say = progress or (lambda text: None)
     t0 = time.perf_counter()
 
@@ -42,6 +43,10 @@ def warm_up(progress: Callable[[str], None] | None = None) -> None:
     sim.add_body(RigidBody("warmup", 0.2, 10.0, position=(0.8, 0.8, 0.2), velocity=(0.5, 0.0, 0.0)))
     sim.add_body(RigidBody("warmup_large", 0.35, 10.0, position=(0.4, 1.2, 0.35)))
     sim.step()
+    # Where every body is sampled at its nodes (fine grids), the broad phase takes another path.
+    fine = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
+    fine.add_body(RigidBody("warmup_fine", 0.35, 10.0, position=(0.8, 0.8, 0.35)))
+    fine.step()
     stage(1)
     sim.explode((0.5, 0.5, 0.0), 0.01)
     for _ in range(200):

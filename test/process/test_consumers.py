@@ -248,10 +248,14 @@ def test_odometry_names_a_frame_that_is_on_tf_and_diagnostics_follow_the_updater
 
 @pytest.mark.timeout(180)
 def test_a_start_after_make_setup_compiles_nothing():
-    """`make setup` fills numba's cache: a new process loads every kernel from it. (Its time,
-    a few seconds, is in the note; tests assert no wall-clock times.)"""
+    """`make setup` fills numba's cache: a new process loads every kernel from it, and a scene
+    as users run one after the warm-up (wheels on a 2 cm grid, every body sampled at its nodes)
+    compiles nothing either. (Its time, a few seconds, is in the note; tests assert no wall-clock
+    times.)"""
     code = ("from terrain_deform.core.warmup import warm_up, uncompiled, dispatchers\n"
-            "warm_up()\nprint(len(dispatchers()), uncompiled())\n")
+            "from terrain_deform.core.scenes import wheel_square\n"
+            "warm_up()\nsim = wheel_square(2, 160)\nfor _ in range(3):\n    sim.step()\n"
+            "print(len(dispatchers()), uncompiled())\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=170,
                             env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert result.returncode == 0, result.stderr[-2000:]
