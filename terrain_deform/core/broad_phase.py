@@ -50,16 +50,6 @@ def cell_corners(cells, size_x):
 
 
 @njit(cache=True)
-def all_free(index, free, nodes):
-    """Whether every node has a particle and it is free."""
-    for k in range(nodes.shape[0]):
-        j = particle_at(index, nodes[k] // index.size_x, nodes[k] % index.size_x)
-        if j < 0 or not free[j]:
-            return False
-    return True
-
-
-@njit(cache=True)
 def particles_of(index, nodes):
     out = np.empty(nodes.shape[0], dtype=np.int64)
     for k in range(nodes.shape[0]):

@@ -250,7 +250,11 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
 # The same kernel twice: threads pay off for blasts (10^4 particles and more); for four wheels'
 # thousand particles on two cores the substep loop measured slower threaded than serial.
 particle_forces, particle_forces_serial = threaded_and_serial(_particle_forces)
-PARALLEL_MIN_PARTICLES = 4000  # for the forces and the RK4 loops alike
+PARALLEL_MIN_PARTICLES = 4000  # for the forces, the Euler and the RK4 loops alike
+# The contact loop takes threads from this many samples (eight wheels at 2 cm): below it the
+# loop is a fraction of a millisecond, and idle OpenMP threads spinning between a step's many
+# short parallel regions would take more of a shared machine than they give.
+PARALLEL_MIN_SAMPLES = 2000
 
 
 @njit(cache=True)
@@ -366,12 +370,14 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, law_hori
     threads, each group's bodies in order, so the result is the serial loop's bit for bit.
     """
     grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon,
-                          contact_groups(samples, particles.pos.shape[0], bodies.pos.shape[0]))
+                          contact_groups(samples, particles.pos.shape[0], bodies.pos.shape[0]),
+                          samples.body.shape[0] >= PARALLEL_MIN_SAMPLES)
 
 
 @njit(cache=True, parallel=True)
-def grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon, groups):
-    """body_contacts with the step's contact_groups (the samples do not change within a step)."""
+def grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon, groups, threaded):
+    """body_contacts with the step's contact_groups (the samples do not change within a step),
+    on threads where `threaded` and there are several groups."""
     n_bodies = bodies.pos.shape[0]
     rotations = np.empty((n_bodies, 3, 3))
     for ib in range(n_bodies):
@@ -386,7 +392,7 @@ def grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, 
     law = loads.law
     bekker_k = particles.bekker_k
     shear = particles.shear
-    if n_groups <= 1:
+    if n_groups <= 1 or not threaded:
         for t in range(samples.body.shape[0]):
             _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon, t,
                             contact, force, torque, patch, touched, push, law, bekker_k, shear)
@@ -821,6 +827,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
     loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, PATCH_WIDTH)),
                       totals.touched, totals.push, totals.law)
     groups = contact_groups(samples, n, n_bodies)
+    threaded_contacts = samples.body.shape[0] >= PARALLEL_MIN_SAMPLES
     for s in range(n_sub):
         work.contact[:, :] = 0.0
         loads.force[:, :] = 0.0
@@ -829,7 +836,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
         loads.law[:, :] = 0.0
         loads.law[:, LAW_GAP] = np.inf
         grouped_body_contacts(model, particles, samples, bodies, work.contact, loads, h,
-                              n_sub * h if s == n_sub - 1 else 0.0, groups)
+                              n_sub * h if s == n_sub - 1 else 0.0, groups, threaded_contacts)
         for b in range(n_bodies):  # the law's force and torque are this substep's
             for d in range(3):
                 loads.law[b, LAW_FORCE + d] = loads.force[b, d]

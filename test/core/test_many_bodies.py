@@ -173,7 +173,7 @@ def test_bodies_that_share_no_soil_run_their_contacts_apart_and_give_the_serial_
         p = particles._replace(bekker_k=particles.bekker_k.copy(), shear=particles.shear.copy())
         loads = step_loads(n_bodies, n)
         contact = np.zeros((n, 3))
-        grouped_body_contacts(sim.model, p, samples, bodies, contact, loads, sim.dt / 12, sim.dt, which)
+        grouped_body_contacts(sim.model, p, samples, bodies, contact, loads, sim.dt / 12, sim.dt, which, True)
         return [contact, p.bekker_k, p.shear, *loads]
 
     for threaded, serial in zip(run(groups), run(one_group)):
