@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from .bvh import _query
+from .shapes import world_half_extents
 from .state import particle_at
 
 
@@ -196,3 +197,40 @@ def node_samples_of_bodies(index, corners, offsets, node_x, node_y, stiffness, s
     for b in range(n):
         body[offsets[b]:offsets[b + 1]] = b
     return xy, particle, weight, k, sh, ar, body
+
+
+@njit(cache=True)
+def swept_boxes(shape, dims, quat, kinematic, pos, vel, target, bound, centre, dt, half_cell, min_slack):
+    """Each body's boxes for the step: its shape's box as oriented now (shapes.world_half_extents)
+    grown by its travel (to its target where kinematic, else its velocity over dt) and half a
+    cell, as (lo, hi, reach of its bounding sphere), the same grown by its activation slack
+    (min_slack, or twice its travel), and whether it needs that wider box freed: no centre yet
+    (NaN), or it moved farther from the centre than the slack covers."""
+    extents = world_half_extents(shape, dims, quat)
+    n = pos.shape[0]
+    lo = np.empty((n, 3))
+    hi = np.empty((n, 3))
+    reach = np.empty(n)
+    wide_lo = np.empty((n, 3))
+    wide_hi = np.empty((n, 3))
+    wide_reach = np.empty(n)
+    wide = np.zeros(n, dtype=np.bool_)
+    margin = np.empty(3)
+    for b in range(n):
+        longest = 0.0
+        for a in range(3):
+            travel = abs(target[b, a] - pos[b, a]) if kinematic[b] else abs(vel[b, a]) * dt
+            margin[a] = extents[b, a] + travel + half_cell
+            longest = max(longest, travel)
+        reach[b] = bound[b] + longest + half_cell
+        slack = max(min_slack, 2.0 * longest)
+        moved = 0.0
+        for a in range(3):
+            lo[b, a] = pos[b, a] - margin[a]
+            hi[b, a] = pos[b, a] + margin[a]
+            wide_lo[b, a] = lo[b, a] - slack
+            wide_hi[b, a] = hi[b, a] + slack
+            moved = max(moved, abs(pos[b, a] - centre[b, a]))
+        wide_reach[b] = reach[b] + slack
+        wide[b] = np.isnan(centre[b, 0]) or moved > 0.5 * slack - longest
+    return lo, hi, reach, wide_lo, wide_hi, wide_reach, wide

@@ -38,6 +38,7 @@ from .broad_phase import (
     node_samples,
     node_samples_of_bodies,
     particles_of,
+    swept_boxes,
 )
 from .bulldozing import BermMemory, update_berms
 from .contact_law import LAW_GAP, contact_law_from_columns
@@ -47,7 +48,7 @@ from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, bilinear_heights, union_box
 from .materials import Material
 from .math3d import unit_quaternion
-from .shapes import lowest_point, rotation, world_half_extents
+from .shapes import lowest_point, rotation
 from .state import (
     MODE_KINEMATIC,
     NO_BLAST,
@@ -187,6 +188,7 @@ class TerrainSimulator:
         self.body_arrays = self._initial_body_arrays()
         self._kin_target = np.array([b.position for b in self.bodies], dtype=np.float64).reshape(-1, 3)
         self._activation_centre: dict[int, np.ndarray] = {}  # where each body last freed its slack
+        self._per_side: tuple[Bodies, np.ndarray] | None = None  # _samples_per_side's, for these body arrays
         self.timers.reset()
 
     def _initial_body_arrays(self) -> Bodies:
@@ -570,12 +572,11 @@ class TerrainSimulator:
     def _guard_finite_bodies(self) -> None:
         """Bodies that went non-finite (never expected) go back to their start."""
         b = self.body_arrays
-        for i in range(len(self.bodies)):
-            if not (np.all(np.isfinite(b.pos[i])) and np.all(np.isfinite(b.vel[i]))):
-                log.warning("body %s went non-finite; placed back at its start", self.bodies[i].name)
-                b.pos[i] = self.bodies[i].position
-                b.vel[i] = 0.0
-                b.omega[i] = 0.0
+        for i in np.nonzero(~(np.isfinite(b.pos).all(axis=1) & np.isfinite(b.vel).all(axis=1)))[0]:
+            log.warning("body %s went non-finite; placed back at its start", self.bodies[i].name)
+            b.pos[i] = self.bodies[i].position
+            b.vel[i] = 0.0
+            b.omega[i] = 0.0
 
     def _report(self, n_sub, totals, impulses, detonations, changed, loaded_box, teleported) -> StepReport:
         free = self.soil.particles.free
@@ -625,37 +626,31 @@ class TerrainSimulator:
         n = len(self.bodies)
         if n == 0:
             return no_samples(), np.zeros(0, dtype=np.int64)
-        extents = world_half_extents(b.shape, b.dims, b.quat)
-        kinematic = (b.mode == MODE_KINEMATIC)[:, None]
-        with np.errstate(invalid="ignore", over="ignore"):
-            travel = np.where(kinematic, np.abs(self._kin_target - b.pos), np.abs(b.vel) * self.dt)
-        longest = travel.max(axis=1)
-        margin = extents + travel + 0.5 * g.resolution
-        reach = b.bound + longest + 0.5 * g.resolution
-        slack = np.maximum(ACTIVATION_SLACK * g.resolution, 2.0 * longest)
         unset = np.full(3, np.nan)
         centres = np.array([self._activation_centre.get(i, unset) for i in range(n)])
-        with np.errstate(invalid="ignore"):
-            moved = np.abs(b.pos - centres).max(axis=1) > 0.5 * slack - longest
-        wide = np.nonzero(np.isnan(centres[:, 0]) | moved)[0]
-        for i in wide:
-            self._activation_centre[int(i)] = b.pos[i].copy()
-        wide_cells, wide_cell_offsets = self._cells(b.pos[wide] - margin[wide] - slack[wide, None],
-                                                    b.pos[wide] + margin[wide] + slack[wide, None], b.pos[wide],
-                                                    reach[wide] + slack[wide])
-        wide_corners, wide_offsets = corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x)
-        cells, cell_offsets = self._cells(b.pos - margin, b.pos + margin, b.pos, reach)
+        lo, hi, reach, wide_lo, wide_hi, wide_reach, needs_wide = swept_boxes(
+            b.shape, b.dims, b.quat, b.mode == MODE_KINEMATIC, b.pos, b.vel, self._kin_target, b.bound, centres,
+            self.dt, 0.5 * g.resolution, ACTIVATION_SLACK * g.resolution)
+        cells, cell_offsets = self._cells(lo, hi, b.pos, reach)
         corners, corner_offsets = corners_of_bodies(cells, cell_offsets, g.size_x)
-        wide_rank = np.full(n, -1, dtype=np.int64)
-        wide_rank[wide] = np.arange(len(wide))
-        soil.free_nodes(interleave(wide_corners, wide_offsets, wide_rank, corners, corner_offsets))
+        wide = np.nonzero(needs_wide)[0]
+        if len(wide):
+            for i in wide:
+                self._activation_centre[int(i)] = b.pos[i].copy()
+            wide_cells, wide_cell_offsets = self._cells(wide_lo[wide], wide_hi[wide], b.pos[wide], wide_reach[wide])
+            wide_corners, wide_offsets = corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x)
+            wide_rank = np.full(n, -1, dtype=np.int64)
+            wide_rank[wide] = np.arange(len(wide))
+            soil.free_nodes(interleave(wide_corners, wide_offsets, wide_rank, corners, corner_offsets))
+        else:
+            soil.free_nodes(corners)
         if len(corners) == 0:
             return no_samples(), np.zeros(0, dtype=np.int64)
         # free_nodes may grow the node index and the particle store: read both afresh.
         index = soil.nodes.index
         held = particles_of(index, corners)
         per_side = self._samples_per_side()
-        if np.all(per_side == 1):
+        if (per_side == 1).all():
             area = self.model.area
             return ContactSamples(*node_samples_of_bodies(index, corners, corner_offsets, soil.node_x, soil.node_y,
                                                           self.model.contact_modulus * area, CONTACT_LOAD_CAP,
@@ -685,13 +680,19 @@ class TerrainSimulator:
         """Contact samples per cell side of each body: one (its nodes), or where a body spans few
         columns (coarse grids) more, for a sphere at a spacing of at most a third of its radius,
         for flat-bottomed shapes at most their half-width (a plate's columns are its nodes, so
-        that the area it presses on is its own, not the cells it touches)."""
+        that the area it presses on is its own, not the cells it touches). Kept with the body
+        arrays it was computed from (the shapes and sizes do not change between steps)."""
         b = self.body_arrays
+        if self._per_side is not None and self._per_side[0] is b:
+            return self._per_side[1]
         res = self.geometry.resolution
-        with np.errstate(divide="ignore"):  # a sphere's second dimension is 0: that branch is not taken
-            fineness = np.where(b.shape == BodyShape.SPHERE, 3.0 * res / b.dims[:, 0],
-                                res / np.minimum(b.dims[:, 0], b.dims[:, 1]))
-        return np.minimum(MAX_SAMPLES_PER_SIDE, np.maximum(1, np.ceil(fineness))).astype(np.int64)
+        sphere = b.shape == BodyShape.SPHERE
+        # (a sphere's second dimension is 0: its branch of the division is taken over 1)
+        fineness = np.where(sphere, 3.0 * res / b.dims[:, 0],
+                            res / np.minimum(b.dims[:, 0], np.where(sphere, 1.0, b.dims[:, 1])))
+        per_side = np.minimum(MAX_SAMPLES_PER_SIDE, np.maximum(1, np.ceil(fineness))).astype(np.int64)
+        self._per_side = (b, per_side)
+        return per_side
 
     def _contact_samples(self, cells: np.ndarray, corners: np.ndarray, body: int, per_side: int) -> ContactSamples:
         """Contact samples for one body: its nodes (per_side 1), or points inside its cells."""

@@ -157,12 +157,15 @@ class SurfaceSim:
         nodes = np.asarray(nodes, dtype=np.int64)
         if len(nodes) == 0:
             return
-        self.nodes.ensure_tiles(nodes)
-        self.store.reserve(missing_particles(self.nodes.index, nodes))
+        missing = missing_particles(self.nodes.index, nodes)
+        if missing:  # room, and tiles in the node index, for the particles to create
+            self.nodes.ensure_tiles(nodes)
+            self.store.reserve(missing)
         count, created, freed = activate_nodes(self.nodes.index, self.store.buffer, self.store.count, nodes,
                                                self.heights, self.undisturbed(), self.node_x, self.node_y,
                                                self.model.particle_mass)
-        self.store.set_count(count)
+        if count != self.store.count:
+            self.store.set_count(count)
         # New particles get their bonds at the next step; freed pinned ones already have theirs.
         self.halo_pending |= created or freed
 
