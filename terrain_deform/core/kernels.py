@@ -250,11 +250,12 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
 # The same kernel twice: threads pay off for blasts (10^4 particles and more); for four wheels'
 # thousand particles on two cores the substep loop measured slower threaded than serial.
 particle_forces, particle_forces_serial = threaded_and_serial(_particle_forces)
-PARALLEL_MIN_PARTICLES = 4000  # for the forces, the Euler and the RK4 loops alike
-# The contact loop takes threads from this many samples (eight wheels at 2 cm): below it the
-# loop is a fraction of a millisecond, and idle OpenMP threads spinning between a step's many
-# short parallel regions would take more of a shared machine than they give.
-PARALLEL_MIN_SAMPLES = 2000
+PARALLEL_MIN_PARTICLES = 4000  # for the forces and the RK4 loops alike
+# The contact loop takes threads from this many samples (fifteen wheels at 2 cm), a loop of about
+# the forces' work at PARALLEL_MIN_PARTICLES: a parallel region waits for both cores, and on a
+# machine whose other core is busy each of a step's regions can wait a scheduler slice, so only
+# loops worth far more than that take threads.
+PARALLEL_MIN_SAMPLES = 4000
 
 
 @njit(cache=True)
@@ -683,10 +684,11 @@ def _yield_limit(model, particles, i):
     return (force - m * model.gravity) / model.support_k
 
 
+@njit(cache=True)
 def _euler_update(model, particles, work, h):
     """Symplectic Euler: velocity first, then position with the new velocity. The global damping
     (eq. 3) is taken implicitly, v' = (v + h F/m) / (1 + h gamma/m), so it never limits the step.
-    Then the column's plastic flow. Each particle on its own: threaded for large sets."""
+    Then the column's plastic flow. Serial: a light loop, cheaper than launching threads."""
     pos = particles.pos
     vel = particles.vel
     free = particles.free
@@ -696,8 +698,7 @@ def _euler_update(model, particles, work, h):
     contact = work.contact
     damping = work.damping
     flowing = work.flowing
-    bekker_k = particles.bekker_k
-    for i in prange(pos.shape[0]):
+    for i in range(pos.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
             g = damping[i]
@@ -711,14 +712,11 @@ def _euler_update(model, particles, work, h):
                 pos[i, d] += h * vel[i, d]
             # A hardening column that was not at its yield bears its load elastically: its rest
             # height stays (the next force evaluation caps its support and flags it flowing).
-            if not flowing[i] and bekker_k[i] > 0.0:
+            if not flowing[i] and particles.bekker_k[i] > 0.0:
                 continue
             limit = pos[i, 2] + _yield_limit(model, particles, i)
             if z_rest[i] > limit:
                 z_rest[i] = limit
-
-
-euler_update_threaded, euler_update_serial = threaded_and_serial(_euler_update)
 
 
 @njit(cache=True)
@@ -750,10 +748,7 @@ def _integrate_particles(model, particles, bonds, blast, work, h):
             else:
                 rk4_derivative_serial(particles, work, RK4_B[stage])
     if not rk4:
-        if threaded:
-            euler_update_threaded(model, particles, work, h)
-        else:
-            euler_update_serial(model, particles, work, h)
+        _euler_update(model, particles, work, h)
         return
     if threaded:
         rk4_combine_threaded(particles, work, h)
