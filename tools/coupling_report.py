@@ -2,11 +2,14 @@
 height from the terrain's report, explicitly from the wrench or implicitly under the contact law,
 with the report 0 to 3 steps late, against the wheel the terrain integrates itself.
 
-    PYTHONPATH=.:test .venv/bin/python tools/coupling_report.py
+    PYTHONPATH=.:test .venv/bin/python tools/coupling_report.py [--sweep]
 
-A 0.3 m x 0.2 m cylinder on sand at 2 cm, released at rest on the surface (test/coupling_cases.py).
+A 0.3 m x 0.2 m cylinder on sand at 2 cm, released at rest on the surface (test/coupling_cases.py);
+--sweep also at 1 and 5 cm.
 """
 from __future__ import annotations
+
+import argparse
 
 import numpy as np
 from coupling_cases import GRAVITY, client_wheel
@@ -17,7 +20,20 @@ from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
 DELAYS = (0, 1, 2, 3)
 
 
+def sweep(spacings=(0.01, 0.02, 0.05), masses=(25.0, 100.0)) -> None:
+    """The settled error at each delay, spacing and mass, against the core's own wheel there."""
+    print(f"\n{'spacing cm':>10} {'mass kg':>8} {'terrain cm':>10} " + " ".join(f"{f'delay {d} %':>9}" for d in DELAYS))
+    for spacing in spacings:
+        for mass in masses:
+            own = wheel_at_rest(spacing=spacing, load=mass * GRAVITY, seconds=4.0)[0]
+            errors = [(client_wheel(mass, d, seconds=4.0, spacing=spacing).settled / own - 1) * 100 for d in DELAYS]
+            print(f"{spacing * 100:>10.0f} {mass:>8.0f} {own * 100:>10.2f} " + " ".join(f"{e:>+9.1f}" for e in errors))
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sweep", action="store_true", help="also at 1 and 5 cm")
+    args = parser.parse_args()
     print(f"{'mass kg':>8} {'client':>10} {'delay':>5} {'settled cm':>10} {'terrain cm':>10} {'error %':>8} "
           f"{'overshoot cm':>12} {'largest |F| N':>13}")
     for mass in (25.0, 100.0):
@@ -38,6 +54,8 @@ def main() -> None:
     for delay in DELAYS:
         run = client_wheel(load / GRAVITY, delay, seconds=3.0, slip=0.2, start_sinkage=start)
         print(f"  law client, delay {delay}: {run.drawbar_pull:.1f} N, sinkage {run.settled * 100:.2f} cm")
+    if args.sweep:
+        sweep()
 
 
 if __name__ == "__main__":

@@ -6,19 +6,22 @@ the shear's damping C = dF/dv. With q the penetration along n (q0 at x0: F0's no
 k_e in contact, minus the clearance under the body where it does not touch) the normal force is
 elastic-plastic: from (q0, F0 . n) it rises along k_e, the unloading stiffness (the penalty in
 series with the columns' support), by the yield margin M (what the columns bear elastically
-before they yield) to the yield point q_y = q0 + M / k_e, and beyond it
-along k_l, the loading stiffness (the slope of the columns' Bekker yield): a kink at q_k,
+before they yield) to the yield point (q_y, f_y), q_y = q0 + M / k_e, and beyond it along the
+soil's Bekker curve, which leaves the yield point with slope k_l, the loading stiffness, and
+bends as the shape's Bekker load does (a plate's k z^n, a wheel's z^(n + 1/2) as its contact
+lengthens, a ball's z^(n + 1)): with p that exponent and L = p f_y / k_l,
 
-    f(q) = f_k + k_l (q - q_k)   beyond q_k: the soil yields
-    f(q) = f_k - k_e (q_k - q)   short of it: elastic (and zero at q <= 0)
+    f_l(q) = f_y ((q - q_y + L) / L)^p   beyond the kink: the soil yields
+    f(q) = f_k - k_e (q_k - q)           short of it: elastic (and zero at q <= 0)
 
-where q_k is the yield point, or the deepest penetration the body has reached since, if deeper
+(a line of slope k_l where f_y is zero: fresh soil). The kink (q_k, f_k = f_l(q_k)) is the yield
+point, or the deepest penetration the body has reached since, if deeper
 (the soil's memory, which the report cannot hold yet: a client's poses reach the terrain, and
 its laws come back, a step or more late; without it a wheel that rebounds would find the soft
 loading slope and be pumped up; ContactCoupling keeps it). Then
-F(x, v) = F0 + (f(q) - F0 . n) n + C (v - v0). The law is piecewise linear, so a client
-integrates it implicitly at any step (docs/MODEL.md, *Coupling a robot simulator*, gives the
-stability argument).
+F(x, v) = F0 + (f(q) - F0 . n) n + C (v - v0). Each branch is a line or a hardening curve, so
+a client integrates it implicitly at any step, the curve taken along its tangent at the step's
+start (docs/MODEL.md, *Coupling a robot simulator*, gives the stability argument).
 """
 from __future__ import annotations
 
@@ -27,6 +30,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+
+from .types import BodyShape
 
 # Columns of a body's row of StepLoads.law (core.state), written by kernels.body_contacts.
 LAW_STIFFNESS = 0  # 9: dF/dx, N/m, row-major
@@ -58,6 +63,7 @@ class ContactLaw(NamedTuple):
     contact_point: np.ndarray  # (3,) m, where the force acts (for the torque of its change)
     loading_stiffness: float = 0.0  # N/m, k_l >= 0: along the normal once the soil yields
     yield_margin: float = 0.0  # N, M >= 0: the normal force the soil adds elastically before it yields
+    loading_exponent: float = 1.0  # p > 0: the loading curve's exponent (1: a line)
 
     def penetration_at(self, position) -> float:
         """q at a body position, m."""
@@ -82,8 +88,9 @@ class ContactLaw(NamedTuple):
         if q <= 0.0 or self.normal_stiffness <= 0.0:
             return 0.0
         q_d, f_d = self._kink(deepest)
-        slope = self.loading_stiffness if q > q_d else self.normal_stiffness
-        return max(f_d + slope * (q - q_d), 0.0)
+        if q > q_d:
+            return max(self._loading(q)[0], 0.0)
+        return max(f_d + self.normal_stiffness * (q - q_d), 0.0)
 
     def force_at(self, position, velocity, deepest: float = -np.inf) -> np.ndarray:
         """F(x, v) (N); zero where the body does not press on the soil."""
@@ -106,8 +113,10 @@ class ContactLaw(NamedTuple):
                           free=(True, True, True), deepest: float = -np.inf) -> np.ndarray:
         """The velocity after a step h of implicit Euler under the law and an external force
         (gravity, suspension, drive), m v' = m v + h (F(x + h v', v') + F_ext), on the free axes
-        (the others keep their velocity, as a rig holds them). Each branch of f is linear, so a
-        branch is one 3 x 3 solve; the one whose end point lies on it is taken."""
+        (the others keep their velocity, as a rig holds them). Each branch of f is linear in v', so
+        a branch is one 3 x 3 solve, the loading curve taken along its tangent at the step's start
+        (or at the kink, where the body is short of it); the one whose end point lies on it is
+        taken."""
         x = np.asarray(position, dtype=np.float64)
         v = np.asarray(velocity, dtype=np.float64)
         f_ext = np.asarray(external, dtype=np.float64)
@@ -120,31 +129,47 @@ class ContactLaw(NamedTuple):
         g = self._penetration_gradient()
         q_d, f_d = self._kink(deepest)
         q_now = self.penetration_at(x)
+        q_tangent = max(q_now, q_d)
+        f_tangent, k_tangent = self._loading(q_tangent) if q_tangent > q_d else (f_d, self._loading(q_d)[1])
         base = self.force - self._normal_part() * n - self.damping @ self.velocity + f_ext
-        for slope, pressing in ((self.loading_stiffness, True), (self.normal_stiffness, False)):
-            # f(q') = f_d + slope (q_now - h g.v' - q_d): linear in v'.
-            rhs = mass * v + h * (base + (f_d + slope * (q_now - q_d)) * n)
+        for q_a, f_a, slope, pressing in ((q_tangent, f_tangent, k_tangent, True),
+                                          (q_d, f_d, self.normal_stiffness, False)):
+            # f(q') = f_a + slope (q_now - h g.v' - q_a): linear in v'.
+            rhs = mass * v + h * (base + (f_a + slope * (q_now - q_a)) * n)
             matrix = mass * np.eye(3) - h * self.damping + h * h * slope * np.outer(n, g)
             solved = _solve_free(matrix, rhs, v, free)
             q_end = q_now - h * float(g @ solved)
             if (q_end > q_d) == pressing:
                 break
-        if q_end <= 0.0 or f_d + slope * (q_end - q_d) <= 0.0:
+        if q_end <= 0.0 or f_a + slope * (q_end - q_a) <= 0.0:
             return flight  # it leaves the soil within the step
         return solved
 
     def _normal_part(self) -> float:
         return max(self.penetration, 0.0) * self.normal_stiffness
 
+    def _yield_point(self) -> tuple[float, float]:
+        """(q_y, f_y): where the soil starts to yield."""
+        if self.penetration > 0.0:
+            return self.penetration + self.yield_margin / self.normal_stiffness, self._normal_part() + self.yield_margin
+        return 0.0, 0.0  # out of contact: fresh soil yields from its surface
+
+    def _loading(self, q: float) -> tuple[float, float]:
+        """(f_l(q), f_l'(q)) on the loading curve, q at or beyond the yield point."""
+        q_y, f_y = self._yield_point()
+        k_l = self.loading_stiffness
+        p = self.loading_exponent
+        if f_y <= 0.0 or k_l <= 0.0 or not p > 0.0 or p == 1.0:  # a line (p = 0: a sender that sets none)
+            return f_y + k_l * (q - q_y), k_l
+        length = p * f_y / k_l
+        stretch = (q - q_y + length) / length
+        return f_y * stretch ** p, k_l * stretch ** (p - 1.0)
+
     def _kink(self, deepest: float) -> tuple[float, float]:
         """(q_k, f_k): the kink, the yield point or the deepest point reached beyond it."""
-        if self.penetration > 0.0:
-            q_y = self.penetration + self.yield_margin / self.normal_stiffness
-            f_y = self._normal_part() + self.yield_margin
-        else:  # out of contact: fresh soil yields from its surface
-            q_y, f_y = 0.0, 0.0
+        q_y, f_y = self._yield_point()
         if deepest > q_y:
-            return deepest, f_y + self.loading_stiffness * (deepest - q_y)
+            return deepest, self._loading(deepest)[0]
         return q_y, f_y
 
 
@@ -210,9 +235,22 @@ class ContactCoupling:
         return self.law.wrench_at(position, velocity, self.deepest)
 
 
-def contact_law_from_columns(law_row: np.ndarray, position, velocity, contact_point) -> ContactLaw:
-    """A ContactLaw from one body's row of StepLoads.law (the LAW_* columns of core.state) and the
-    body's state at the step's end."""
+def loading_exponent(shape: int, bekker_n: float) -> float:
+    """The exponent of a shape's Bekker load in its sinkage z: a flat face bears k z^n over a
+    fixed area (p = n), a wheel on its rim over a contact as long as sqrt(D z) (p = n + 1/2:
+    Bekker's rigid wheel, materials.rigid_wheel_sinkage_closed_form), a ball over a disc of area
+    pi D z (p = n + 1)."""
+    if shape == BodyShape.CYLINDER:
+        return bekker_n + 0.5
+    if shape == BodyShape.SPHERE:
+        return bekker_n + 1.0
+    return bekker_n
+
+
+def contact_law_from_columns(law_row: np.ndarray, position, velocity, contact_point,
+                             exponent: float = 1.0) -> ContactLaw:
+    """A ContactLaw from one body's row of StepLoads.law (the LAW_* columns of core.state), the
+    body's state at the step's end and its loading curve's exponent (loading_exponent)."""
     force = law_row[LAW_FORCE:LAW_FORCE + 3].copy()
     direction = law_row[LAW_NORMAL:LAW_NORMAL + 3]
     size = float(np.linalg.norm(direction))
@@ -233,4 +271,5 @@ def contact_law_from_columns(law_row: np.ndarray, position, velocity, contact_po
                       float(law_row[LAW_NORMAL_DAMPING]),
                       law_row[LAW_STIFFNESS:LAW_STIFFNESS + 9].reshape(3, 3).copy(),
                       law_row[LAW_DAMPING:LAW_DAMPING + 9].reshape(3, 3).copy(),
-                      np.array(contact_point, dtype=np.float64), k_l, float(law_row[LAW_YIELD_MARGIN]))
+                      np.array(contact_point, dtype=np.float64), k_l, float(law_row[LAW_YIELD_MARGIN]),
+                      float(exponent))

@@ -41,7 +41,7 @@ from .broad_phase import (
     swept_boxes,
 )
 from .bulldozing import BermMemory, update_berms
-from .contact_law import LAW_GAP, contact_law_from_columns
+from .contact_law import LAW_GAP, contact_law_from_columns, loading_exponent
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
@@ -602,7 +602,8 @@ class TerrainSimulator:
             law_row = totals.law[i]
             if not np.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
                 law_row[LAW_GAP] = max(float(lowest - ground), 0.0) if np.isfinite(ground) else 0.0
-            law = contact_law_from_columns(law_row, b.pos[i], b.vel[i], point)
+            law = contact_law_from_columns(law_row, b.pos[i], b.vel[i], point,
+                                           loading_exponent(body.shape, self.material.bekker_n))
             reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
                                       b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),
                                       sinkage, bool(in_contact),

@@ -259,6 +259,7 @@ def _set_contact_law(out, law: ContactLaw) -> None:
     out.normal_damping_n_s_per_m = float(law.normal_damping)
     out.loading_stiffness_n_per_m = float(law.loading_stiffness)
     out.yield_margin_n = float(law.yield_margin)
+    out.loading_exponent = float(law.loading_exponent)
     out.stiffness = np.ascontiguousarray(law.stiffness, dtype=np.float64).ravel()
     out.damping = np.ascontiguousarray(law.damping, dtype=np.float64).ravel()
 
@@ -275,7 +276,7 @@ def contact_law_from_msg(msg: BodyContact) -> ContactLaw:
                       np.asarray(law.stiffness, dtype=np.float64).reshape(3, 3),
                       np.asarray(law.damping, dtype=np.float64).reshape(3, 3),
                       np.array([msg.contact_point.x, msg.contact_point.y, msg.contact_point.z]),
-                      law.loading_stiffness_n_per_m, law.yield_margin_n)
+                      law.loading_stiffness_n_per_m, law.yield_margin_n, law.loading_exponent)
 
 
 def _height_colours(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:

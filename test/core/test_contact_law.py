@@ -7,16 +7,18 @@ import pytest
 from coupling_cases import GRAVITY, client_wheel
 from terramechanics_cases import driven_wheel, wheel_at_rest
 
-from terrain_deform.core.contact_law import ContactCoupling, ContactLaw
+from terrain_deform.core.contact_law import ContactCoupling, ContactLaw, loading_exponent
+from terrain_deform.core.types import BodyShape
 from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
 
 Z = np.array([0.0, 0.0, 1.0])
 
 
-def _law(penetration=0.01, k_e=1e6, k_l=5e4, margin=20.0, damping=0.0):
+def _law(penetration=0.01, k_e=1e6, k_l=5e4, margin=20.0, damping=0.0, exponent=1.0):
     force = max(penetration, 0.0) * k_e * Z
     return ContactLaw(np.zeros(3), np.zeros(3), force, np.zeros(3), Z, penetration, k_e, damping,
-                      -k_e * np.outer(Z, Z), -damping * np.outer(Z, Z), np.array([0.0, 0.0, -0.3]), k_l, margin)
+                      -k_e * np.outer(Z, Z), -damping * np.outer(Z, Z), np.array([0.0, 0.0, -0.3]), k_l, margin,
+                      exponent)
 
 
 def test_normal_force_is_elastic_to_the_yield_then_follows_the_loading_slope():
@@ -35,6 +37,52 @@ def test_normal_force_is_elastic_to_the_yield_then_follows_the_loading_slope():
     away = _law(penetration=-0.005)
     assert away.force_at((0, 0, 0.0), (0, 0, 0)).tolist() == [0.0, 0.0, 0.0]
     assert away.force_at((0, 0, -0.006), (0, 0, 0))[2] == pytest.approx(5e4 * 0.001)
+
+
+def test_beyond_the_yield_the_force_follows_the_shapes_bekker_curve():
+    """A wheel's Bekker load goes as z^(n + 1/2): from the yield point (q_y, f_y) with slope
+    k_l, f = f_y ((q - q_y + L) / L)^p, L = p f_y / k_l; below the deepest point it unloads
+    along k_e from the curve's force there."""
+    p = loading_exponent(BodyShape.CYLINDER, 1.1)
+    assert p == pytest.approx(1.6)
+    assert loading_exponent(BodyShape.SPHERE, 1.1) == pytest.approx(2.1)
+    assert loading_exponent(BodyShape.BOX, 1.1) == pytest.approx(1.1)
+    law = _law(exponent=p)
+    q_y, f_y = 0.01 + 20.0 / 1e6, 0.01 * 1e6 + 20.0
+    length = p * f_y / 5e4
+    for dq in (1e-4, 5e-3, 2e-2):
+        assert law.normal_force(q_y + dq, -np.inf) == pytest.approx(f_y * ((dq + length) / length) ** p)
+    slope = (law.normal_force(q_y + 2e-7, -np.inf) - law.normal_force(q_y + 1e-7, -np.inf)) / 1e-7
+    assert slope == pytest.approx(5e4, rel=1e-3)
+    deep = q_y + 1e-2
+    top = f_y * ((1e-2 + length) / length) ** p
+    assert law.normal_force(deep - 1e-5, deep) == pytest.approx(top - 10.0)
+    assert law.normal_force(deep + 1e-3, deep) == pytest.approx(f_y * ((1.1e-2 + length) / length) ** p)
+    # A sender that sets no exponent (0 in a message) gets the line.
+    assert _law(exponent=0.0).normal_force(q_y + 1e-3, -np.inf) == pytest.approx(f_y + 50.0)
+
+
+@pytest.mark.parametrize("h", [1e-3, 1.0 / 60.0, 0.1])
+def test_implicit_steps_press_a_body_along_the_curve_to_where_it_bears_its_weight(h):
+    """Each step takes the curve along its tangent at the step's start: a body pressed slowly
+    (overdamped) comes to rest where the curve bears its weight, without passing it, from a fine
+    step to a coarse one."""
+    law = _law(penetration=0.001, exponent=1.6, damping=5e4)  # overdamped: a slow press
+    mass = 300.0  # its weight beyond the yield point's 1020 N
+    coupling = ContactCoupling()
+    coupling.update(law)
+    x, v = np.zeros(3), np.zeros(3)
+    path = []
+    for _ in range(int(round(20.0 / h)) if h < 0.01 else 400):
+        v = coupling.step(mass, x, v, h, external=(0.0, 0.0, -mass * GRAVITY), free=(False, False, True))
+        x = x + h * v
+        path.append(law.penetration_at(x))
+    q_y, f_y = 0.001 + 20.0 / 1e6, 1000.0 + 20.0
+    length = 1.6 * f_y / 5e4
+    resting = q_y + length * ((mass * GRAVITY / f_y) ** (1.0 / 1.6) - 1.0)
+    assert max(path) <= resting * (1.0 + 1e-6)
+    assert path[-1] == pytest.approx(resting, rel=1e-3)
+    assert abs(v[2]) < 1e-4
 
 
 @pytest.mark.parametrize("h", [1e-3, 1.0 / 60.0, 0.1])
@@ -94,11 +142,10 @@ def test_a_client_integrating_the_law_settles_where_the_terrain_does(mass, delay
     # Settled: the last half second moves by less than 1 % of the sinkage.
     assert np.ptp(run.sinkage[-30:]) < 0.01 * own
     assert run.overshoot <= 0.2 * run.settled
-    # Measured: 25 kg within 2 % at every delay; 100 kg -5.6, -2.0, +4.0 and +10.6 % at 0 to 3
-    # steps. A plastic soil's sinkage under a dropped wheel depends on how fast it was pressed
-    # (pressed at 0.2 m/s it bears 240 N more than at rest, docs/MODEL.md), and the 100 kg
-    # wheel's fall takes 8 steps: a law 3 steps old is more than a third of it late.
-    tolerance = 0.05 if mass == 25.0 else (0.06 if delay <= 2 else 0.12)
+    # Measured: 25 kg +1.6, -2.0, -2.0, -1.9 %, 100 kg -5.6, -3.1, -2.3, -0.1 % at 0 to 3 steps.
+    # Without delay the 60 Hz implicit step damps the 100 kg wheel's 8-step fall, and a plastic
+    # soil keeps the depth a falling wheel reaches, so it stops short (docs/MODEL.md).
+    tolerance = 0.06 if delay == 0 else 0.05
     assert run.settled == pytest.approx(own, rel=tolerance)
 
 
@@ -109,8 +156,8 @@ def rig_pull():
 
 @pytest.mark.parametrize("delay", [0, 3])
 def test_a_client_driving_the_wheel_under_the_law_pulls_as_the_rig_does(delay, rig_pull):
-    """Spun at slip 0.2 and 0.5 m/s, its height under the law: measured 64.1 and 67.6 N at 0 and
-    3 steps' delay against the rig's 64.9 N."""
+    """Spun at slip 0.2 and 0.5 m/s, its height under the law: measured 65.4 and 69.2 N at 0 and
+    3 steps' delay against the rig's 65.6 N."""
     start = rigid_wheel_sinkage_closed_form("sand", 500.0, 0.6, 0.2)
     run = client_wheel(500.0 / GRAVITY, delay, seconds=3.0, slip=0.2, start_sinkage=start)
     assert run.drawbar_pull == pytest.approx(rig_pull, rel=0.1)
