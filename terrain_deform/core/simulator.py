@@ -603,7 +603,7 @@ class TerrainSimulator:
             if not np.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
                 law_row[LAW_GAP] = max(float(lowest - ground), 0.0) if np.isfinite(ground) else 0.0
             law = contact_law_from_columns(law_row, b.pos[i], b.vel[i], point,
-                                           loading_exponent(body.shape, self.material.bekker_n))
+                                           loading_exponent(int(b.shape[i]), self.material.bekker_n))
             reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
                                       b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),
                                       sinkage, bool(in_contact),

@@ -8,8 +8,8 @@ from coupling_cases import GRAVITY, client_wheel
 from terramechanics_cases import driven_wheel, wheel_at_rest
 
 from terrain_deform.core.contact_law import ContactCoupling, ContactLaw, loading_exponent
-from terrain_deform.core.types import BodyShape
 from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
+from terrain_deform.core.types import BodyShape
 
 Z = np.array([0.0, 0.0, 1.0])
 
