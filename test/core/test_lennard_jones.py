@@ -64,13 +64,15 @@ def _particles(pos, vel, mass, free, home_xy, z_rest) -> Particles:
 
 
 def _forces(model, particles, start, idx, force, damping):
-    """The force kernel on bonds given as CSR lists (start, idx), up to eight a particle."""
+    """The force kernel on bonds given as CSR lists (start, idx), up to eight a particle; serial,
+    as the simulator runs it below PARALLEL_MIN_PARTICLES (a threaded call for two particles
+    waits for both cores, thousands of times a test where another process holds one)."""
     slots = np.full((len(start) - 1, 8), -1, dtype=np.int64)
     for i in range(len(start) - 1):
         bonded = idx[start[i]:start[i + 1]]
         slots[i, :len(bonded)] = bonded
-    kernels.particle_forces(model, particles, particles.pos, particles.vel, Bonds(slots), NO_BLAST, force, damping,
-                            np.zeros(len(force), dtype=np.bool_))
+    kernels.particle_forces_serial(model, particles, particles.pos, particles.vel, Bonds(slots), NO_BLAST, force,
+                                   damping, np.zeros(len(force), dtype=np.bool_))
 
 
 def _pair_state(stretch):

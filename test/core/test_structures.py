@@ -7,6 +7,7 @@ from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, mater
 from terrain_deform.core.bvh import TerrainBVH
 from terrain_deform.core.grid import bilinear_heights, hills_surface, load_surface, triangle_nodes
 from terrain_deform.core.neighbors import brute_force_pairs
+from terrain_deform.core.state import HEIGHT_DTYPE
 
 
 def _bonded_sim(cells=12, h=0.05):
@@ -101,7 +102,7 @@ def _brute_cells(geometry, surface, lo, hi):
 
 def test_bvh_query_equals_brute_force_and_refits_lazily():
     g = GridGeometry(45, 37, 0.5, origin_x=-3.0, origin_y=2.0)
-    surface = hills_surface(g, amplitude=2.0, seed=4)
+    surface = hills_surface(g, amplitude=2.0, seed=4).astype(HEIGHT_DTYPE)  # the simulator's heights
     bvh = TerrainBVH(g, surface)
     rng = np.random.default_rng(5)
     for _ in range(40):
@@ -205,13 +206,16 @@ def test_column_contact_matches_a_numpy_twin():
     # Coulomb friction (no cohesion, full strength at once) and a column bearing `capacity`.
     model = build_model(GridGeometry(4, 4, 0.1), material_preset("sand"))._replace(
         friction_slip_speed=slip, cohesion=0.0, shear_modulus_k=0.0, yield_force=capacity)
-    particles = Particles(pos, vel, mass, np.ones(n, dtype=np.bool_), np.arange(n, dtype=np.int64), pos[:, :2],
-                          pos[:, 2].copy(), np.zeros(n, dtype=np.int64), pos[:, 2].copy(), np.zeros(n), np.zeros(n))
+    # Arrays laid out as the simulator's (and law_horizon given), so that the kernel compiled by
+    # the warm-up is the one tested, and nothing compiles here.
+    particles = Particles(pos, vel, mass, np.ones(n, dtype=np.bool_), np.arange(n, dtype=np.int64),
+                          np.ascontiguousarray(pos[:, :2]), pos[:, 2].copy(), np.zeros(n, dtype=np.int64),
+                          pos[:, 2].copy(), np.zeros(n), np.zeros(n))
     bodies = Bodies(centre[None], body_vel, np.array([[1.0, 0, 0, 0]]), omega, np.zeros((1, 3)), np.zeros((1, 3)),
                     np.array([SPHERE]), np.array([[radius, 0.0, 0.0]]), np.array([radius]), np.array([45.0]),
                     np.ones((1, 3)), np.array([MODE_DYNAMIC]), np.array([0.3]), np.array([mu]), np.zeros(1))
     loads = StepLoads(force, torque, patch, touched, np.zeros(n), step_loads(1, n).law)
-    body_contacts(model, particles, samples, bodies, part_force, loads, 1e-3)
+    body_contacts(model, particles, samples, bodies, part_force, loads, 1e-3, 0.0)
     f_sum, t_sum = np.zeros(3), np.zeros(3)
     expected_particles = np.zeros((n, 3))
     for i in range(n):
