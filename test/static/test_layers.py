@@ -14,6 +14,7 @@ LIGHT = ["terrain_deform.shell.settings", "terrain_deform.shell", "terrain_defor
          "terrain_deform.core", "terrain_deform.core.types", "terrain_deform.core.math3d", "terrain_deform.core.grid",
          "terrain_deform.core.materials", "terrain_deform.core.model", "terrain_deform.core.explosion",
          "terrain_deform.core.contact_law", "terrain_deform.core.bodies", "terrain_deform.core.elevation",
+         "terrain_deform.core.earthmoving",
          "terrain_deform.core.persistence", "terrain_deform.shell.tf_tree"]
 
 
