@@ -65,3 +65,4 @@
         initial_velocity: [1.0, 0.0, 0.0]  # Initial velocity [vx, vy, vz], m/s
         restitution: 0.3  # Restitution of the contact (sets its damping) [0.01, 1]
         blast_exposure: 1.0  # Share of the blast impulse the body receives [0, 1]
+        cutting: false  # A kinematic box that cuts (a blade, a bucket's lip): the soil above its lowest edge's path goes ahead of it as a pile, and it meets the earthmoving equation's draught

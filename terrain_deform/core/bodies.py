@@ -28,6 +28,9 @@ class RigidBody:
     shape: BodyShape | str = BodyShape.SPHERE
     width: float = 0.0  # m, a cylinder's length along its axis (the body frame's y, as ROS wheels)
     size: tuple = (0.0, 0.0, 0.0)  # m, a box's edges along the body frame's x, y, z
+    # A kinematic box that cuts: the soil above its lowest edge's path goes ahead of it as a pile,
+    # and it meets the earthmoving equation's draught (core.cutting).
+    cutting: bool = False
 
     def __post_init__(self):
         if not self.name or "/" in self.name:
@@ -56,6 +59,8 @@ class RigidBody:
             raise ValueError(f"body {self.name}: friction must be in [0, 10]")
         if not (0.0 <= self.blast_exposure <= 1.0):
             raise ValueError(f"body {self.name}: blast_exposure must be in [0, 1]")
+        if self.cutting and not (self.shape == BodyShape.BOX and self.mode == BodyMode.KINEMATIC):
+            raise ValueError(f"body {self.name}: only a kinematic box cuts (a blade, a bucket's lip)")
         for label in ("position", "velocity"):
             value = np.asarray(getattr(self, label), dtype=np.float64)
             if value.shape != (3,) or not np.all(np.isfinite(value)):
@@ -133,6 +138,16 @@ class BodyReport:
     normal_load: float = 0.0  # N, vertical (+z) part of the contact force
     wheel: WheelTerms | None = None  # cylinders only
     law: ContactLaw | None = None  # the contact law about the body's state at the step's end
+    cut: CutTerms | None = None  # cutting bodies, on a step they moved
+
+
+class CutTerms(NamedTuple):
+    """A cutting body's step (core.cutting): the draught is in the report's force."""
+
+    depth: float  # m, of the ground ahead of its face below its lowest edge
+    surcharge: float  # Pa, the pile's weight on the failure wedge ahead
+    draught: float  # N, the earthmoving equation's force against the travel
+    cut_m3: float  # soil cut on the step (the pile's re-cut soil included), all of it put down ahead
 
 
 class WheelTerms(NamedTuple):

@@ -30,7 +30,8 @@ import numpy as np
 
 from .model import GRAVITY
 
-_FAILURE_ANGLES = np.radians(np.linspace(0.05, 89.95, 18000))  # beta, searched every 0.005 deg
+_COARSE_ANGLES = np.radians(np.linspace(0.25, 89.75, 359))  # beta, searched every 0.25 deg, then
+_FINE_OFFSETS = np.radians(np.linspace(-0.25, 0.25, 101))  # every 0.005 deg about the coarse least
 
 
 class EarthmovingFactors(NamedTuple):
@@ -70,19 +71,24 @@ def blade_force(width: float, depth: float, density: float, cohesion: float, fri
     delta = math.radians(2.0 * friction_angle_deg / 3.0 if blade_friction_angle_deg is None
                          else blade_friction_angle_deg)
     alpha = math.radians(rake_angle_deg)
-    betas = _FAILURE_ANGLES[_FAILURE_ANGLES + phi < math.pi]
-    n_gamma, n_c, n_q, n_a = _factors(phi, delta, alpha, betas)
     unit_weight = density * gravity
-    per_width = unit_weight * depth * depth * n_gamma + depth * (cohesion * n_c + surcharge * n_q + adhesion * n_a)
-    # Only wedges the blade must push (every factor positive) are failure mechanisms.
-    per_width = np.where((n_gamma > 0.0) & (n_c > 0.0) & (n_q > 0.0), per_width, np.inf)
-    k = int(np.argmin(per_width))
-    if not np.isfinite(per_width[k]):
+
+    def least(betas):
+        betas = betas[(betas > 0.0) & (betas + phi < math.pi)]
+        n_gamma, n_c, n_q, n_a = _factors(phi, delta, alpha, betas)
+        per_width = unit_weight * depth * depth * n_gamma + depth * (cohesion * n_c + surcharge * n_q + adhesion * n_a)
+        # Only wedges the blade must push (every factor positive) are failure mechanisms.
+        per_width = np.where((n_gamma > 0.0) & (n_c > 0.0) & (n_q > 0.0), per_width, np.inf)
+        k = int(np.argmin(per_width))
+        return per_width[k], betas[k], (n_gamma[k], n_c[k], n_q[k], n_a[k])
+
+    coarse, beta, _ = least(_COARSE_ANGLES)
+    if not np.isfinite(coarse):
         raise ValueError("blade_force: no failure wedge for these angles")
-    total = float(width * per_width[k])
+    per_width, beta, factors = least(beta + _FINE_OFFSETS)
+    total = float(width * per_width)
     return BladeForce(total, total * math.sin(alpha + delta), total * math.cos(alpha + delta),
-                      math.degrees(float(betas[k])),
-                      EarthmovingFactors(float(n_gamma[k]), float(n_c[k]), float(n_q[k]), float(n_a[k])))
+                      math.degrees(float(beta)), EarthmovingFactors(*(float(f) for f in factors)))
 
 
 def _factors(phi: float, delta: float, alpha: float, beta: np.ndarray):

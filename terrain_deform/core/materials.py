@@ -64,11 +64,14 @@ class Material:
     # same as under bodies. Soils have weaker bonds under bodies: Bekker's k_c / b term is the
     # edge effect of a loaded patch already, which a stiff membrane would add a second time.
     blast_dissociation_energy: float = 0.0
+    # Bulk density of the soil a blade cuts, kg/m^3 (the earthmoving equation's unit weight over g):
+    # typical figures for dry sand (1600), a tilled sandy loam (1500), wet clay (1800), asphalt (2300).
+    bulk_density: float = 1600.0
 
     def __post_init__(self):
         positive = ("areal_density", "dissociation_energy", "e0_reference_spacing",
                     "support_modulus", "bearing_capacity", "blast_coupling",
-                    "blast_depth_attenuation", "blast_strength")
+                    "blast_depth_attenuation", "blast_strength", "bulk_density")
         for name in positive:
             value = float(getattr(self, name))
             if not (value > 0.0 and value < float("inf")):
@@ -184,7 +187,7 @@ PRESETS: dict[str, Material] = {
         lj_m=2, lj_n=4, support_modulus=5.0e6, bearing_capacity=6.0e3, damping_ratio=0.9,
         bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=2.2,
         blast_strength=_blast_strength("mud"), compaction_fraction=0.6, angle_of_repose_deg=25.0,
-        **_WONG["sandy_loam_32"]),
+        bulk_density=1800.0, **_WONG["sandy_loam_32"]),
     # Medium-dense dry sand: 30 MN/m^3 subgrade modulus, 30 kPa surface bearing capacity; under
     # bodies Wong's dry sand (LLL). The subgrade modulus is the unloading modulus too: Wong's
     # k_u = A_u z_u for sand (A_u = 503 MN/m^4) is 30 MN/m^3 at z_u = 6 cm.
@@ -194,7 +197,7 @@ PRESETS: dict[str, Material] = {
         lj_m=2, lj_n=4, support_modulus=3.0e7, bearing_capacity=3.0e4, damping_ratio=0.7,
         bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=2.0,
         blast_strength=_blast_strength("sand"), compaction_fraction=0.6, angle_of_repose_deg=34.0,
-        **_WONG["dry_sand"]),
+        bulk_density=1600.0, **_WONG["dry_sand"]),
     # Tilled field soil with crop cover: softer than sand, a little cohesive; under bodies Wong's
     # sandy loam at 15 % moisture (LLL).
     "wheat_field": Material(
@@ -202,7 +205,7 @@ PRESETS: dict[str, Material] = {
         e0_reference_spacing=1.0, lj_m=2, lj_n=4, support_modulus=1.2e7, bearing_capacity=1.5e4,
         damping_ratio=0.8, bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING,
         blast_depth_attenuation=2.0, blast_strength=_blast_strength("wheat_field"),
-        compaction_fraction=0.55, angle_of_repose_deg=30.0, **_WONG["sandy_loam_15"]),
+        compaction_fraction=0.55, angle_of_repose_deg=30.0, bulk_density=1500.0, **_WONG["sandy_loam_15"]),
     # Asphalt pavement on a base course: stiff (1 GN/m^3) and strong (5 MPa); deformation by a
     # rolling body stays elastic and well under a millimetre.
     "asphalt": Material(
@@ -210,6 +213,7 @@ PRESETS: dict[str, Material] = {
         lj_m=2, lj_n=4, support_modulus=1.0e9, bearing_capacity=5.0e6, damping_ratio=0.7,
         bond_damping_ratio=0.3, blast_coupling=_REFERENCE_COUPLING, blast_depth_attenuation=1.6,
         blast_strength=_blast_strength("asphalt"), compaction_fraction=0.7, angle_of_repose_deg=40.0,
+        bulk_density=2300.0,
         # Rubber on asphalt: Coulomb friction 0.8 at once, no cohesion; a pavement does not harden.
         cohesion_pa=0.0, friction_angle_deg=_angle(0.8), shear_modulus_k_m=0.0),
     # The paper's §4 scene: its 1 kg particles and e0 = 300 J at the scene's 8 m spacing; the

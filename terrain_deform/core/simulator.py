@@ -43,6 +43,7 @@ from .broad_phase import (
 from .bulldozing import BermMemory, update_berms
 from .contact_law import LAW_GAP, contact_law_from_columns, loading_exponent
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
+from .cutting import MIN_TRAVEL_M, CutResult, blade_geometry, cut
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, bilinear_heights, union_box
@@ -60,6 +61,7 @@ from .state import (
     Particles,
     StepLoads,
     TileMap,
+    add_to_box,
     no_samples,
     read_box,
     set_at_nodes,
@@ -84,7 +86,8 @@ ACTIVATION_SLACK = 2.0
 CONTACT_LOAD_CAP = 4.0
 MAX_SAMPLES_PER_SIDE = 4  # contact samples per cell side where a body spans few columns
 MAX_QUEUED_BLASTS = 64
-STAGES = ("activation", "broad_phase", "neighbours", "substeps", "berms", "write_back", "retirement", "compaction")
+STAGES = ("activation", "cutting", "broad_phase", "neighbours", "substeps", "berms", "write_back", "retirement",
+          "compaction")
 
 
 class _StageClock:
@@ -180,6 +183,7 @@ class TerrainSimulator:
         g = self.geometry
         self.time = 0.0
         self.pressure = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # last contact pressure a body put on a node
+        self.loose = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # m of soil cutting bodies put down (core.cutting)
         self.berms = BermMemory(np.zeros(0))
         self.queued: list[Charge] = []  # accepted, going off at the next step
         self.patches: list[BlastPatch] = []
@@ -378,6 +382,9 @@ class TerrainSimulator:
             impulses, detonations, patch_box = self._activate()
         with clock("broad_phase"):
             teleported = self._plan_paths()
+        with clock("cutting"):
+            cuts, cut_box = self._cut()
+        with clock("broad_phase"):
             samples, held = self._broad_phase()
         with clock("neighbours"):
             if self.soil.bond_new_particles():
@@ -395,8 +402,8 @@ class TerrainSimulator:
             retired = self.soil.retire(totals.touched, False, mark)
         with clock("compaction"):
             self._compact()
-        return self._report(n_sub, totals, impulses, detonations, union_box(union_box(changed, retired), patch_box),
-                            loaded_box, teleported)
+        changed = union_box(union_box(union_box(changed, retired), patch_box), cut_box)
+        return self._report(n_sub, totals, impulses, detonations, changed, loaded_box, teleported, cuts)
 
     def _activate(self):
         """Queued charges go off (taken off the queue first: a charge that fails to detonate
@@ -405,6 +412,37 @@ class TerrainSimulator:
         queued, self.queued = self.queued, []
         detonations = [self._detonate(charge, impulses) for charge in queued]
         return impulses, detonations, self._advance_patches()
+
+    def _cut(self) -> tuple[list[CutResult | None], tuple | None]:
+        """Cutting bodies cut the soil on their path and pile it ahead of them (core.cutting):
+        each body's cut (None for the others and on steps it stands) and the box of the change."""
+        b = self.body_arrays
+        results: list[CutResult | None] = [None] * len(self.bodies)
+        box = None
+        for i, body in enumerate(self.bodies):
+            if not body.cutting:
+                continue
+            travel = self._kin_target[i, :2] - b.pos[i, :2]
+            length = float(np.hypot(travel[0], travel[1]))
+            if length < MIN_TRAVEL_M:
+                continue
+            blade = blade_geometry(rotation(b.quat[i]), np.asarray(body.dimensions), float(self._kin_target[i, 2]),
+                                   travel)
+            result = cut(self.soil.surface, self._loose_box, self.geometry, self.material, self._kin_target[i, :2],
+                         blade, length)
+            if result.box is None:
+                continue
+            self._shift_terrain(result.box, result.change, new_ground=True)
+            self.loose.ensure_box(*result.box)
+            add_to_box(self.loose.index, result.box[0], result.box[1], result.loose_change)
+            results[i] = result
+            box = union_box(box, result.box)
+        return results, box
+
+    def _loose_box(self, row0: int, col0: int, row1: int, col1: int) -> np.ndarray:
+        out = np.zeros((row1 - row0 + 1, col1 - col0 + 1))
+        read_box(self.loose.index, row0, col0, out)
+        return out
 
     def _update_berms(self) -> None:
         """Every BERM_PERIOD_STEPS steps with bodies: what they pressed out goes beside them."""
@@ -578,17 +616,19 @@ class TerrainSimulator:
             b.vel[i] = 0.0
             b.omega[i] = 0.0
 
-    def _report(self, n_sub, totals, impulses, detonations, changed, loaded_box, teleported) -> StepReport:
+    def _report(self, n_sub, totals, impulses, detonations, changed, loaded_box, teleported, cuts) -> StepReport:
         free = self.soil.particles.free
         return StepReport(self.time, n_sub, int(np.count_nonzero(free)), len(free), self.timers.neighbour_builds,
-                          self._body_reports(totals, impulses), detonations, changed, loaded_box, teleported)
+                          self._body_reports(totals, impulses, cuts), detonations, changed, loaded_box, teleported)
 
-    def _body_reports(self, totals: StepLoads, impulses) -> list[BodyReport]:
+    def _body_reports(self, totals: StepLoads, impulses, cuts: list[CutResult | None]) -> list[BodyReport]:
+        """Each body's report; a cutting body's force includes its draught."""
         reports = []
         b = self.body_arrays
         grounds = bilinear_heights(self.geometry, self.soil.heights, b.pos[:, 0], b.pos[:, 1])[0]
         for i, body in enumerate(self.bodies):
-            force = totals.force[i] / self.dt
+            cut_result = cuts[i]
+            force = totals.force[i] / self.dt + (cut_result.force if cut_result is not None else 0.0)
             torque = totals.torque[i] / self.dt
             weight = totals.patch[i, PATCH_LOAD]
             in_contact = weight > 0.0
@@ -609,7 +649,8 @@ class TerrainSimulator:
                                       sinkage, bool(in_contact),
                                       contact_area=float(totals.patch[i, PATCH_AREA] / self.dt),
                                       blast_impulse=impulses[i].copy(), normal_load=float(max(force[2], 0.0)),
-                                      wheel=wheel, law=law))
+                                      wheel=wheel, law=law,
+                                      cut=cut_result.terms if cut_result is not None else None))
         return reports
 
     # ------------------------------------------------------------ broad phase

@@ -24,7 +24,7 @@ WARM_UP_STAGES = ("contact, forces and Euler", "blast patch, RK4 and ejecta", "t
 
 def warm_up(progress: Callable[[str], None] | None = None) -> None:
     """Tiny scenes that take every code path: contact (cell samples under the small body, node
-    samples under the large one, and a scene of node samples only), Euler, a blast patch through
+    samples under the large one, and a scene of node samples only), a cutting blade, Euler, a blast patch through
     RK4, ejecta and slope relaxation, the traversability costs of what that left, a read of the
     contact pressures and a polygon edit. progress(text) hears of each stage as it starts and
     when it is done."""
@@ -46,6 +46,10 @@ def warm_up(progress: Callable[[str], None] | None = None) -> None:
     # Where every body is sampled at its nodes (fine grids), the broad phase takes another path.
     fine = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
     fine.add_body(RigidBody("warmup_fine", 0.35, 10.0, position=(0.8, 0.8, 0.35)))
+    # A blade that cuts (the pile's slumping).
+    fine.add_body(RigidBody("warmup_blade", 0.2, 10.0, mode="kinematic", shape="box", size=(0.05, 0.3, 0.2),
+                            position=(0.3, 0.8, 0.05), cutting=True))
+    fine.set_body_pose("warmup_blade", (0.31, 0.8, 0.05))
     fine.step()
     stage(1)
     sim.explode((0.5, 0.5, 0.0), 0.01)

@@ -121,7 +121,7 @@ def declare_all(node: Node) -> NodeConfig:
         bodies.append(RigidBody(name=name, radius=b.radius, mass=b.mass, mode=b.mode, shape=b.shape,
                                 width=b.width, size=tuple(b.size), position=tuple(b.initial_position),
                                 velocity=tuple(b.initial_velocity), restitution=b.restitution,
-                                blast_exposure=b.blast_exposure))
+                                blast_exposure=b.blast_exposure, cutting=b.cutting))
     return NodeConfig(node=settings[""], grid=grid, mesh=settings["mesh."], persistence=settings["persistence."],
                       traversability=settings["traversability."], geometry=geometry, material=material,
                       bodies=bodies, body_frames=frames, dynamic_frames=dynamic_frames)

@@ -151,6 +151,8 @@ class BodySettings:
     initial_velocity: list = setting([0.0, 0.0, 0.0], "Initial velocity [vx, vy, vz], m/s")
     restitution: float = setting(0.3, "Restitution of the contact (sets its damping)", 0.01, 1.0)
     blast_exposure: float = setting(1.0, "Share of the blast impulse the body receives", 0.0, 1.0)
+    cutting: bool = setting(False, "A kinematic box that cuts (a blade, a bucket's lip): the soil above its lowest "
+                            "edge's path goes ahead of it as a pile, and it meets the earthmoving equation's draught")
 
 
 GROUPS: dict[str, type] = {"": NodeSettings, "grid.": GridSettings, "mesh.": MeshSettings, "limits.": Limits,

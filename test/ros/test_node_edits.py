@@ -125,3 +125,44 @@ def test_a_flood_of_edits_is_rate_limited(harness):
     assert received > 3 * limit
     assert harness.node.edits_accepted <= 2 * limit + 2
     assert harness.node.edits_accepted + harness.node.guard.rejected["edit_rate"] == received
+
+
+def test_a_blade_configured_to_cut_cuts_through_the_node_and_its_wrench_carries_the_draught(tmp_path):
+    """bodies.<name>.cutting: a box driven on its pose topic cuts a trench, pushes a pile ahead and
+    feels at least the earthmoving equation's bare draught (core.earthmoving) on its wrench."""
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from terrain_deform_msgs.srv import GetHeights
+
+    from terrain_deform.core import material_preset
+    from terrain_deform.core.earthmoving import blade_force
+
+    depth, speed, x0, y = 0.1, 0.2, 0.4, 0.6
+    centre_z = -depth + 0.2
+    params = [Parameter("grid.size_x", value=80), Parameter("grid.size_y", value=60),
+              Parameter("grid.resolution", value=0.02), Parameter("persistence.directory", value=str(tmp_path)),
+              Parameter("bodies.names", value=["blade"])]
+    body = {"mode": "kinematic", "shape": "box", "size": [0.05, 0.5, 0.4], "mass": 50.0, "cutting": True,
+            "initial_position": [x0, y, centre_z]}
+    params += [Parameter(f"bodies.blade.{key}", value=value) for key, value in body.items()]
+    with TerrainHarness(parameter_overrides=params) as h:
+        wrenches = h.collect(WrenchStamped, "bodies/blade/wrench")
+        pub = h.publisher(PoseStamped, "bodies/blade/pose")
+        pose = PoseStamped()
+        pose.header.frame_id = "map"
+        pose.pose.orientation.w = 1.0
+        pose.pose.position.y, pose.pose.position.z = y, centre_z
+        start = time.monotonic()
+        while (elapsed := time.monotonic() - start) < 1.5:
+            pose.pose.position.x = x0 + speed * elapsed
+            pose.header.stamp = h.node.get_clock().now().to_msg()
+            pub.publish(pose)
+            h.spin_for(0.01)
+        sand = material_preset("sand")
+        bare = blade_force(0.5, depth, sand.bulk_density, sand.cohesion_pa, sand.friction_angle_deg).horizontal
+        assert h.spin_until(lambda: wrenches and -wrenches[-1].wrench.force.x > bare, 5.0)
+        x = float(h.node.sim.body_positions[0][0])
+        request = GetHeights.Request()
+        request.x, request.y = [x - 0.15, x + 0.08], [y, y]
+        ground = h.call(GetHeights, "terrain_deform/get_heights", request).z
+        assert ground[0] == pytest.approx(-depth, abs=0.005)  # the trench behind
+        assert ground[1] > 0.02  # the pile ahead

@@ -1,0 +1,179 @@
+"""Cutting: a kinematic box with `cutting` set (a dozer blade, a bucket's lip) cuts the soil it
+moves through, and meets the earthmoving equation's draught (core.earthmoving).
+
+Each step, on a window of nodes around the blade (docs/MODEL.md, *Earthmoving*):
+1. Measured first: the depth d the blade cuts, the ground (the surface less the loose soil blades
+   have put down) just ahead of its face above its lowest edge, z_b.
+2. Cut: every node the blade's plan footprint covers at the step's end, or sweeps during the step,
+   is cut down to z_b; the soil cut in each lane across the blade goes to that lane's nodes one to
+   two cells ahead of the face: the surcharge pile, pushed on as the blade advances. Mass is kept
+   node by node.
+3. The pile spills: loose soil on a slope steeper than the angle of repose moves down to its
+   neighbour until it stands at the angle (the blade's footprint is a wall; the ground under the
+   loose soil stands as cut, as an edit's walls do).
+4. The draught: the earthmoving equation for the blade's width, d, its rake (the face's tilt) and
+   the surcharge q = rho g times the loose soil's mean height over the failure wedge ahead of the
+   face, d (cot alpha + cot beta) long.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .bodies import CutTerms
+from .earthmoving import blade_force
+from .materials import Material
+from .model import GRAVITY
+
+WINDOW_MARGIN_M = 1.0  # the window reaches this far beyond the blade's footprint and path
+SLUMP_SWEEPS = 60
+SLUMP_TOLERANCE_M = 1e-5  # a sweep that moves no column by more than this ends the slumping
+MIN_CUT_DEPTH_M = 1e-3
+MIN_TRAVEL_M = 1e-6  # a step's plan travel below this cuts nothing
+# The floor is cut this far below the lowest edge: the blade's underside then slides over its cut
+# instead of pressing (and compacting) it through the column contact.
+FLOOR_CLEARANCE_M = 1e-3
+
+
+class BladeGeometry(NamedTuple):
+    """A box's blade seen along its travel: plan unit vectors along (u) and across (e) it."""
+    u: np.ndarray  # (2,)
+    e: np.ndarray  # (2,)
+    half_width: float  # m, the plan half-extent across the travel
+    front: float  # m, the plan half-extent along it: the face is this far ahead of the centre
+    edge_z: float  # m, the lowest point's height
+    rake_deg: float  # the face's angle to the horizontal (90 upright, less leaning back)
+
+
+class CutResult(NamedTuple):
+    box: tuple[int, int, int, int] | None  # node box of the change (rows, cols, inclusive)
+    change: np.ndarray  # (rows, cols) m, the surface's change over the box
+    loose_change: np.ndarray  # (rows, cols) m, the loose layer's
+    force: np.ndarray  # (3,) N on the blade
+    terms: CutTerms
+
+
+def blade_geometry(rotation: np.ndarray, half: np.ndarray, centre_z: float, travel_xy: np.ndarray) -> BladeGeometry:
+    """The blade of a box (rotation (3, 3), half-edges) moving by travel_xy in plan."""
+    u = travel_xy / float(np.hypot(travel_xy[0], travel_xy[1]))
+    e = np.array([-u[1], u[0]])
+    along = np.abs(u[0] * rotation[0] + u[1] * rotation[1])  # per box axis
+    across = np.abs(e[0] * rotation[0] + e[1] * rotation[1])
+    face_axis = int(np.argmax(along))
+    normal = rotation[:, face_axis] * math.copysign(1.0, float(u @ rotation[:2, face_axis]))
+    rake = 90.0 - math.degrees(math.asin(min(max(float(normal[2]), -1.0), 1.0)))
+    return BladeGeometry(u, e, float(across @ half), float(along @ half),
+                         float(centre_z - np.abs(rotation[2]) @ half), rake)
+
+
+def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_xy: np.ndarray,
+        blade: BladeGeometry, travel: float) -> CutResult:
+    """One step of a blade whose footprint ends the step centred at centre_xy, having travelled
+    `travel` m along blade.u: the surface's and the loose layer's change over a node box, and the
+    force. loose_of_box(row0, col0, row1, col1) gives the loose layer's heights over a box."""
+    h = geometry.resolution
+    reach = blade.front + blade.half_width + travel + WINDOW_MARGIN_M
+    col0, row0 = _node_of(geometry, centre_xy[0] - reach, centre_xy[1] - reach)
+    col1, row1 = _node_of(geometry, centre_xy[0] + reach, centre_xy[1] + reach)
+    col0, col1 = max(col0, 0), min(col1, geometry.size_x - 1)
+    row0, row1 = max(row0, 0), min(row1, geometry.size_y - 1)
+    none = CutResult(None, np.zeros((0, 0)), np.zeros((0, 0)), np.zeros(3), CutTerms(0.0, 0.0, 0.0, 0.0))
+    if col1 < col0 or row1 < row0:
+        return none
+    z = surface[row0:row1 + 1, col0:col1 + 1].astype(np.float64)
+    loose = loose_of_box(row0, col0, row1, col1)
+    xs = geometry.origin_x + (np.arange(col0, col1 + 1) + 0.5) * h
+    ys = geometry.origin_y + (np.arange(row0, row1 + 1) + 0.5) * h
+    dx = xs[None, :] - centre_xy[0]
+    dy = ys[:, None] - centre_xy[1]
+    s = dx * blade.u[0] + dy * blade.u[1]  # along the travel, from the blade's centre
+    lateral = dx * blade.e[0] + dy * blade.e[1]
+    in_lanes = np.abs(lateral) <= blade.half_width
+    ahead = in_lanes & (s > blade.front) & (s <= blade.front + 2.0 * h)
+    if not ahead.any():
+        return none
+    depth = float(np.mean(np.maximum(z[ahead] - loose[ahead] - blade.edge_z, 0.0)))
+
+    swept = in_lanes & (s >= -blade.front - travel - 0.5 * h) & (s <= blade.front)
+    taken = np.where(swept, np.maximum(z - (blade.edge_z - FLOOR_CLEARANCE_M), 0.0), 0.0)
+    new_z = z - taken
+    new_loose = np.maximum(loose - taken, 0.0)
+    lanes = np.floor((lateral + blade.half_width) / h).astype(np.int64)
+    n_lanes = int(lanes[in_lanes].max()) + 1 if in_lanes.any() else 1
+    lanes = np.clip(lanes, 0, n_lanes - 1)
+    cut_in_lane = np.bincount(lanes[swept], weights=taken[swept], minlength=n_lanes)
+    nodes_ahead = np.bincount(lanes[ahead], minlength=n_lanes).astype(np.float64)
+    # A lane with no node ahead (a blade across the grid's axes) shares its soil with all of them.
+    orphan = float(cut_in_lane[nodes_ahead == 0.0].sum())
+    per_node = np.where(nodes_ahead > 0.0, cut_in_lane / np.maximum(nodes_ahead, 1.0), 0.0)
+    deposit = np.where(ahead, per_node[lanes] + orphan / ahead.sum(), 0.0)
+    new_z += deposit
+    new_loose += deposit
+    wall = in_lanes & (s >= -blade.front - 0.5 * h) & (s <= blade.front)
+    slump_loose(new_z, new_loose, wall, h, math.tan(math.radians(material.angle_of_repose_deg)), SLUMP_SWEEPS,
+                SLUMP_TOLERANCE_M)
+
+    force = np.zeros(3)
+    surcharge = draught_n = 0.0
+    if depth >= MIN_CUT_DEPTH_M:
+        phi = material.friction_angle_deg
+        bare = blade_force(2.0 * blade.half_width, depth, material.bulk_density, material.cohesion_pa, phi,
+                           rake_angle_deg=blade.rake_deg)
+        wedge = depth * (1.0 / math.tan(math.radians(blade.rake_deg))
+                         + 1.0 / math.tan(math.radians(bare.failure_angle_deg)))
+        on_wedge = in_lanes & (s > blade.front) & (s <= blade.front + max(wedge, h))
+        surcharge = material.bulk_density * GRAVITY * float(np.mean(new_loose[on_wedge]))
+        draught = blade_force(2.0 * blade.half_width, depth, material.bulk_density, material.cohesion_pa, phi,
+                              rake_angle_deg=blade.rake_deg, surcharge=surcharge)
+        force[:2] = -draught.horizontal * blade.u
+        force[2] = -draught.vertical
+        draught_n = draught.horizontal
+    change, loose_change = new_z - z, new_loose - loose
+    rows, cols = np.nonzero((change != 0.0) | (loose_change != 0.0))
+    if len(rows) == 0:
+        return none
+    r0, r1, c0, c1 = int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
+    terms = CutTerms(depth, surcharge, draught_n, float(taken.sum()) * h * h)
+    return CutResult((row0 + r0, col0 + c0, row0 + r1 - 1, col0 + c1 - 1), np.ascontiguousarray(change[r0:r1, c0:c1]),
+                     np.ascontiguousarray(loose_change[r0:r1, c0:c1]), force, terms)
+
+
+def _node_of(geometry, x: float, y: float) -> tuple[int, int]:
+    h = geometry.resolution
+    return (int(math.floor((x - geometry.origin_x) / h)), int(math.floor((y - geometry.origin_y) / h)))
+
+
+@njit(cache=True)
+def slump_loose(surface, loose, wall, spacing, tan_limit, sweeps, tolerance):
+    """Loose soil on slopes steeper than tan_limit moves to the lower 4-neighbour, a quarter of
+    the excess a pair at a time (mass kept exactly), until no move exceeds tolerance or the sweeps
+    run out; wall nodes neither give nor take, and a node gives at most its loose soil."""
+    rows, cols = surface.shape
+    rise = tan_limit * spacing
+    for _ in range(sweeps):
+        largest = 0.0
+        for r in range(rows):
+            for c in range(cols):
+                if wall[r, c] or loose[r, c] <= 0.0:
+                    continue
+                for k in range(4):
+                    rr = r + (1 if k == 0 else (-1 if k == 1 else 0))
+                    cc = c + (1 if k == 2 else (-1 if k == 3 else 0))
+                    if rr < 0 or rr >= rows or cc < 0 or cc >= cols or wall[rr, cc]:
+                        continue
+                    excess = surface[r, c] - surface[rr, cc] - rise
+                    if excess <= 0.0:
+                        continue
+                    moved = min(0.25 * excess, loose[r, c])
+                    surface[r, c] -= moved
+                    loose[r, c] -= moved
+                    surface[rr, cc] += moved
+                    loose[rr, cc] += moved
+                    largest = max(largest, moved)
+                    if loose[r, c] <= 0.0:
+                        break
+        if largest < tolerance:
+            break
