@@ -54,7 +54,7 @@
     bodies:
       names: [wheel]  # Names of the rigid bodies, each configured under bodies.<name>
       wheel:
-        shape: sphere  # 'sphere' (radius), 'cylinder' (radius, width; axis along the body's y, as ROS wheels) or 'box' (size)
+        shape: sphere  # 'sphere' (radius), 'cylinder' (radius, width; axis along the body's y, as ROS wheels), 'box' (size) or 'bucket' (size; an open box, its mouth along the body's x: kinematic, it digs, holds and pours soil)
         radius: 0.3  # Radius of a sphere or cylinder, m [0.001, 10000]
         width: 0.2  # Width of a cylinder along its axis, m [0.001, 10000]
         size: [0.3, 0.2, 0.1]  # Edges of a box along the body's x, y, z, m
@@ -65,4 +65,4 @@
         initial_velocity: [1.0, 0.0, 0.0]  # Initial velocity [vx, vy, vz], m/s
         restitution: 0.3  # Restitution of the contact (sets its damping) [0.01, 1]
         blast_exposure: 1.0  # Share of the blast impulse the body receives [0, 1]
-        cutting: false  # A kinematic box that cuts (a blade, a bucket's lip): the soil above its lowest edge's path goes ahead of it as a pile, and it meets the earthmoving equation's draught
+        cutting: false  # A kinematic box that cuts (a blade): the soil above its lowest edge's path goes ahead of it as a pile, and it meets the earthmoving equation's draught (buckets always cut)

@@ -54,6 +54,18 @@ float64 rolling_resistance_torque_nm
 float64 forward_speed_mps
 float64 wheel_spin_rad_s
 
+# Cutting bodies (a blade, a bucket; NaN for the others, and for a blade on a step it stands):
+# the depth of ground it cut below its lowest edge, m; the surcharge the pile ahead puts on the
+# failure wedge, Pa; the earthmoving equation's draught against its travel, N (in the wrench).
+float64 cut_depth_m
+float64 surcharge_pa
+float64 draught_n
+
+# A bucket's load: the volume of soil it holds, m^3, and its mass, kg (its weight is in the
+# wrench); 0 for a blade, NaN where the fields above are.
+float64 load_volume_m3
+float64 load_mass_kg
+
 # The contact law about the body's state at the step's end, for a client that integrates the body
 # (two-way coupling with a robot simulator).
 ContactLaw law

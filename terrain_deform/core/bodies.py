@@ -29,8 +29,18 @@ class RigidBody:
     width: float = 0.0  # m, a cylinder's length along its axis (the body frame's y, as ROS wheels)
     size: tuple = (0.0, 0.0, 0.0)  # m, a box's edges along the body frame's x, y, z
     # A kinematic box that cuts: the soil above its lowest edge's path goes ahead of it as a pile,
-    # and it meets the earthmoving equation's draught (core.cutting).
+    # and it meets the earthmoving equation's draught (core.cutting). A bucket always cuts.
     cutting: bool = False
+
+    @property
+    def contact_shape(self) -> BodyShape:
+        """The shape the contact kernels meet (a bucket's outside is a box)."""
+        return BodyShape.parse(self.shape).contact_shape
+
+    @property
+    def capacity_m3(self) -> float:
+        """The soil a bucket holds (its box's volume: the struck capacity); 0 for other shapes."""
+        return float(np.prod(self.size)) if self.shape == BodyShape.BUCKET else 0.0
 
     def __post_init__(self):
         if not self.name or "/" in self.name:
@@ -40,7 +50,9 @@ class RigidBody:
                 setattr(self, label, kind.parse(getattr(self, label)))
             except ValueError:
                 raise ValueError(f"body {self.name}: {label} must be one of {kind.names()}") from None
-        if self.shape == BodyShape.BOX:
+        if self.shape == BodyShape.BUCKET:
+            self.cutting = True  # a bucket cuts with its lip
+        if self.contact_shape == BodyShape.BOX:
             size = np.asarray(self.size, dtype=np.float64)
             if size.shape != (3,) or not np.all(np.isfinite(size)) or not np.all(size > 0.0):
                 raise ValueError(f"body {self.name}: a box needs size [x, y, z], all positive")
@@ -59,8 +71,8 @@ class RigidBody:
             raise ValueError(f"body {self.name}: friction must be in [0, 10]")
         if not (0.0 <= self.blast_exposure <= 1.0):
             raise ValueError(f"body {self.name}: blast_exposure must be in [0, 1]")
-        if self.cutting and not (self.shape == BodyShape.BOX and self.mode == BodyMode.KINEMATIC):
-            raise ValueError(f"body {self.name}: only a kinematic box cuts (a blade, a bucket's lip)")
+        if self.cutting and not (self.contact_shape == BodyShape.BOX and self.mode == BodyMode.KINEMATIC):
+            raise ValueError(f"body {self.name}: only a kinematic box or bucket cuts (a blade, a bucket's lip)")
         for label in ("position", "velocity"):
             value = np.asarray(getattr(self, label), dtype=np.float64)
             if value.shape != (3,) or not np.all(np.isfinite(value)):
@@ -69,8 +81,8 @@ class RigidBody:
     @property
     def dimensions(self) -> tuple[float, float, float]:
         """What the contact kernel needs: sphere (r, 0, 0), cylinder (r, half-width, 0), box
-        half-edges."""
-        if self.shape == BodyShape.BOX:
+        half-edges (a bucket's too)."""
+        if self.contact_shape == BodyShape.BOX:
             return (0.5 * self.size[0], 0.5 * self.size[1], 0.5 * self.size[2])
         if self.shape == BodyShape.CYLINDER:
             return (self.radius, 0.5 * self.width, 0.0)
@@ -85,7 +97,7 @@ class RigidBody:
         if self.shape == BodyShape.CYLINDER:
             side = m * (3.0 * r * r + self.width * self.width) / 12.0
             return (side, 0.5 * m * r * r, side)
-        if self.shape == BodyShape.BOX:
+        if self.contact_shape == BodyShape.BOX:
             x, y, z = self.size
             return (m * (y * y + z * z) / 12.0, m * (x * x + z * z) / 12.0, m * (x * x + y * y) / 12.0)
         return (0.4 * m * r * r,) * 3
@@ -95,7 +107,7 @@ class RigidBody:
         """(Bekker width b, the largest plan area it presses with), m and m^2: a cylinder's width
         (a wheel), a box's shorter plan edge (a plate or foot), a sphere's radius (Bekker's
         circular plates take b as the radius)."""
-        if self.shape == BodyShape.BOX:
+        if self.contact_shape == BodyShape.BOX:
             x, y, _ = self.size
             return min(x, y), x * y
         if self.shape == BodyShape.CYLINDER:
@@ -147,7 +159,9 @@ class CutTerms(NamedTuple):
     depth: float  # m, of the ground ahead of its face below its lowest edge
     surcharge: float  # Pa, the pile's weight on the failure wedge ahead
     draught: float  # N, the earthmoving equation's force against the travel
-    cut_m3: float  # soil cut on the step (the pile's re-cut soil included), all of it put down ahead
+    cut_m3: float  # soil cut on the step (the pile's re-cut soil included)
+    load_m3: float = 0.0  # a bucket's load after the step
+    load_kg: float = 0.0
 
 
 class WheelTerms(NamedTuple):

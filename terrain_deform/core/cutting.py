@@ -1,5 +1,7 @@
-"""Cutting: a kinematic box with `cutting` set (a dozer blade, a bucket's lip) cuts the soil it
-moves through, and meets the earthmoving equation's draught (core.earthmoving).
+"""Cutting: a kinematic box with `cutting` set (a dozer blade) or a bucket (its lip) cuts the soil
+it moves through, and meets the earthmoving equation's draught (core.earthmoving); a bucket holds
+what it cuts, up to its capacity, and pours it out over its lip once tipped past the angle of
+repose.
 
 Each step, on a window of nodes around the blade (docs/MODEL.md, *Earthmoving*):
 1. Measured first: the depth d the blade cuts, the ground (the surface less the loose soil blades
@@ -33,6 +35,7 @@ SLUMP_SWEEPS = 60
 SLUMP_TOLERANCE_M = 1e-5  # a sweep that moves no column by more than this ends the slumping
 MIN_CUT_DEPTH_M = 1e-3
 MIN_TRAVEL_M = 1e-6  # a step's plan travel below this cuts nothing
+POUR_SECONDS = 1.0  # a tipped bucket pours out a full load in this long
 # The floor is cut this far below the lowest edge: the blade's underside then slides over its cut
 # instead of pressing (and compacting) it through the column contact.
 FLOOR_CLEARANCE_M = 1e-3
@@ -70,10 +73,12 @@ def blade_geometry(rotation: np.ndarray, half: np.ndarray, centre_z: float, trav
 
 
 def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_xy: np.ndarray,
-        blade: BladeGeometry, travel: float) -> CutResult:
+        blade: BladeGeometry, travel: float, room_m3: float = 0.0) -> CutResult:
     """One step of a blade whose footprint ends the step centred at centre_xy, having travelled
     `travel` m along blade.u: the surface's and the loose layer's change over a node box, and the
-    force. loose_of_box(row0, col0, row1, col1) gives the loose layer's heights over a box."""
+    force. loose_of_box(row0, col0, row1, col1) gives the loose layer's heights over a box. A
+    bucket takes what it cuts into its load, up to room_m3; the rest piles ahead of it
+    (CutTerms.load_m3 is then what it took)."""
     h = geometry.resolution
     reach = blade.front + blade.half_width + travel + WINDOW_MARGIN_M
     col0, row0 = _node_of(geometry, centre_xy[0] - reach, centre_xy[1] - reach)
@@ -105,6 +110,10 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     n_lanes = int(lanes[in_lanes].max()) + 1 if in_lanes.any() else 1
     lanes = np.clip(lanes, 0, n_lanes - 1)
     cut_in_lane = np.bincount(lanes[swept], weights=taken[swept], minlength=n_lanes)
+    cut_m3 = float(cut_in_lane.sum()) * h * h
+    loaded_m3 = min(cut_m3, max(room_m3, 0.0))
+    if loaded_m3 > 0.0:  # into the bucket, every lane alike; the rest piles ahead
+        cut_in_lane *= 1.0 - loaded_m3 / cut_m3
     nodes_ahead = np.bincount(lanes[ahead], minlength=n_lanes).astype(np.float64)
     # A lane with no node ahead (a blade across the grid's axes) shares its soil with all of them.
     orphan = float(cut_in_lane[nodes_ahead == 0.0].sum())
@@ -136,9 +145,41 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     if len(rows) == 0:
         return none
     r0, r1, c0, c1 = int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
-    terms = CutTerms(depth, surcharge, draught_n, float(taken.sum()) * h * h)
+    terms = CutTerms(depth, surcharge, draught_n, cut_m3, loaded_m3)
     return CutResult((row0 + r0, col0 + c0, row0 + r1 - 1, col0 + c1 - 1), np.ascontiguousarray(change[r0:r1, c0:c1]),
                      np.ascontiguousarray(loose_change[r0:r1, c0:c1]), force, terms)
+
+
+def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy: np.ndarray, across: np.ndarray,
+         half_width: float, volume_m3: float):
+    """A bucket's load poured over its lip: volume_m3 put down as loose soil on the nodes within a
+    cell of the lip's line (lip_xy its middle, `across` its plan direction, half_width its half
+    length), then slumped to the angle of repose. (box, surface change, loose change), or None
+    where no node lies under the lip (off the grid)."""
+    h = geometry.resolution
+    reach = half_width + WINDOW_MARGIN_M
+    col0, row0 = _node_of(geometry, lip_xy[0] - reach, lip_xy[1] - reach)
+    col1, row1 = _node_of(geometry, lip_xy[0] + reach, lip_xy[1] + reach)
+    col0, col1 = max(col0, 0), min(col1, geometry.size_x - 1)
+    row0, row1 = max(row0, 0), min(row1, geometry.size_y - 1)
+    if col1 < col0 or row1 < row0 or volume_m3 <= 0.0:
+        return None
+    z = surface[row0:row1 + 1, col0:col1 + 1].astype(np.float64)
+    loose = loose_of_box(row0, col0, row1, col1)
+    xs = geometry.origin_x + (np.arange(col0, col1 + 1) + 0.5) * h
+    ys = geometry.origin_y + (np.arange(row0, row1 + 1) + 0.5) * h
+    dx = xs[None, :] - lip_xy[0]
+    dy = ys[:, None] - lip_xy[1]
+    along_lip = dx * across[0] + dy * across[1]
+    off_lip = np.abs(dx * across[1] - dy * across[0])
+    under = (np.abs(along_lip) <= max(half_width, 0.5 * h)) & (off_lip <= h)
+    if not under.any():
+        return None
+    rise = np.where(under, volume_m3 / (under.sum() * h * h), 0.0)
+    new_z, new_loose = z + rise, loose + rise
+    slump_loose(new_z, new_loose, np.zeros(z.shape, dtype=np.bool_), h,
+                math.tan(math.radians(material.angle_of_repose_deg)), SLUMP_SWEEPS, SLUMP_TOLERANCE_M)
+    return (row0, col0, row1, col1), new_z - z, new_loose - loose
 
 
 def _node_of(geometry, x: float, y: float) -> tuple[int, int]:
@@ -148,9 +189,10 @@ def _node_of(geometry, x: float, y: float) -> tuple[int, int]:
 
 @njit(cache=True)
 def slump_loose(surface, loose, wall, spacing, tan_limit, sweeps, tolerance):
-    """Loose soil on slopes steeper than tan_limit moves to the lower 4-neighbour, a quarter of
-    the excess a pair at a time (mass kept exactly), until no move exceeds tolerance or the sweeps
-    run out; wall nodes neither give nor take, and a node gives at most its loose soil."""
+    """Loose soil on slopes steeper than tan_limit moves to the lower 4-neighbour, half the excess
+    a pair at a time (the pair then stands at the limit; mass kept exactly), until no move exceeds
+    tolerance or the sweeps run out; wall nodes neither give nor take, and a node gives at most its
+    loose soil."""
     rows, cols = surface.shape
     rise = tan_limit * spacing
     for _ in range(sweeps):
@@ -167,7 +209,7 @@ def slump_loose(surface, loose, wall, spacing, tan_limit, sweeps, tolerance):
                     excess = surface[r, c] - surface[rr, cc] - rise
                     if excess <= 0.0:
                         continue
-                    moved = min(0.25 * excess, loose[r, c])
+                    moved = min(0.5 * excess, loose[r, c])
                     surface[r, c] -= moved
                     loose[r, c] -= moved
                     surface[rr, cc] += moved

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bodies import BodyReport, BodyState, RigidBody, wheel_terms
+from .bodies import BodyReport, BodyState, CutTerms, RigidBody, wheel_terms
 from .broad_phase import (
     cell_sample_pattern,
     cell_samples,
@@ -43,12 +43,13 @@ from .broad_phase import (
 from .bulldozing import BermMemory, update_berms
 from .contact_law import LAW_GAP, contact_law_from_columns, loading_exponent
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
-from .cutting import MIN_TRAVEL_M, CutResult, blade_geometry, cut
+from .cutting import MIN_TRAVEL_M, POUR_SECONDS, CutResult, blade_geometry, cut, pour
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, bilinear_heights, union_box
 from .materials import Material
 from .math3d import unit_quaternion
+from .model import GRAVITY
 from .shapes import lowest_point, rotation
 from .state import (
     MODE_KINEMATIC,
@@ -184,6 +185,7 @@ class TerrainSimulator:
         self.time = 0.0
         self.pressure = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # last contact pressure a body put on a node
         self.loose = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # m of soil cutting bodies put down (core.cutting)
+        self.loads: dict[int, float] = {}  # m^3 of soil each bucket (by body index) holds
         self.berms = BermMemory(np.zeros(0))
         self.queued: list[Charge] = []  # accepted, going off at the next step
         self.patches: list[BlastPatch] = []
@@ -207,7 +209,7 @@ class TerrainSimulator:
             omega=np.zeros((n, 3)),
             path_start=np.zeros((n, 3)),
             path_velocity=np.zeros((n, 3)),
-            shape=np.array([int(x.shape) for x in b], dtype=np.int64),
+            shape=np.array([int(x.contact_shape) for x in b], dtype=np.int64),
             dims=np.array([x.dimensions for x in b], dtype=np.float64).reshape(n, 3),
             bound=np.array([x.radius if x.shape != BodyShape.CYLINDER else math.hypot(x.radius, 0.5 * x.width)
                             for x in b], dtype=np.float64),
@@ -414,30 +416,76 @@ class TerrainSimulator:
         return impulses, detonations, self._advance_patches()
 
     def _cut(self) -> tuple[list[CutResult | None], tuple | None]:
-        """Cutting bodies cut the soil on their path and pile it ahead of them (core.cutting):
-        each body's cut (None for the others and on steps it stands) and the box of the change."""
+        """Cutting bodies cut the soil on their path and pile it ahead of them, buckets hold it
+        and pour it over their lip once tipped (core.cutting): each body's cut (None for bodies
+        that do not cut, and for blades on steps they stand) and the box of the change. A blast
+        patch owns the ground it blasts: nothing is cut or poured while one settles."""
         b = self.body_arrays
         results: list[CutResult | None] = [None] * len(self.bodies)
         box = None
+        if self.patches or self.queued:
+            return results, box
+        density = self.material.bulk_density
         for i, body in enumerate(self.bodies):
             if not body.cutting:
                 continue
             travel = self._kin_target[i, :2] - b.pos[i, :2]
             length = float(np.hypot(travel[0], travel[1]))
-            if length < MIN_TRAVEL_M:
-                continue
-            blade = blade_geometry(rotation(b.quat[i]), np.asarray(body.dimensions), float(self._kin_target[i, 2]),
-                                   travel)
-            result = cut(self.soil.surface, self._loose_box, self.geometry, self.material, self._kin_target[i, :2],
-                         blade, length)
-            if result.box is None:
-                continue
-            self._shift_terrain(result.box, result.change, new_ground=True)
-            self.loose.ensure_box(*result.box)
-            add_to_box(self.loose.index, result.box[0], result.box[1], result.loose_change)
+            load = self.loads.get(i, 0.0)
+            result = None
+            if length >= MIN_TRAVEL_M:
+                blade = blade_geometry(rotation(b.quat[i]), np.asarray(body.dimensions), float(self._kin_target[i, 2]),
+                                       travel)
+                result = cut(self.soil.surface, self._loose_box, self.geometry, self.material, self._kin_target[i, :2],
+                             blade, length, body.capacity_m3 - load)
+                if result.box is not None:
+                    box = union_box(box, self._put_down(result.box, result.change, result.loose_change))
+                load += result.terms.load_m3
+            if body.shape == BodyShape.BUCKET:
+                poured = self._pour(i, body, load)
+                if poured is not None:
+                    load -= poured[0]
+                    box = union_box(box, poured[1])
+                self.loads[i] = load
+                force = np.array([0.0, 0.0, -density * GRAVITY * load])  # the load's weight
+                terms = CutTerms(0.0, 0.0, 0.0, 0.0) if result is None else result.terms
+                result = CutResult(None, np.zeros((0, 0)), np.zeros((0, 0)),
+                                   force + (result.force if result is not None else 0.0),
+                                   terms._replace(load_m3=load, load_kg=density * load))
+            elif result is not None and result.box is None:
+                result = None
             results[i] = result
-            box = union_box(box, result.box)
         return results, box
+
+    def _put_down(self, box, change: np.ndarray, loose_change: np.ndarray):
+        """A cut or a pour's change of the surface and of the loose layer over a node box."""
+        self._shift_terrain(box, change, new_ground=True)
+        self.loose.ensure_box(*box)
+        add_to_box(self.loose.index, box[0], box[1], loose_change)
+        return box
+
+    def _pour(self, i: int, body: RigidBody, load: float):
+        """A bucket tipped with its mouth more than the angle of repose below the horizontal pours
+        its load over its lip, emptying in POUR_SECONDS: (volume poured, box changed), or None."""
+        if load <= 0.0:
+            return None
+        b = self.body_arrays
+        turn = rotation(b.quat[i])
+        mouth = turn[:, 0]
+        if math.degrees(math.asin(min(max(-float(mouth[2]), -1.0), 1.0))) <= self.material.angle_of_repose_deg:
+            return None
+        half = np.asarray(body.dimensions)
+        lip = b.pos[i] + turn @ np.array([half[0], 0.0, -half[2]])
+        across = turn[:2, 1]
+        span = float(np.hypot(across[0], across[1]))
+        if span < 1e-6:
+            return None
+        volume = min(load, body.capacity_m3 * self.dt / POUR_SECONDS)
+        poured = pour(self.soil.surface, self._loose_box, self.geometry, self.material, lip[:2], across / span,
+                      half[1] * span, volume)
+        if poured is None:
+            return None
+        return volume, self._put_down(*poured)
 
     def _loose_box(self, row0: int, col0: int, row1: int, col1: int) -> np.ndarray:
         out = np.zeros((row1 - row0 + 1, col1 - col0 + 1))

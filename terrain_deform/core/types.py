@@ -53,3 +53,12 @@ class BodyShape(_Named):
     SPHERE = 0
     CYLINDER = 1  # axis along the body's y (the ROS wheel convention): radius, width
     BOX = 2  # edges along the body's x, y, z
+    # An open box, sized as a box: its mouth faces the body's +x, its floor is its -z face, its
+    # lip the edge between them. The soil meets it as a box (the kernels see BOX); it cuts with its
+    # lip and holds what it cuts (core.cutting).
+    BUCKET = 3
+
+    @property
+    def contact_shape(self) -> BodyShape:
+        """The shape the contact kernels meet: a bucket's outside is a box."""
+        return BodyShape.BOX if self == BodyShape.BUCKET else self

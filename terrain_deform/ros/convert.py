@@ -243,6 +243,12 @@ def contact_msg(report: BodyReport, frame_id: str, stamp: Time, out: BodyContact
     msg.rolling_resistance_torque_nm = wheel.rolling_resistance_torque if wheel else nan
     msg.forward_speed_mps = wheel.forward_speed if wheel else nan
     msg.wheel_spin_rad_s = wheel.spin_rate if wheel else nan
+    cut = report.cut
+    msg.cut_depth_m = cut.depth if cut else nan
+    msg.surcharge_pa = cut.surcharge if cut else nan
+    msg.draught_n = cut.draught if cut else nan
+    msg.load_volume_m3 = cut.load_m3 if cut else nan
+    msg.load_mass_kg = cut.load_kg if cut else nan
     if report.law is not None:
         _set_contact_law(msg.law, report.law)
     return msg

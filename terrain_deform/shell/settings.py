@@ -138,7 +138,8 @@ class BodySettings:
     """Under bodies.<name>. for each name in bodies.names."""
 
     shape: str = setting("sphere", "'sphere' (radius), 'cylinder' (radius, width; axis along the body's y, as "
-                         "ROS wheels) or 'box' (size)")
+                         "ROS wheels), 'box' (size) or 'bucket' (size; an open box, its mouth along the body's x: "
+                         "kinematic, it digs, holds and pours soil)")
     radius: float = setting(0.3, "Radius of a sphere or cylinder, m", 1e-3, 1e4)
     width: float = setting(0.2, "Width of a cylinder along its axis, m", 1e-3, 1e4)
     size: list = setting([0.3, 0.2, 0.1], "Edges of a box along the body's x, y, z, m")
@@ -151,8 +152,9 @@ class BodySettings:
     initial_velocity: list = setting([0.0, 0.0, 0.0], "Initial velocity [vx, vy, vz], m/s")
     restitution: float = setting(0.3, "Restitution of the contact (sets its damping)", 0.01, 1.0)
     blast_exposure: float = setting(1.0, "Share of the blast impulse the body receives", 0.0, 1.0)
-    cutting: bool = setting(False, "A kinematic box that cuts (a blade, a bucket's lip): the soil above its lowest "
-                            "edge's path goes ahead of it as a pile, and it meets the earthmoving equation's draught")
+    cutting: bool = setting(False, "A kinematic box that cuts (a blade): the soil above its lowest edge's path "
+                            "goes ahead of it as a pile, and it meets the earthmoving equation's draught (buckets "
+                            "always cut)")
 
 
 GROUPS: dict[str, type] = {"": NodeSettings, "grid.": GridSettings, "mesh.": MeshSettings, "limits.": Limits,

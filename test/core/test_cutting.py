@@ -92,3 +92,87 @@ def test_only_a_kinematic_box_cuts(bad):
                 cutting=True) | bad
     with pytest.raises(ValueError, match="cuts"):
         RigidBody(**args)
+
+
+def _bucket_sim(cells_x=150, cells_y=80, spacing=0.02):
+    from terrain_deform.core import GridGeometry, TerrainSimulator
+    sim = TerrainSimulator(GridGeometry(cells_x, cells_y, spacing), material_preset("sand"))
+    # 0.4 m deep (its mouth along x), 0.5 m wide, 0.3 m high: 0.06 m^3 struck.
+    sim.add_body(RigidBody("bucket", 0.3, 80.0, mode="kinematic", shape="bucket", size=(0.4, 0.5, 0.3),
+                           position=(0.5, 0.8, 1.0)))
+    return sim
+
+
+def _tilt(angle_deg):
+    """The mouth turned down by angle_deg (about +y)."""
+    half = math.radians(angle_deg) / 2.0
+    return (math.cos(half), 0.0, math.sin(half), 0.0)
+
+
+def _move(sim, start, end, seconds, tilt_deg=0.0):
+    """The bucket driven in a straight line over `seconds`; the last report."""
+    steps = max(1, int(round(seconds / sim.dt)))
+    for k in range(1, steps + 1):
+        p = np.asarray(start) + (np.asarray(end) - np.asarray(start)) * k / steps
+        sim.set_body_pose("bucket", tuple(p), orientation=_tilt(tilt_deg))
+        report = sim.step().bodies[0]
+    return report
+
+
+def _soil_m3(sim):
+    change = sim.soil.surface.astype(np.float64) - sim.initial_heights.astype(np.float64)
+    return float(np.sum(change)) * sim.geometry.resolution ** 2
+
+
+def _dig_carry_dump(sim, x_dig, x_dump, depth=0.05):
+    z_cut = -depth + 0.15  # its floor (0.15 m below its origin) that deep
+    _move(sim, (x_dig, 0.8, 1.0), (x_dig, 0.8, 0.16), 0.5)  # down to just above the ground
+    # Into the soil moving on, as a bucket digs (lowered flat, its floor would press the soil and
+    # compact it), then along at that depth, 0.3 m/s, mouth first.
+    _move(sim, (x_dig, 0.8, 0.16), (x_dig + 0.15, 0.8, z_cut), 0.5)
+    dug = _move(sim, (x_dig + 0.15, 0.8, z_cut), (x_dig + 0.45, 0.8, z_cut), 1.0)
+    lifted = _move(sim, (x_dig + 0.45, 0.8, z_cut), (x_dig + 0.45, 0.8, 0.6), 1.0)
+    carried = _move(sim, (x_dig + 0.45, 0.8, 0.6), (x_dump, 0.8, 0.6), 1.0)
+    tipped = _move(sim, (x_dump, 0.8, 0.6), (x_dump, 0.8, 0.6), 2.0, tilt_deg=70.0)
+    _move(sim, (x_dump, 0.8, 0.6), (x_dump, 0.8, 1.0), 0.3)
+    return dug, lifted, carried, tipped
+
+
+def test_a_bucket_holds_what_it_cuts_carries_its_weight_and_pours_it_out_once_tipped():
+    sim = _bucket_sim()
+    dug, lifted, carried, tipped = _dig_carry_dump(sim, 0.6, 2.2)
+    density = sim.material.bulk_density
+    # It held what it cut: the soil it took out of the ground is its load (none piled ahead).
+    assert dug.cut.load_m3 > 0.5 * 0.05 * 0.4
+    assert carried.cut.load_m3 == pytest.approx(lifted.cut.load_m3)
+    assert carried.cut.load_kg == pytest.approx(density * carried.cut.load_m3)
+    # Out of the soil, its wrench is its load's weight.
+    assert carried.force[2] == pytest.approx(-density * 9.81 * carried.cut.load_m3, rel=1e-6)
+    assert abs(carried.force[0]) < 1e-9 and not carried.in_contact
+    # Tipped 70 deg (past sand's 34), it poured everything out, onto the ground under its lip.
+    assert tipped.cut.load_m3 == pytest.approx(0.0, abs=1e-9)
+    lip_x = 2.2 + 0.2 * math.cos(math.radians(70.0)) - 0.15 * math.sin(math.radians(70.0))
+    h = sim.geometry.resolution
+    change = sim.soil.surface.astype(np.float64) - sim.initial_heights.astype(np.float64)
+    around_lip = change[:, int((lip_x - 0.6) / h):int((lip_x + 0.6) / h)]
+    assert float(np.sum(np.maximum(around_lip, 0.0))) * h * h >= 0.9 * carried.cut.load_m3
+    assert abs(_soil_m3(sim)) <= 0.005 * carried.cut.load_m3  # all of it back in the ground
+
+
+def test_ten_digs_carries_and_dumps_keep_the_soil():
+    """The soil in the ground and in the bucket stays what it was, within 0.5 % of what was moved."""
+    sim = _bucket_sim(cells_x=220)
+    moved = 0.0
+    for cycle in range(10):
+        _, lifted, _, _ = _dig_carry_dump(sim, 0.3 + 0.25 * cycle, 3.6)  # each dig mostly fresh ground
+        moved += lifted.cut.load_m3
+        held = sim.loads.get(0, 0.0)
+        assert abs(_soil_m3(sim) + held) <= 0.005 * moved
+    assert moved > 0.05
+    # The dump is a pile at the angle of repose.
+    z = sim.soil.surface.astype(np.float64)
+    h = sim.geometry.resolution
+    pile = z[:, int(3.3 / h):] > 0.01
+    tan_repose = math.tan(math.radians(sim.material.angle_of_repose_deg))
+    slope = np.abs(np.diff(z[:, int(3.3 / h):], axis=1)) / h
+    assert slope[pile[:, 1:] & pile[:, :-1]].max() <= tan_repose * 1.05

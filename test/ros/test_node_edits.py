@@ -131,6 +131,7 @@ def test_a_blade_configured_to_cut_cuts_through_the_node_and_its_wrench_carries_
     """bodies.<name>.cutting: a box driven on its pose topic cuts a trench, pushes a pile ahead and
     feels at least the earthmoving equation's bare draught (core.earthmoving) on its wrench."""
     from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from terrain_deform_msgs.msg import BodyContact
     from terrain_deform_msgs.srv import GetHeights
 
     from terrain_deform.core import material_preset
@@ -146,6 +147,7 @@ def test_a_blade_configured_to_cut_cuts_through_the_node_and_its_wrench_carries_
     params += [Parameter(f"bodies.blade.{key}", value=value) for key, value in body.items()]
     with TerrainHarness(parameter_overrides=params) as h:
         wrenches = h.collect(WrenchStamped, "bodies/blade/wrench")
+        contacts = h.collect(BodyContact, "bodies/blade/contact")
         pub = h.publisher(PoseStamped, "bodies/blade/pose")
         pose = PoseStamped()
         pose.header.frame_id = "map"
@@ -160,6 +162,9 @@ def test_a_blade_configured_to_cut_cuts_through_the_node_and_its_wrench_carries_
         sand = material_preset("sand")
         bare = blade_force(0.5, depth, sand.bulk_density, sand.cohesion_pa, sand.friction_angle_deg).horizontal
         assert h.spin_until(lambda: wrenches and -wrenches[-1].wrench.force.x > bare, 5.0)
+        cutting = [c for c in contacts if math.isfinite(c.draught_n)]
+        assert cutting and cutting[-1].draught_n > bare and cutting[-1].surcharge_pa > 0.0
+        assert cutting[-1].cut_depth_m == pytest.approx(depth, rel=0.1) and cutting[-1].load_volume_m3 == 0.0
         x = float(h.node.sim.body_positions[0][0])
         request = GetHeights.Request()
         request.x, request.y = [x - 0.15, x + 0.08], [y, y]
