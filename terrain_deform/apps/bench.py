@@ -106,6 +106,15 @@ def _run_case(name, optimise, steps, queue):
 
         def before_step(k):
             pass
+    elif name == "excavation_1024":
+        # A bucket 0.4 m deep, 0.5 m wide, 0.3 m high (0.06 m^3) cutting 5 cm deep at 0.5 m/s,
+        # mouth first: it fills in about 5 s and then piles what it cuts ahead of it.
+        sim = TerrainSimulator(GridGeometry(1024, 1024, 0.02), material_preset("sand"), optimise=optimise)
+        sim.add_body(RigidBody("bucket", 0.3, 80.0, mode="kinematic", shape="bucket", size=(0.4, 0.5, 0.3),
+                               position=(2.0, 10.24, 0.1)))
+
+        def before_step(k):
+            sim.set_body_pose("bucket", (2.0 + 0.5 * (k + 1) * sim.dt, 10.24, 0.1))
     elif name == "box_foot_1024":
         # A walking robot's foot, 0.25 m x 0.15 m: pressed 3 cm in, lifted and set down 0.3 m on,
         # twice a second.
@@ -616,7 +625,7 @@ def _table(records):
 REPEATS = 3
 CASES = {"paper_scene": 480, "paper_scene_fine": 480, "rolling_1024": 300, "vehicle_1024": 300,
          "vehicle_4096": 300, "wheel_cylinder_1024": 300, "box_foot_1024": 300, "vehicle_4_cylinders_1024": 300,
-         "wheels_16_2048": 120, "wheels_64_2048": 60}
+         "excavation_1024": 300, "wheels_16_2048": 120, "wheels_64_2048": 60}
 # Rig cylinder wheels 2.5 m apart on 2048 x 2048 at 2 cm (core.scenes.wheel_square).
 WHEELS_CASES = {"wheels_16_2048": 16, "wheels_64_2048": 64}
 

@@ -30,7 +30,9 @@ from .earthmoving import blade_force
 from .materials import Material
 from .model import GRAVITY
 
-WINDOW_MARGIN_M = 1.0  # the window reaches this far beyond the blade's footprint and path
+# The window reaches this far beyond the blade's footprint and path, and further by twice the run
+# of the pile's slope at the angle of repose (its height over tan(repose)): room for it to spill.
+WINDOW_MARGIN_M = 0.3
 SLUMP_SWEEPS = 60
 SLUMP_TOLERANCE_M = 1e-5  # a sweep that moves no column by more than this ends the slumping
 MIN_CUT_DEPTH_M = 1e-3
@@ -57,6 +59,7 @@ class CutResult(NamedTuple):
     loose_change: np.ndarray  # (rows, cols) m, the loose layer's
     force: np.ndarray  # (3,) N on the blade
     terms: CutTerms
+    pile_height: float = 0.0  # m, the loose soil's highest point in the window after the step
 
 
 def blade_geometry(rotation: np.ndarray, half: np.ndarray, centre_z: float, travel_xy: np.ndarray) -> BladeGeometry:
@@ -73,14 +76,16 @@ def blade_geometry(rotation: np.ndarray, half: np.ndarray, centre_z: float, trav
 
 
 def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_xy: np.ndarray,
-        blade: BladeGeometry, travel: float, room_m3: float = 0.0) -> CutResult:
+        blade: BladeGeometry, travel: float, room_m3: float = 0.0, pile_height: float = 0.0) -> CutResult:
     """One step of a blade whose footprint ends the step centred at centre_xy, having travelled
     `travel` m along blade.u: the surface's and the loose layer's change over a node box, and the
     force. loose_of_box(row0, col0, row1, col1) gives the loose layer's heights over a box. A
     bucket takes what it cuts into its load, up to room_m3; the rest piles ahead of it
-    (CutTerms.load_m3 is then what it took)."""
+    (CutTerms.load_m3 is then what it took). pile_height: the last step's (CutResult), which
+    sizes the window."""
     h = geometry.resolution
-    reach = blade.front + blade.half_width + travel + WINDOW_MARGIN_M
+    tan_repose = math.tan(math.radians(material.angle_of_repose_deg))
+    reach = blade.front + blade.half_width + travel + _margin(pile_height, tan_repose)
     col0, row0 = _node_of(geometry, centre_xy[0] - reach, centre_xy[1] - reach)
     col1, row1 = _node_of(geometry, centre_xy[0] + reach, centre_xy[1] + reach)
     col0, col1 = max(col0, 0), min(col1, geometry.size_x - 1)
@@ -122,8 +127,7 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     new_z += deposit
     new_loose += deposit
     wall = in_lanes & (s >= -blade.front - 0.5 * h) & (s <= blade.front)
-    slump_loose(new_z, new_loose, wall, h, math.tan(math.radians(material.angle_of_repose_deg)), SLUMP_SWEEPS,
-                SLUMP_TOLERANCE_M)
+    slump_loose(new_z, new_loose, wall, h, tan_repose, SLUMP_SWEEPS, SLUMP_TOLERANCE_M)
 
     force = np.zeros(3)
     surcharge = draught_n = 0.0
@@ -147,7 +151,7 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     r0, r1, c0, c1 = int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
     terms = CutTerms(depth, surcharge, draught_n, cut_m3, loaded_m3)
     return CutResult((row0 + r0, col0 + c0, row0 + r1 - 1, col0 + c1 - 1), np.ascontiguousarray(change[r0:r1, c0:c1]),
-                     np.ascontiguousarray(loose_change[r0:r1, c0:c1]), force, terms)
+                     np.ascontiguousarray(loose_change[r0:r1, c0:c1]), force, terms, float(new_loose.max()))
 
 
 def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy: np.ndarray, across: np.ndarray,
@@ -157,7 +161,11 @@ def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy
     length), then slumped to the angle of repose. (box, surface change, loose change), or None
     where no node lies under the lip (off the grid)."""
     h = geometry.resolution
-    reach = half_width + WINDOW_MARGIN_M
+    tan_repose = math.tan(math.radians(material.angle_of_repose_deg))
+    z_lip = _node_of(geometry, lip_xy[0], lip_xy[1])
+    # Room for everything poured so far to spill: as tall as the pile under the lip and this pour.
+    height = volume_m3 / max(2.0 * half_width * h, h * h) + _loose_at(loose_of_box, geometry, z_lip)
+    reach = half_width + _margin(height, tan_repose)
     col0, row0 = _node_of(geometry, lip_xy[0] - reach, lip_xy[1] - reach)
     col1, row1 = _node_of(geometry, lip_xy[0] + reach, lip_xy[1] + reach)
     col0, col1 = max(col0, 0), min(col1, geometry.size_x - 1)
@@ -177,9 +185,21 @@ def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy
         return None
     rise = np.where(under, volume_m3 / (under.sum() * h * h), 0.0)
     new_z, new_loose = z + rise, loose + rise
-    slump_loose(new_z, new_loose, np.zeros(z.shape, dtype=np.bool_), h,
-                math.tan(math.radians(material.angle_of_repose_deg)), SLUMP_SWEEPS, SLUMP_TOLERANCE_M)
+    slump_loose(new_z, new_loose, np.zeros(z.shape, dtype=np.bool_), h, tan_repose, SLUMP_SWEEPS,
+                SLUMP_TOLERANCE_M)
     return (row0, col0, row1, col1), new_z - z, new_loose - loose
+
+
+def _margin(pile_height: float, tan_repose: float) -> float:
+    """How far beyond its source a pile this high may spill (twice its slope's run), m."""
+    return WINDOW_MARGIN_M + 2.0 * max(pile_height, 0.0) / tan_repose
+
+
+def _loose_at(loose_of_box, geometry, node: tuple[int, int]) -> float:
+    col, row = node
+    if not (0 <= col < geometry.size_x and 0 <= row < geometry.size_y):
+        return 0.0
+    return float(loose_of_box(row, col, row, col)[0, 0])
 
 
 def _node_of(geometry, x: float, y: float) -> tuple[int, int]:

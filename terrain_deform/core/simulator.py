@@ -186,6 +186,7 @@ class TerrainSimulator:
         self.pressure = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # last contact pressure a body put on a node
         self.loose = TileMap(g.size_x, g.size_y, np.float32, 0.0)  # m of soil cutting bodies put down (core.cutting)
         self.loads: dict[int, float] = {}  # m^3 of soil each bucket (by body index) holds
+        self._pile_heights: dict[int, float] = {}  # m, each cutting body's pile at its last cut
         self.berms = BermMemory(np.zeros(0))
         self.queued: list[Charge] = []  # accepted, going off at the next step
         self.patches: list[BlastPatch] = []
@@ -437,7 +438,8 @@ class TerrainSimulator:
                 blade = blade_geometry(rotation(b.quat[i]), np.asarray(body.dimensions), float(self._kin_target[i, 2]),
                                        travel)
                 result = cut(self.soil.surface, self._loose_box, self.geometry, self.material, self._kin_target[i, :2],
-                             blade, length, body.capacity_m3 - load)
+                             blade, length, body.capacity_m3 - load, self._pile_heights.get(i, 0.0))
+                self._pile_heights[i] = result.pile_height
                 if result.box is not None:
                     box = union_box(box, self._put_down(result.box, result.change, result.loose_change))
                 load += result.terms.load_m3
