@@ -46,11 +46,14 @@ def warm_up(progress: Callable[[str], None] | None = None) -> None:
     # Where every body is sampled at its nodes (fine grids), the broad phase takes another path.
     fine = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
     fine.add_body(RigidBody("warmup_fine", 0.35, 10.0, position=(0.8, 0.8, 0.35)))
-    # A blade that cuts (the pile's slumping).
-    fine.add_body(RigidBody("warmup_blade", 0.2, 10.0, mode="kinematic", shape="box", size=(0.05, 0.3, 0.2),
-                            position=(0.3, 0.8, 0.05), cutting=True))
-    fine.set_body_pose("warmup_blade", (0.31, 0.8, 0.05))
     fine.step()
+    # A blade that cuts (the pile's slumping), in a scene of its own: a thin box takes cell
+    # samples, which would take the scene above off its path.
+    cutting = TerrainSimulator(GridGeometry(16, 16, 0.1), material_preset("sand"))
+    cutting.add_body(RigidBody("warmup_blade", 0.2, 10.0, mode="kinematic", shape="box", size=(0.05, 0.3, 0.2),
+                               position=(0.3, 0.8, 0.05), cutting=True))
+    cutting.set_body_pose("warmup_blade", (0.31, 0.8, 0.05))
+    cutting.step()
     stage(1)
     sim.explode((0.5, 0.5, 0.0), 0.01)
     for _ in range(200):
