@@ -7,9 +7,9 @@ Each step, on a window of nodes around the blade (docs/MODEL.md, *Earthmoving*):
 1. Measured first: the depth d the blade cuts, the ground (the surface less the loose soil blades
    have put down) just ahead of its face above its lowest edge, z_b.
 2. Cut: every node the blade's plan footprint covers at the step's end, or sweeps during the step,
-   is cut down to z_b; the soil cut in each lane across the blade goes to that lane's nodes one to
-   two cells ahead of the face: the surcharge pile, pushed on as the blade advances. Mass is kept
-   node by node.
+   is cut down to 1 mm below z_b; the soil cut in each lane across the blade goes to that lane's
+   nodes one to two cells ahead of the face (a bucket moving mouth first takes it in, up to its
+   capacity): the surcharge pile, pushed on as the blade advances. Mass is kept node by node.
 3. The pile spills: loose soil on a slope steeper than the angle of repose moves down to its
    neighbour until it stands at the angle (the blade's footprint is a wall; the ground under the
    loose soil stands as cut, as an edit's walls do).

@@ -435,10 +435,12 @@ class TerrainSimulator:
             load = self.loads.get(i, 0.0)
             result = None
             if length >= MIN_TRAVEL_M:
-                blade = blade_geometry(rotation(b.quat[i]), np.asarray(body.dimensions), float(self._kin_target[i, 2]),
-                                       travel)
+                turn = rotation(b.quat[i])
+                blade = blade_geometry(turn, np.asarray(body.dimensions), float(self._kin_target[i, 2]), travel)
+                # A bucket takes soil in through its mouth only: moved back, its back wall is a blade.
+                room = body.capacity_m3 - load if float(travel @ turn[:2, 0]) > 0.0 else 0.0
                 result = cut(self.soil.surface, self._loose_box, self.geometry, self.material, self._kin_target[i, :2],
-                             blade, length, body.capacity_m3 - load, self._pile_heights.get(i, 0.0))
+                             blade, length, room, self._pile_heights.get(i, 0.0))
                 self._pile_heights[i] = result.pile_height
                 if result.box is not None:
                     box = union_box(box, self._put_down(result.box, result.change, result.loose_change))
