@@ -22,7 +22,7 @@ export CMAKE_PREFIX_PATH := $(VENV)
 
 CORE_SOURCES := $(shell find terrain_deform/core -name '*.py')
 
-.PHONY: setup check test demo demo-rover bench soak clean
+.PHONY: setup check test demo demo-rover demo-dig bench soak clean
 .DEFAULT_GOAL := setup
 
 setup: $(VENV)/.kernels.stamp
@@ -110,6 +110,9 @@ demo: setup
 
 demo-rover: setup
 	$(PY) -m terrain_deform.apps.rover_demo
+
+demo-dig: setup
+	$(PY) -m terrain_deform.apps.dig_demo
 
 bench: setup
 	$(PY) -m terrain_deform.apps.bench

@@ -5,7 +5,8 @@ repose.
 
 Each step, on a window of nodes around the blade (docs/MODEL.md, *Earthmoving*):
 1. Measured first: the depth d the blade cuts, the ground (the surface less the loose soil blades
-   have put down) just ahead of its face above its lowest edge, z_b.
+   have put down) just ahead of its face above its lowest edge, z_b; with its edge above the
+   ground (levelling a pile), the loose soil's height above the edge, a wedge without cohesion.
 2. Cut: every node the blade's plan footprint covers at the step's end, or sweeps during the step,
    is cut down to 1 mm below z_b; the soil cut in each lane across the blade goes to that lane's
    nodes one to two cells ahead of the face (a bucket moving mouth first takes it in, up to its
@@ -106,6 +107,11 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     if not ahead.any():
         return none
     depth = float(np.mean(np.maximum(z[ahead] - loose[ahead] - blade.edge_z, 0.0)))
+    cohesion = material.cohesion_pa
+    pile_pushed = depth < MIN_CUT_DEPTH_M
+    if pile_pushed:  # its edge above the ground: it pushes loose soil, a wedge without cohesion
+        depth = float(np.mean(np.maximum(z[ahead] - blade.edge_z, 0.0)))
+        cohesion = 0.0
 
     swept = in_lanes & (s >= -blade.front - travel - 0.5 * h) & (s <= blade.front)
     taken = np.where(swept, np.maximum(z - (blade.edge_z - FLOOR_CLEARANCE_M), 0.0), 0.0)
@@ -133,13 +139,15 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     surcharge = draught_n = 0.0
     if depth >= MIN_CUT_DEPTH_M:
         phi = material.friction_angle_deg
-        bare = blade_force(2.0 * blade.half_width, depth, material.bulk_density, material.cohesion_pa, phi,
+        bare = blade_force(2.0 * blade.half_width, depth, material.bulk_density, cohesion, phi,
                            rake_angle_deg=blade.rake_deg)
         wedge = depth * (1.0 / math.tan(math.radians(blade.rake_deg))
                          + 1.0 / math.tan(math.radians(bare.failure_angle_deg)))
         on_wedge = in_lanes & (s > blade.front) & (s <= blade.front + max(wedge, h))
-        surcharge = material.bulk_density * GRAVITY * float(np.mean(new_loose[on_wedge]))
-        draught = blade_force(2.0 * blade.half_width, depth, material.bulk_density, material.cohesion_pa, phi,
+        # The pile on the wedge, above the height the blade pushes (all of it where it cuts ground).
+        above = np.maximum(new_z - blade.edge_z - depth, 0.0) if pile_pushed else new_loose
+        surcharge = material.bulk_density * GRAVITY * float(np.mean(np.minimum(above, new_loose)[on_wedge]))
+        draught = blade_force(2.0 * blade.half_width, depth, material.bulk_density, cohesion, phi,
                               rake_angle_deg=blade.rake_deg, surcharge=surcharge)
         force[:2] = -draught.horizontal * blade.u
         force[2] = -draught.vertical
