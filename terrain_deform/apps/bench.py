@@ -537,7 +537,8 @@ def _in_process(target, *args):
     return result
 
 
-STAGE_COLUMNS = {"activation": "activ", "broad_phase": "broad", "neighbours": "nbrs", "substeps.forces": "forces",
+STAGE_COLUMNS = {"activation": "activ", "cutting": "cut", "broad_phase": "broad", "neighbours": "nbrs",
+                 "substeps.forces": "forces",
                  "substeps.contact_and_integration": "int+con", "berms": "berms", "write_back": "wback",
                  "retirement": "retire", "compaction": "compact"}
 
