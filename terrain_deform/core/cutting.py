@@ -87,19 +87,11 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     h = geometry.resolution
     tan_repose = math.tan(math.radians(material.angle_of_repose_deg))
     reach = blade.front + blade.half_width + travel + _margin(pile_height, tan_repose)
-    col0, row0 = _node_of(geometry, centre_xy[0] - reach, centre_xy[1] - reach)
-    col1, row1 = _node_of(geometry, centre_xy[0] + reach, centre_xy[1] + reach)
-    col0, col1 = max(col0, 0), min(col1, geometry.size_x - 1)
-    row0, row1 = max(row0, 0), min(row1, geometry.size_y - 1)
     none = CutResult(None, np.zeros((0, 0)), np.zeros((0, 0)), np.zeros(3), CutTerms(0.0, 0.0, 0.0, 0.0))
-    if col1 < col0 or row1 < row0:
+    window = _window(surface, loose_of_box, geometry, centre_xy, reach)
+    if window is None:
         return none
-    z = surface[row0:row1 + 1, col0:col1 + 1].astype(np.float64)
-    loose = loose_of_box(row0, col0, row1, col1)
-    xs = geometry.origin_x + (np.arange(col0, col1 + 1) + 0.5) * h
-    ys = geometry.origin_y + (np.arange(row0, row1 + 1) + 0.5) * h
-    dx = xs[None, :] - centre_xy[0]
-    dy = ys[:, None] - centre_xy[1]
+    (row0, col0, _, _), z, loose, dx, dy = window
     s = dx * blade.u[0] + dy * blade.u[1]  # along the travel, from the blade's centre
     lateral = dx * blade.e[0] + dy * blade.e[1]
     in_lanes = np.abs(lateral) <= blade.half_width
@@ -174,18 +166,10 @@ def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy
     # Room for everything poured so far to spill: as tall as the pile under the lip and this pour.
     height = volume_m3 / max(2.0 * half_width * h, h * h) + _loose_at(loose_of_box, geometry, z_lip)
     reach = half_width + _margin(height, tan_repose)
-    col0, row0 = _node_of(geometry, lip_xy[0] - reach, lip_xy[1] - reach)
-    col1, row1 = _node_of(geometry, lip_xy[0] + reach, lip_xy[1] + reach)
-    col0, col1 = max(col0, 0), min(col1, geometry.size_x - 1)
-    row0, row1 = max(row0, 0), min(row1, geometry.size_y - 1)
-    if col1 < col0 or row1 < row0 or volume_m3 <= 0.0:
+    window = _window(surface, loose_of_box, geometry, lip_xy, reach) if volume_m3 > 0.0 else None
+    if window is None:
         return None
-    z = surface[row0:row1 + 1, col0:col1 + 1].astype(np.float64)
-    loose = loose_of_box(row0, col0, row1, col1)
-    xs = geometry.origin_x + (np.arange(col0, col1 + 1) + 0.5) * h
-    ys = geometry.origin_y + (np.arange(row0, row1 + 1) + 0.5) * h
-    dx = xs[None, :] - lip_xy[0]
-    dy = ys[:, None] - lip_xy[1]
+    box, z, loose, dx, dy = window
     along_lip = dx * across[0] + dy * across[1]
     off_lip = np.abs(dx * across[1] - dy * across[0])
     under = (np.abs(along_lip) <= max(half_width, 0.5 * h)) & (off_lip <= h)
@@ -195,7 +179,24 @@ def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy
     new_z, new_loose = z + rise, loose + rise
     slump_loose(new_z, new_loose, np.zeros(z.shape, dtype=np.bool_), h, tan_repose, SLUMP_SWEEPS,
                 SLUMP_TOLERANCE_M)
-    return (row0, col0, row1, col1), new_z - z, new_loose - loose
+    return box, new_z - z, new_loose - loose
+
+
+def _window(surface, loose_of_box, geometry, centre_xy, reach: float):
+    """The nodes within reach of centre_xy in plan (clipped to the grid): (box, surface heights,
+    loose heights, x and y offsets of the nodes from centre_xy), or None off the grid."""
+    h = geometry.resolution
+    col0, row0 = _node_of(geometry, centre_xy[0] - reach, centre_xy[1] - reach)
+    col1, row1 = _node_of(geometry, centre_xy[0] + reach, centre_xy[1] + reach)
+    col0, col1 = max(col0, 0), min(col1, geometry.size_x - 1)
+    row0, row1 = max(row0, 0), min(row1, geometry.size_y - 1)
+    if col1 < col0 or row1 < row0:
+        return None
+    z = surface[row0:row1 + 1, col0:col1 + 1].astype(np.float64)
+    loose = loose_of_box(row0, col0, row1, col1)
+    dx = (geometry.origin_x + (np.arange(col0, col1 + 1) + 0.5) * h)[None, :] - centre_xy[0]
+    dy = (geometry.origin_y + (np.arange(row0, row1 + 1) + 0.5) * h)[:, None] - centre_xy[1]
+    return (row0, col0, row1, col1), z, loose, dx, dy
 
 
 def _margin(pile_height: float, tan_repose: float) -> float:
