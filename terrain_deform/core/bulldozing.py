@@ -324,12 +324,21 @@ def update_berms(memory: BermMemory, particles, bonds, body_pos: np.ndarray, bod
     memory.mark[:] = particles.z_rest
 
 
+NO_LAYER = np.zeros((0, 0))  # relax_slopes' `loose` where every node may give all it has
+NO_WALL = np.zeros((0, 0), dtype=np.bool_)  # and its `wall` where no node is one
+
+
 @njit(cache=True)
-def relax_slopes(z, spacing, tan_limit, sweeps, tolerance):
+def relax_slopes(z, spacing, tan_limit, sweeps, tolerance, loose, wall):
     """Conservative slumping: wherever the drop to one of the 8 neighbours exceeds the limit
     slope, half the excess moves down to it (Gauss-Seidel in a fixed order, so deterministic).
-    Returns the largest excess left (m)."""
+    With `loose` (z's shape; NO_LAYER: none) a node gives at most its loose soil, and what moves
+    stays loose where it lands (the ground under it stands as cut); `wall` nodes (NO_WALL: none)
+    neither give nor take.
+    Returns the largest excess that moved in the last sweep (m)."""
     rows, cols = z.shape
+    layered = loose.shape[0] > 0
+    walled = wall.shape[0] > 0
     straight = tan_limit * spacing
     diagonal = tan_limit * spacing * math.sqrt(2.0)
     worst = 0.0
@@ -337,21 +346,29 @@ def relax_slopes(z, spacing, tan_limit, sweeps, tolerance):
         worst = 0.0
         for r in range(rows):
             for c in range(cols):
+                if walled and wall[r, c]:
+                    continue
                 for dr in range(-1, 2):
                     for dc in range(-1, 2):
                         if dr == 0 and dc == 0:
                             continue
+                        if layered and loose[r, c] <= 0.0:
+                            break
                         rr = r + dr
                         cc = c + dc
-                        if rr < 0 or cc < 0 or rr >= rows or cc >= cols:
+                        if rr < 0 or cc < 0 or rr >= rows or cc >= cols or (walled and wall[rr, cc]):
                             continue
                         limit = diagonal if dr != 0 and dc != 0 else straight
                         excess = z[r, c] - z[rr, cc] - limit
                         if excess > 0.0:
                             if excess > worst:
                                 worst = excess
-                            z[r, c] -= 0.5 * excess
-                            z[rr, cc] += 0.5 * excess
+                            moved = min(0.5 * excess, loose[r, c]) if layered else 0.5 * excess
+                            z[r, c] -= moved
+                            z[rr, cc] += moved
+                            if layered:
+                                loose[r, c] -= moved
+                                loose[rr, cc] += moved
         if worst < tolerance:
             break
     return worst

@@ -24,9 +24,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from .bodies import CutTerms
+from .bulldozing import NO_WALL, relax_slopes
 from .earthmoving import blade_force
 from .materials import Material
 from .model import GRAVITY
@@ -35,7 +35,7 @@ from .model import GRAVITY
 # of the pile's slope at the angle of repose (its height over tan(repose)): room for it to spill.
 WINDOW_MARGIN_M = 0.3
 SLUMP_SWEEPS = 60
-SLUMP_TOLERANCE_M = 1e-5  # a sweep that moves no column by more than this ends the slumping
+SLUMP_TOLERANCE_M = 1e-5  # a sweep whose largest moved excess is below this ends the slumping
 MIN_CUT_DEPTH_M = 1e-3
 MIN_TRAVEL_M = 1e-6  # a step's plan travel below this cuts nothing
 POUR_SECONDS = 1.0  # a tipped bucket pours out a full load in this long
@@ -125,7 +125,7 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     new_z += deposit
     new_loose += deposit
     wall = in_lanes & (s >= -blade.front - 0.5 * h) & (s <= blade.front)
-    slump_loose(new_z, new_loose, wall, h, tan_repose, SLUMP_SWEEPS, SLUMP_TOLERANCE_M)
+    relax_slopes(new_z, h, tan_repose, SLUMP_SWEEPS, SLUMP_TOLERANCE_M, new_loose, wall)
 
     force = np.zeros(3)
     surcharge = draught_n = 0.0
@@ -177,8 +177,7 @@ def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy
         return None
     rise = np.where(under, volume_m3 / (under.sum() * h * h), 0.0)
     new_z, new_loose = z + rise, loose + rise
-    slump_loose(new_z, new_loose, np.zeros(z.shape, dtype=np.bool_), h, tan_repose, SLUMP_SWEEPS,
-                SLUMP_TOLERANCE_M)
+    relax_slopes(new_z, h, tan_repose, SLUMP_SWEEPS, SLUMP_TOLERANCE_M, new_loose, NO_WALL)
     return box, new_z - z, new_loose - loose
 
 
@@ -214,37 +213,3 @@ def _loose_at(loose_of_box, geometry, node: tuple[int, int]) -> float:
 def _node_of(geometry, x: float, y: float) -> tuple[int, int]:
     h = geometry.resolution
     return (int(math.floor((x - geometry.origin_x) / h)), int(math.floor((y - geometry.origin_y) / h)))
-
-
-@njit(cache=True)
-def slump_loose(surface, loose, wall, spacing, tan_limit, sweeps, tolerance):
-    """Loose soil on slopes steeper than tan_limit moves to the lower 4-neighbour, half the excess
-    a pair at a time (the pair then stands at the limit; mass kept exactly), until no move exceeds
-    tolerance or the sweeps run out; wall nodes neither give nor take, and a node gives at most its
-    loose soil."""
-    rows, cols = surface.shape
-    rise = tan_limit * spacing
-    for _ in range(sweeps):
-        largest = 0.0
-        for r in range(rows):
-            for c in range(cols):
-                if wall[r, c] or loose[r, c] <= 0.0:
-                    continue
-                for k in range(4):
-                    rr = r + (1 if k == 0 else (-1 if k == 1 else 0))
-                    cc = c + (1 if k == 2 else (-1 if k == 3 else 0))
-                    if rr < 0 or rr >= rows or cc < 0 or cc >= cols or wall[rr, cc]:
-                        continue
-                    excess = surface[r, c] - surface[rr, cc] - rise
-                    if excess <= 0.0:
-                        continue
-                    moved = min(0.5 * excess, loose[r, c])
-                    surface[r, c] -= moved
-                    loose[r, c] -= moved
-                    surface[rr, cc] += moved
-                    loose[rr, cc] += moved
-                    largest = max(largest, moved)
-                    if loose[r, c] <= 0.0:
-                        break
-        if largest < tolerance:
-            break

@@ -20,7 +20,7 @@ import numpy as np
 from . import kernels
 from .activation import activate_nodes, add_halo, compact
 from .broad_phase import missing_particles
-from .bulldozing import relax_slopes
+from .bulldozing import NO_LAYER, NO_WALL, relax_slopes
 from .bvh import TerrainBVH
 from .grid import GridGeometry, bilinear_heights, flat_surface
 from .materials import Material
@@ -121,7 +121,7 @@ class SurfaceSim:
     def relax(self, tan_limit: float, sweeps: int, tolerance: float) -> float:
         """Slump slopes steeper than tan_limit (bulldozing.relax_slopes; no particle may be free).
         Returns the largest excess left (m)."""
-        worst = relax_slopes(self.heights, self.geometry.resolution, tan_limit, sweeps, tolerance)
+        worst = relax_slopes(self.heights, self.geometry.resolution, tan_limit, sweeps, tolerance, NO_LAYER, NO_WALL)
         self.surface[:] = self.heights
         self.bvh.mark_all_dirty()
         return worst
