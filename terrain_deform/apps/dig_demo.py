@@ -96,7 +96,7 @@ class DigScene:
             log.bare.append(math.nan)
             log.with_pile.append(math.nan)
         if self.recorder is not None:
-            self.recorder.record(self.sim, report)
+            self.recorder.record(self.sim, report, self.costs)
 
     def dig_and_dump(self, x: float) -> None:
         """One pass of the trench from x: in (lip first), along, out, over to the pile, tipped."""
@@ -137,9 +137,8 @@ class Recording:
                             ("/bodies/bucket/contact", BodyContact), ("/bodies/blade/contact", BodyContact)):
             self._recorder.add_topic(topic, kind)
         self.messages = 0
-        self._costs: TraversabilityMap | None = None
 
-    def record(self, sim: TerrainSimulator, report) -> None:
+    def record(self, sim: TerrainSimulator, report, costs: TraversabilityMap) -> None:
         from builtin_interfaces.msg import Time
 
         from ..ros.convert import contact_msg, heightmap_msg, occupancy_grid_msg, wrench_msg
@@ -150,11 +149,9 @@ class Recording:
             msgs.append((f"/bodies/{body.name}/wrench", wrench_msg(body, "map", stamp)))
             msgs.append((f"/bodies/{body.name}/contact", contact_msg(body, "map", stamp)))
         if sim.timers.steps % 30 == 1:
-            if self._costs is None:
-                self._costs = TraversabilityMap(sim.geometry)
-            self._costs.update(sim.surface)
+            costs.update(sim.surface)
             msgs.append(("/terrain/heightmap", heightmap_msg(sim.geometry, sim.surface, "map", stamp)))
-            msgs.append(("/terrain/traversability", occupancy_grid_msg(sim.geometry, self._costs.cost, "map", stamp)))
+            msgs.append(("/terrain/traversability", occupancy_grid_msg(sim.geometry, costs.cost, "map", stamp)))
         for topic, msg in msgs:
             self._recorder.write(topic, self._serialize(msg), ns)
             self.messages += 1
@@ -192,9 +189,10 @@ def _measure(scene: DigScene, grids: dict, passes: int) -> dict:
     moved = max(log.load_m3) if log.load_m3 else 0.0
     moved_total = float(np.sum(np.maximum(-(grids["dumped"] - grids["before"]), 0.0))) * SPACING ** 2
     kept = max(abs(a + b) for a, b in zip(log.ground_m3, log.load_m3))
-    # The strip the blade levelled, short of where it stopped with what it pushed.
+    # The strip the blade levelled, short of where it stopped with what it pushed, and its middle
+    # 60 % (the windrows at the blade's ends slump back over the strip's edges).
     x1 = min(grids["x_pile"] + 1.0, g.size_x * SPACING - 0.6)
-    strip_rows = np.abs(ys - PILE_Y) <= 0.4 * BLADE[1]
+    strip_rows = np.abs(ys - PILE_Y) <= 0.3 * BLADE[1]
     strip_cols = (xs >= max(grids["x_pile"] - 1.2, 0.3) + 0.1) & (xs <= x1 - BLADE[0] - 0.1)
     levelled = float(np.max(after[np.ix_(strip_rows, strip_cols)]))
     pile_before = float(np.max(grids["dumped"][np.ix_(strip_rows, strip_cols)]))
@@ -239,33 +237,20 @@ def _render(out: pathlib.Path, scene: DigScene, grids: dict, summary: dict) -> N
 
     log = scene.log
     t = np.array(log.t)
-    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
-    ax.plot(t, log.draught, "k-", lw=1.2, label="the blade's draught (terrain)")
-    ax.plot(t, log.with_pile, "r--", lw=0.9, label="earthmoving equation, the pile's surcharge")
-    ax.plot(t, log.bare, "b:", lw=0.9, label="earthmoving equation, no surcharge")
     cutting = np.isfinite(np.array(log.draught))
-    if cutting.any():
-        ax.set_xlim(float(t[cutting].min()) - 0.2, float(t[cutting].max()) + 0.2)
-    ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("N against the travel")
-    ax.set_title(f"Levelling the pile: a {BLADE[1]:.1f} m blade at 0.3 m/s, its edge {BLADE_EDGE * 100:.0f} cm "
-                 f"above the ground (McKyes' factors)", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.savefig(out / "blade.png", dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(8, 3.5), layout="constrained")
+    _time_plot(plt, out / "blade.png", t,
+               [(log.draught, "k-", "the blade's draught (terrain)"),
+                (log.with_pile, "r--", "earthmoving equation, the pile's surcharge"),
+                (log.bare, "b:", "earthmoving equation, no surcharge")],
+               "N against the travel", f"Levelling the pile: a {BLADE[1]:.1f} m blade at 0.3 m/s, its edge "
+               f"{BLADE_EDGE * 100:.0f} cm above the ground (McKyes' factors)",
+               (float(t[cutting].min()) - 0.2, float(t[cutting].max()) + 0.2) if cutting.any() else None)
     ground, load = np.array(log.ground_m3), np.array(log.load_m3)
-    ax.plot(t, ground * 1e3, label="the terrain's volume change")
-    ax.plot(t, load * 1e3, label="in the bucket")
-    ax.plot(t, (ground + load) * 1e3, "k-", lw=1.5, label="their sum")
-    ax.set_xlabel("simulated time (s)")
-    ax.set_ylabel("litres")
-    ax.set_title(f"The soil kept: the sum stays within {summary['soil_kept_worst_m3'] * 1e3:.2f} l of zero "
-                 f"while {summary['soil_moved_m3'] * 1e3:.0f} l are moved", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.savefig(out / "soil.png", dpi=110)
-    plt.close(fig)
+    _time_plot(plt, out / "soil.png", t,
+               [(ground * 1e3, "-", "the terrain's volume change"), (load * 1e3, "-", "in the bucket"),
+                ((ground + load) * 1e3, "k-", "their sum")],
+               "litres", f"The soil kept: the sum stays within {summary['soil_kept_worst_m3'] * 1e3:.2f} l of zero "
+               f"while {summary['soil_moved_m3'] * 1e3:.0f} l are moved")
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     for ax, cost, title in zip(axes, (scene.cost_before, scene.costs.cost), ("before", "after")):
@@ -275,6 +260,21 @@ def _render(out: pathlib.Path, scene: DigScene, grids: dict, summary: dict) -> N
         ax.set_xlabel("x (m)")
     fig.colorbar(im, ax=axes, shrink=0.8, label="cost (100 lethal)")
     fig.savefig(out / "costmap.png", dpi=100)
+    plt.close(fig)
+
+
+def _time_plot(plt, path: pathlib.Path, t, curves, ylabel: str, title: str, xlim=None) -> None:
+    """Curves (values, style, label) against simulated time, into path."""
+    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
+    for values, style, label in curves:
+        ax.plot(t, values, style, lw=1.2 if style.startswith("k") else 0.9, label=label)
+    if xlim is not None:
+        ax.set_xlim(*xlim)
+    ax.set_xlabel("simulated time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
