@@ -43,7 +43,7 @@ from .broad_phase import (
 from .bulldozing import BermMemory, update_berms
 from .contact_law import LAW_GAP, contact_law_from_columns, loading_exponent
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
-from .cutting import MIN_TRAVEL_M, POUR_SECONDS, CutResult, blade_geometry, cut, pour
+from .cutting import MIN_TRAVEL_M, POUR_SECONDS, blade_geometry, cut, pour
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, bilinear_heights, union_box
@@ -416,13 +416,14 @@ class TerrainSimulator:
         detonations = [self._detonate(charge, impulses) for charge in queued]
         return impulses, detonations, self._advance_patches()
 
-    def _cut(self) -> tuple[list[CutResult | None], tuple | None]:
+    def _cut(self) -> tuple[list[tuple[np.ndarray, CutTerms] | None], tuple | None]:
         """Cutting bodies cut the soil on their path and pile it ahead of them, buckets hold it
-        and pour it over their lip once tipped (core.cutting): each body's cut (None for bodies
-        that do not cut, and for blades on steps they stand) and the box of the change. A blast
-        patch owns the ground it blasts: nothing is cut or poured while one settles."""
+        and pour it over their lip once tipped (core.cutting): each body's (force, terms) (None
+        for bodies that do not cut, and for blades on steps they cut nothing) and the box of the
+        change. A blast patch owns the ground it blasts: nothing is cut or poured while one
+        settles."""
         b = self.body_arrays
-        results: list[CutResult | None] = [None] * len(self.bodies)
+        results: list[tuple[np.ndarray, CutTerms] | None] = [None] * len(self.bodies)
         box = None
         if self.patches or self.queued:
             return results, box
@@ -433,7 +434,7 @@ class TerrainSimulator:
             travel = self._kin_target[i, :2] - b.pos[i, :2]
             length = float(np.hypot(travel[0], travel[1]))
             load = self.loads.get(i, 0.0)
-            result = None
+            force, terms = np.zeros(3), CutTerms(0.0, 0.0, 0.0, 0.0)
             if length >= MIN_TRAVEL_M:
                 turn = rotation(b.quat[i])
                 blade = blade_geometry(turn, np.asarray(body.dimensions), float(self._kin_target[i, 2]), travel)
@@ -444,21 +445,18 @@ class TerrainSimulator:
                 self._pile_heights[i] = result.pile_height
                 if result.box is not None:
                     box = union_box(box, self._put_down(result.box, result.change, result.loose_change))
-                load += result.terms.load_m3
+                    force, terms = result.force, result.terms
+                    load += terms.load_m3
             if body.shape == BodyShape.BUCKET:
                 poured = self._pour(i, body, load)
                 if poured is not None:
                     load -= poured[0]
                     box = union_box(box, poured[1])
                 self.loads[i] = load
-                force = np.array([0.0, 0.0, -density * GRAVITY * load])  # the load's weight
-                terms = CutTerms(0.0, 0.0, 0.0, 0.0) if result is None else result.terms
-                result = CutResult(None, np.zeros((0, 0)), np.zeros((0, 0)),
-                                   force + (result.force if result is not None else 0.0),
-                                   terms._replace(load_m3=load, load_kg=density * load))
-            elif result is not None and result.box is None:
-                result = None
-            results[i] = result
+                force = force + np.array([0.0, 0.0, -density * GRAVITY * load])  # the load's weight
+                results[i] = (force, terms._replace(load_m3=load, load_kg=density * load))
+            elif terms.cut_m3 > 0.0 or terms.depth > 0.0:
+                results[i] = (force, terms)
         return results, box
 
     def _put_down(self, box, change: np.ndarray, loose_change: np.ndarray):
@@ -673,14 +671,15 @@ class TerrainSimulator:
         return StepReport(self.time, n_sub, int(np.count_nonzero(free)), len(free), self.timers.neighbour_builds,
                           self._body_reports(totals, impulses, cuts), detonations, changed, loaded_box, teleported)
 
-    def _body_reports(self, totals: StepLoads, impulses, cuts: list[CutResult | None]) -> list[BodyReport]:
+    def _body_reports(self, totals: StepLoads, impulses, cuts: list[tuple[np.ndarray, CutTerms] | None]
+                      ) -> list[BodyReport]:
         """Each body's report; a cutting body's force includes its draught."""
         reports = []
         b = self.body_arrays
         grounds = bilinear_heights(self.geometry, self.soil.heights, b.pos[:, 0], b.pos[:, 1])[0]
         for i, body in enumerate(self.bodies):
             cut_result = cuts[i]
-            force = totals.force[i] / self.dt + (cut_result.force if cut_result is not None else 0.0)
+            force = totals.force[i] / self.dt + (cut_result[0] if cut_result is not None else 0.0)
             torque = totals.torque[i] / self.dt
             weight = totals.patch[i, PATCH_LOAD]
             in_contact = weight > 0.0
@@ -702,7 +701,7 @@ class TerrainSimulator:
                                       contact_area=float(totals.patch[i, PATCH_AREA] / self.dt),
                                       blast_impulse=impulses[i].copy(), normal_load=float(max(force[2], 0.0)),
                                       wheel=wheel, law=law,
-                                      cut=cut_result.terms if cut_result is not None else None))
+                                      cut=cut_result[1] if cut_result is not None else None))
         return reports
 
     # ------------------------------------------------------------ broad phase
