@@ -773,8 +773,10 @@ class TerrainSimulator:
         """Contact samples per cell side of each body: one (its nodes), or where a body spans few
         columns (coarse grids) more, for a sphere at a spacing of at most a third of its radius,
         for flat-bottomed shapes at most their half-width (a plate's columns are its nodes, so
-        that the area it presses on is its own, not the cells it touches). Kept with the body
-        arrays it was computed from (the shapes and sizes do not change between steps)."""
+        that the area it presses on is its own, not the cells it touches). A cutting body is
+        sampled at its nodes: the cut works on nodes, and a sample inside a cell reads the uncut
+        corners ahead of its face (the pile) and would press them. Kept with the body arrays it
+        was computed from (the shapes and sizes do not change between steps)."""
         b = self.body_arrays
         if self._per_side is not None and self._per_side[0] is b:
             return self._per_side[1]
@@ -784,6 +786,7 @@ class TerrainSimulator:
         fineness = np.where(sphere, 3.0 * res / b.dims[:, 0],
                             res / np.minimum(b.dims[:, 0], np.where(sphere, 1.0, b.dims[:, 1])))
         per_side = np.minimum(MAX_SAMPLES_PER_SIDE, np.maximum(1, np.ceil(fineness))).astype(np.int64)
+        per_side[[body.cutting for body in self.bodies]] = 1
         self._per_side = (b, per_side)
         return per_side
 

@@ -66,6 +66,22 @@ def test_the_blade_cuts_to_its_edge_and_every_bit_of_soil_it_cuts_is_put_down_ag
     assert np.allclose(behind, -depth - 1e-3, atol=2e-3)
 
 
+def test_at_coarse_grids_the_soil_is_kept_and_the_draught_is_the_fine_grids():
+    """A 5 cm blade on 5 and 10 cm grids (a cell as thick as the blade, or twice): sampled at its
+    nodes, it presses no uncut corner, so the soil is kept, and its draught after 0.45 m of cut is
+    within 25 % of the 2 cm grid's (measured +6.9 % and +19.7 %: the face and the pile are
+    resolved to a cell)."""
+    draughts = {}
+    for spacing in (0.02, 0.05, 0.1):
+        distance, draught, _, sim = blade_run("sand", 0.1, 90.0, seconds=2.5, spacing=spacing)
+        change = sim.soil.surface.astype(np.float64) - sim.initial_heights.astype(np.float64)
+        cut = WIDTH * 0.1 * float(distance[-1])
+        assert abs(float(np.sum(change)) * spacing ** 2) <= 0.005 * cut, spacing
+        draughts[spacing] = float(np.median(draught[np.abs(distance - 0.45) <= 0.05]))
+    for spacing in (0.05, 0.1):
+        assert draughts[spacing] == pytest.approx(draughts[0.02], rel=0.25)
+
+
 def test_the_pile_stands_at_the_angle_of_repose_and_spills_past_the_blades_ends():
     _, _, _, sim = blade_run("sand", 0.1, 90.0, seconds=2.5)
     h = SPACING
