@@ -311,3 +311,61 @@ def test_the_readmes_command_line_as_a_process_configures_bonds_and_publishes(tm
         rclpy.try_shutdown(context=context)
         _, out = node.stop()
     assert "Traceback" not in out, out
+
+
+@pytest.mark.timeout(120)
+def test_a_bucket_and_a_blade_from_a_params_file_dig_in_a_node_process(tmp_path):
+    """terrain_node started as the README starts it, on a params file that declares a bucket
+    (`shape: bucket`) and a blade (`cutting: true`); driven on their pose topics from this process,
+    the bucket's BodyContact fills with its load and the blade's carries the draught."""
+    import math
+    import time
+
+    from geometry_msgs.msg import PoseStamped
+    from terrain_deform_msgs.msg import BodyContact
+    exe = os.path.join(os.path.dirname(sys.executable), "terrain_node")
+    if not os.path.exists(exe):
+        pytest.skip("terrain_node is not installed (run make setup)")
+    bodies = {"bucket": {"shape": "bucket", "size": [0.4, 0.5, 0.3], "initial_position": [0.5, 0.5, 0.1]},
+              "blade": {"shape": "box", "size": [0.05, 0.5, 0.3], "cutting": True,
+                        "initial_position": [0.5, 1.1, 0.05]}}
+    params = {"grid.size_x": 100, "grid.size_y": 80, "grid.resolution": 0.02, "bodies.names": list(bodies),
+              "persistence.directory": str(tmp_path)}
+    for name, body in bodies.items():
+        settings = {**body, "mode": "kinematic", "mass": 80.0}
+        params.update({f"bodies.{name}.{key}": value for key, value in settings.items()})
+    params_file = tmp_path / "dig.yaml"
+    params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
+    domain = 61
+    node = NodeProcess(["--params-file", params_file], domain_id=domain, output="pipe")
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        client = rclpy.create_node("dig_client", context=context)
+        executor.add_node(client)
+        contacts: dict[str, list] = {name: [] for name in bodies}
+        pubs = {}
+        for name in bodies:
+            client.create_subscription(BodyContact, f"/bodies/{name}/contact", contacts[name].append, 10)
+            pubs[name] = client.create_publisher(PoseStamped, f"/bodies/{name}/pose", 10)
+        assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60.0)
+        start = time.monotonic()
+        while (elapsed := time.monotonic() - start) < 2.0:  # both at 0.2 m/s, 5 cm deep, mouth first
+            for name, body in bodies.items():
+                pose = PoseStamped()
+                pose.header.frame_id = "map"
+                pose.pose.orientation.w = 1.0
+                x, y, z = body["initial_position"]
+                pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x + 0.2 * elapsed, y, z
+                pubs[name].publish(pose)
+            executor.spin_once(timeout_sec=0.01)
+        assert spin_until(executor, lambda: contacts["bucket"] and contacts["blade"], 5.0)
+        assert max(m.load_volume_m3 for m in contacts["bucket"] if math.isfinite(m.load_volume_m3)) > 0.005
+        assert max(m.draught_n for m in contacts["blade"] if math.isfinite(m.draught_n)) > 100.0
+        client.destroy_node()
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        _, out = node.stop()
+    assert "Traceback" not in out, out
