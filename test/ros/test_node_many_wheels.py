@@ -2,6 +2,8 @@
 fails, every wheel presses the soil, and /diagnostics reports what a step costs."""
 from __future__ import annotations
 
+import time
+
 from rclpy.parameter import Parameter
 from terrain_deform_msgs.msg import BodyContact
 
@@ -34,6 +36,10 @@ def test_sixty_four_wheels_on_tf_step_without_errors():
             tree.tick()
 
         h.spin_for(4.0, every=publish)
+        # Half a second of sim time however busy the machine is (a throughput, not a test here).
+        deadline = time.monotonic() + 30.0
+        while h.node.sim.time <= 0.5 and time.monotonic() < deadline:
+            h.spin_for(0.5, every=publish)
         node = h.node
         assert node.step_errors == 0
         assert node.sim.time > 0.5, "stepping on (behind real time on two cores is counted, not fatal)"
