@@ -200,12 +200,15 @@ def node_samples_of_bodies(index, corners, offsets, node_x, node_y, stiffness, s
 
 
 @njit(cache=True)
-def swept_boxes(shape, dims, quat, kinematic, pos, vel, target, bound, centre, dt, half_cell, min_slack):
+def swept_boxes(shape, dims, quat, kinematic, pos, vel, target, bound, centre, dt, half_cell, min_slack, floor_gap):
     """Each body's boxes for the step: its shape's box as oriented now (shapes.world_half_extents)
     grown by its travel (to its target where kinematic, else its velocity over dt) and half a
     cell, as (lo, hi, reach of its bounding sphere), the same grown by its activation slack
     (min_slack, or twice its travel), and whether it needs that wider box freed: no centre yet
-    (NaN), or it moved farther from the centre than the slack covers."""
+    (NaN), or it moved farther from the centre than the slack covers. A body whose floor_gap is
+    positive (a cutting body: it has cut the ground below it to that far under its lowest point)
+    reaches down by its travel and half that gap only, in both boxes: the floor it leaves
+    touches nothing."""
     extents = world_half_extents(shape, dims, quat)
     n = pos.shape[0]
     lo = np.empty((n, 3))
@@ -231,6 +234,9 @@ def swept_boxes(shape, dims, quat, kinematic, pos, vel, target, bound, centre, d
             wide_lo[b, a] = lo[b, a] - slack
             wide_hi[b, a] = hi[b, a] + slack
             moved = max(moved, abs(pos[b, a] - centre[b, a]))
+        if floor_gap[b] > 0.0:
+            lo[b, 2] = pos[b, 2] - margin[2] + half_cell - 0.5 * floor_gap[b]
+            wide_lo[b, 2] = lo[b, 2]
         wide_reach[b] = reach[b] + slack
         wide[b] = np.isnan(centre[b, 0]) or moved > 0.5 * slack - longest
     return lo, hi, reach, wide_lo, wide_hi, wide_reach, wide

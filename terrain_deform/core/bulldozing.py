@@ -335,19 +335,37 @@ def relax_slopes(z, spacing, tan_limit, sweeps, tolerance, loose, wall):
     With `loose` (z's shape; NO_LAYER: none) a node gives at most its loose soil, and what moves
     stays loose where it lands (the ground under it stands as cut); `wall` nodes (NO_WALL: none)
     neither give nor take.
-    Returns the largest excess that moved in the last sweep (m)."""
+    Returns the largest excess that moved in the last sweep (m).
+
+    A node is looked at again only once it or a neighbour has changed since it was last looked at
+    (otherwise it would move nothing), within a box of such nodes: the same moves in the same order
+    as looking at every node every sweep, at the cost of the nodes that move."""
     rows, cols = z.shape
     layered = loose.shape[0] > 0
     walled = wall.shape[0] > 0
     straight = tan_limit * spacing
     diagonal = tan_limit * spacing * math.sqrt(2.0)
+    stale = np.ones((rows, cols), dtype=np.bool_)  # changed (or never looked at) since last looked at
+    # The box to look at: every node, or with a loose layer those that hold some.
+    r_lo, r_hi, c_lo, c_hi = 0, rows - 1, 0, cols - 1
+    if layered:
+        r_lo, r_hi, c_lo, c_hi = rows, -1, cols, -1
+        for r in range(rows):
+            for c in range(cols):
+                if loose[r, c] > 0.0:
+                    r_lo, r_hi, c_lo, c_hi = min(r_lo, r), max(r_hi, r), min(c_lo, c), max(c_hi, c)
     worst = 0.0
     for _ in range(sweeps):
         worst = 0.0
-        for r in range(rows):
-            for c in range(cols):
-                if walled and wall[r, c]:
+        n_lo, n_hi, m_lo, m_hi = rows, -1, cols, -1  # the box of the nodes this sweep changes
+        r = r_lo
+        while r <= r_hi:
+            c = c_lo
+            while c <= c_hi:
+                if not stale[r, c] or (walled and wall[r, c]):
+                    c += 1
                     continue
+                stale[r, c] = False
                 for dr in range(-1, 2):
                     for dc in range(-1, 2):
                         if dr == 0 and dc == 0:
@@ -369,6 +387,15 @@ def relax_slopes(z, spacing, tan_limit, sweeps, tolerance, loose, wall):
                             if layered:
                                 loose[r, c] -= moved
                                 loose[rr, cc] += moved
+                            # Both nodes and their neighbours are to be looked at again.
+                            a_lo, a_hi = max(min(r, rr) - 1, 0), min(max(r, rr) + 1, rows - 1)
+                            b_lo, b_hi = max(min(c, cc) - 1, 0), min(max(c, cc) + 1, cols - 1)
+                            stale[a_lo:a_hi + 1, b_lo:b_hi + 1] = True
+                            r_lo, r_hi, c_lo, c_hi = min(r_lo, a_lo), max(r_hi, a_hi), min(c_lo, b_lo), max(c_hi, b_hi)
+                            n_lo, n_hi, m_lo, m_hi = min(n_lo, a_lo), max(n_hi, a_hi), min(m_lo, b_lo), max(m_hi, b_hi)
+                c += 1
+            r += 1
         if worst < tolerance:
             break
+        r_lo, r_hi, c_lo, c_hi = n_lo, n_hi, m_lo, m_hi
     return worst

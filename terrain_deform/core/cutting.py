@@ -24,6 +24,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from .bodies import CutTerms
 from .bulldozing import NO_WALL, relax_slopes
@@ -92,66 +93,133 @@ def cut(surface: np.ndarray, loose_of_box, geometry, material: Material, centre_
     if window is None:
         return none
     (row0, col0, _, _), z, loose, dx, dy = window
-    s = dx * blade.u[0] + dy * blade.u[1]  # along the travel, from the blade's centre
-    lateral = dx * blade.e[0] + dy * blade.e[1]
-    in_lanes = np.abs(lateral) <= blade.half_width
-    ahead = in_lanes & (s > blade.front) & (s <= blade.front + 2.0 * h)
-    if not ahead.any():
+    lanes = (blade.u[0], blade.u[1], blade.e[0], blade.e[1], blade.half_width, blade.front)
+    new_z, new_loose = z.copy(), loose.copy()
+    wall = np.zeros(z.shape, dtype=np.bool_)
+    n_ahead, ground_depth, face_depth, cut_m3, loaded_m3 = _cut_nodes(
+        z, loose, dx[0], dy[:, 0], h, *lanes, travel, blade.edge_z, room_m3, new_z, new_loose, wall)
+    if n_ahead == 0:
         return none
-    depth = float(np.mean(np.maximum(z[ahead] - loose[ahead] - blade.edge_z, 0.0)))
-    cohesion = material.cohesion_pa
-    pile_pushed = depth < MIN_CUT_DEPTH_M
-    if pile_pushed:  # its edge above the ground: it pushes loose soil, a wedge without cohesion
-        depth = float(np.mean(np.maximum(z[ahead] - blade.edge_z, 0.0)))
-        cohesion = 0.0
-
-    swept = in_lanes & (s >= -blade.front - travel - 0.5 * h) & (s <= blade.front)
-    taken = np.where(swept, np.maximum(z - (blade.edge_z - FLOOR_CLEARANCE_M), 0.0), 0.0)
-    new_z = z - taken
-    new_loose = np.maximum(loose - taken, 0.0)
-    lanes = np.floor((lateral + blade.half_width) / h).astype(np.int64)
-    n_lanes = int(lanes[in_lanes].max()) + 1 if in_lanes.any() else 1
-    lanes = np.clip(lanes, 0, n_lanes - 1)
-    cut_in_lane = np.bincount(lanes[swept], weights=taken[swept], minlength=n_lanes)
-    cut_m3 = float(cut_in_lane.sum()) * h * h
-    loaded_m3 = min(cut_m3, max(room_m3, 0.0))
-    if loaded_m3 > 0.0:  # into the bucket, every lane alike; the rest piles ahead
-        cut_in_lane *= 1.0 - loaded_m3 / cut_m3
-    nodes_ahead = np.bincount(lanes[ahead], minlength=n_lanes).astype(np.float64)
-    # A lane with no node ahead (a blade across the grid's axes) shares its soil with all of them.
-    orphan = float(cut_in_lane[nodes_ahead == 0.0].sum())
-    per_node = np.where(nodes_ahead > 0.0, cut_in_lane / np.maximum(nodes_ahead, 1.0), 0.0)
-    deposit = np.where(ahead, per_node[lanes] + orphan / ahead.sum(), 0.0)
-    new_z += deposit
-    new_loose += deposit
-    wall = in_lanes & (s >= -blade.front - 0.5 * h) & (s <= blade.front)
+    # With its edge above the ground it pushes loose soil: a wedge without cohesion.
+    pile_pushed = ground_depth < MIN_CUT_DEPTH_M
+    depth, cohesion = (face_depth, 0.0) if pile_pushed else (ground_depth, material.cohesion_pa)
     relax_slopes(new_z, h, tan_repose, SLUMP_SWEEPS, SLUMP_TOLERANCE_M, new_loose, wall)
 
     force = np.zeros(3)
-    surcharge = draught_n = 0.0
+    surcharge = draught_n = wedge = 0.0
+    phi = material.friction_angle_deg
     if depth >= MIN_CUT_DEPTH_M:
-        phi = material.friction_angle_deg
         bare = blade_force(2.0 * blade.half_width, depth, material.bulk_density, cohesion, phi,
                            rake_angle_deg=blade.rake_deg)
         wedge = depth * (1.0 / math.tan(math.radians(blade.rake_deg))
                          + 1.0 / math.tan(math.radians(bare.failure_angle_deg)))
-        on_wedge = in_lanes & (s > blade.front) & (s <= blade.front + max(wedge, h))
-        # The pile on the wedge, above the height the blade pushes (all of it where it cuts ground).
-        above = np.maximum(new_z - blade.edge_z - depth, 0.0) if pile_pushed else new_loose
-        surcharge = material.bulk_density * GRAVITY * float(np.mean(np.minimum(above, new_loose)[on_wedge]))
+    pile_on_wedge, box, pile_top = _after_cut(z, loose, new_z, new_loose, dx[0], dy[:, 0], h, *lanes,
+                                              max(wedge, h), pile_pushed, blade.edge_z + depth)
+    if depth >= MIN_CUT_DEPTH_M:
+        surcharge = material.bulk_density * GRAVITY * pile_on_wedge
         draught = blade_force(2.0 * blade.half_width, depth, material.bulk_density, cohesion, phi,
                               rake_angle_deg=blade.rake_deg, surcharge=surcharge)
         force[:2] = -draught.horizontal * blade.u
         force[2] = -draught.vertical
         draught_n = draught.horizontal
-    change, loose_change = new_z - z, new_loose - loose
-    rows, cols = np.nonzero((change != 0.0) | (loose_change != 0.0))
-    if len(rows) == 0:
+    if box[0] < 0:
         return none
-    r0, r1, c0, c1 = int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
+    r0, c0, r1, c1 = box
     terms = CutTerms(depth, surcharge, draught_n, cut_m3, loaded_m3)
-    return CutResult((row0 + r0, col0 + c0, row0 + r1 - 1, col0 + c1 - 1), np.ascontiguousarray(change[r0:r1, c0:c1]),
-                     np.ascontiguousarray(loose_change[r0:r1, c0:c1]), force, terms, float(new_loose.max()))
+    return CutResult((row0 + r0, col0 + c0, row0 + r1, col0 + c1),
+                     np.ascontiguousarray(new_z[r0:r1 + 1, c0:c1 + 1] - z[r0:r1 + 1, c0:c1 + 1]),
+                     np.ascontiguousarray(new_loose[r0:r1 + 1, c0:c1 + 1] - loose[r0:r1 + 1, c0:c1 + 1]),
+                     force, terms, pile_top)
+
+
+@njit(cache=True)
+def _cut_nodes(z, loose, dx, dy, h, u0, u1, e0, e1, half_width, front, travel, edge_z, room_m3, new_z, new_loose,
+               wall):
+    """The cut over a window whose nodes lie dx (by column) and dy (by row) from the blade's centre (steps 1 and 2
+    of the module's list): into new_z and new_loose (copies of z and loose), the blade's footprint
+    marked in `wall`. Returns (nodes just ahead of the face, their mean ground depth below them
+    (the surface less the loose layer) and mean surface height above the edge, m3 cut, m3 of it
+    loaded); nothing is cut where no node lies ahead."""
+    rows, cols = z.shape
+    n_ahead = 0
+    ground = face = 0.0
+    for r in range(rows):
+        for c in range(cols):
+            s, lateral = _along_across(dx[c], dy[r], u0, u1, e0, e1)
+            if abs(lateral) <= half_width and front < s <= front + 2.0 * h:
+                n_ahead += 1
+                ground += max(z[r, c] - loose[r, c] - edge_z, 0.0)
+                face += max(z[r, c] - edge_z, 0.0)
+    if n_ahead == 0:
+        return 0, 0.0, 0.0, 0.0, 0.0
+    n_lanes = int(math.floor(2.0 * half_width / h)) + 1
+    cut_in_lane = np.zeros(n_lanes)
+    nodes_ahead = np.zeros(n_lanes)
+    floor = edge_z - FLOOR_CLEARANCE_M
+    for r in range(rows):
+        for c in range(cols):
+            s, lateral = _along_across(dx[c], dy[r], u0, u1, e0, e1)
+            if abs(lateral) > half_width:
+                continue
+            lane = min(int(math.floor((lateral + half_width) / h)), n_lanes - 1)
+            if front < s <= front + 2.0 * h:
+                nodes_ahead[lane] += 1.0
+            if -front - travel - 0.5 * h <= s <= front:
+                taken = max(z[r, c] - floor, 0.0)
+                new_z[r, c] = z[r, c] - taken
+                new_loose[r, c] = max(loose[r, c] - taken, 0.0)
+                cut_in_lane[lane] += taken
+                wall[r, c] = s >= -front - 0.5 * h
+    cut_m3 = cut_in_lane.sum() * h * h
+    loaded_m3 = min(cut_m3, max(room_m3, 0.0))
+    if loaded_m3 > 0.0:  # into the bucket, every lane alike; the rest piles ahead
+        cut_in_lane *= 1.0 - loaded_m3 / cut_m3
+    # A lane with no node ahead (a blade across the grid's axes) shares its soil with all of them.
+    orphan = 0.0
+    for lane in range(n_lanes):
+        if nodes_ahead[lane] == 0.0:
+            orphan += cut_in_lane[lane]
+    for r in range(rows):
+        for c in range(cols):
+            s, lateral = _along_across(dx[c], dy[r], u0, u1, e0, e1)
+            if abs(lateral) <= half_width and front < s <= front + 2.0 * h:
+                lane = min(int(math.floor((lateral + half_width) / h)), n_lanes - 1)
+                deposit = cut_in_lane[lane] / nodes_ahead[lane] + orphan / n_ahead
+                new_z[r, c] += deposit
+                new_loose[r, c] += deposit
+    return n_ahead, ground / n_ahead, face / n_ahead, cut_m3, loaded_m3
+
+
+@njit(cache=True)
+def _after_cut(z, loose, new_z, new_loose, dx, dy, h, u0, u1, e0, e1, half_width, front, wedge, pile_pushed,
+               face_top):
+    """After the pile has slumped (step 4's surcharge): the mean height of the pile on the failure
+    wedge, `wedge` m ahead of the face (with the pile pushed, only what stands above the face's
+    top, face_top; loose soil cut through counts whole), the node box that changed (rows, cols;
+    -1 for none) and the loose layer's highest point."""
+    rows, cols = z.shape
+    on_wedge = 0
+    height = pile_top = 0.0
+    r0 = c0 = rows + cols
+    r1 = c1 = -1
+    for r in range(rows):
+        for c in range(cols):
+            pile_top = max(pile_top, new_loose[r, c])
+            if new_z[r, c] != z[r, c] or new_loose[r, c] != loose[r, c]:
+                r0, r1, c0, c1 = min(r0, r), max(r1, r), min(c0, c), max(c1, c)
+            s, lateral = _along_across(dx[c], dy[r], u0, u1, e0, e1)
+            if abs(lateral) <= half_width and front < s <= front + wedge:
+                above = max(new_z[r, c] - face_top, 0.0) if pile_pushed else new_loose[r, c]
+                height += min(above, new_loose[r, c])
+                on_wedge += 1
+    if r1 < 0:
+        return 0.0, (-1, -1, -1, -1), pile_top
+    return height / max(on_wedge, 1), (r0, c0, r1, c1), pile_top
+
+
+@njit(cache=True, inline="always")
+def _along_across(dx, dy, u0, u1, e0, e1):
+    return dx * u0 + dy * u1, dx * e0 + dy * e1
 
 
 def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy: np.ndarray, across: np.ndarray,
@@ -179,6 +247,24 @@ def pour(surface: np.ndarray, loose_of_box, geometry, material: Material, lip_xy
     new_z, new_loose = z + rise, loose + rise
     relax_slopes(new_z, h, tan_repose, SLUMP_SWEEPS, SLUMP_TOLERANCE_M, new_loose, NO_WALL)
     return box, new_z - z, new_loose - loose
+
+
+def mouth_crossing(centre: np.ndarray, turn: np.ndarray, half: np.ndarray, point: np.ndarray) -> float | None:
+    """Where soil falling straight down from `point` enters a bucket's mouth (the face at +x of
+    its frame; centre, rotation (3, 3) and half-edges): the height at which it crosses the
+    opening, or None where it misses it, or the mouth faces down or sideways (the soil would not
+    stay in)."""
+    normal = turn[:, 0]
+    if normal[2] <= 1e-6:
+        return None
+    mouth = centre + normal * half[0]
+    z = float(mouth[2] - (normal[0] * (point[0] - mouth[0]) + normal[1] * (point[1] - mouth[1])) / normal[2])
+    if z > point[2]:
+        return None
+    hit = np.array([point[0], point[1], z]) - mouth
+    if abs(float(turn[:, 1] @ hit)) <= half[1] and abs(float(turn[:, 2] @ hit)) <= half[2]:
+        return z
+    return None
 
 
 def _window(surface, loose_of_box, geometry, centre_xy, reach: float):

@@ -43,7 +43,7 @@ from .broad_phase import (
 from .bulldozing import BermMemory, update_berms
 from .contact_law import LAW_GAP, contact_law_from_columns, loading_exponent
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
-from .cutting import MIN_TRAVEL_M, POUR_SECONDS, blade_geometry, cut, pour
+from .cutting import FLOOR_CLEARANCE_M, MIN_TRAVEL_M, POUR_SECONDS, blade_geometry, cut, mouth_crossing, pour
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, bilinear_heights, union_box
@@ -418,41 +418,43 @@ class TerrainSimulator:
 
     def _cut(self) -> tuple[list[tuple[np.ndarray, CutTerms] | None], tuple | None]:
         """Cutting bodies cut the soil on their path and pile it ahead of them, buckets hold it
-        and pour it over their lip once tipped (core.cutting): each body's (force, terms) (None
-        for bodies that do not cut, and for blades on steps they cut nothing) and the box of the
-        change. A blast patch owns the ground it blasts: nothing is cut or poured while one
-        settles."""
+        and pour it over their lip once tipped (core.cutting), into another bucket's mouth where
+        it falls into one: each body's (force, terms) (None for bodies that do not cut, and for
+        blades on steps they cut nothing) and the box of the change. A blast patch owns the
+        ground it blasts: nothing is cut or poured while one settles."""
         b = self.body_arrays
         results: list[tuple[np.ndarray, CutTerms] | None] = [None] * len(self.bodies)
         box = None
         if self.patches or self.queued:
             return results, box
-        density = self.material.bulk_density
+        cuts = {}
         for i, body in enumerate(self.bodies):
             if not body.cutting:
                 continue
             travel = self._kin_target[i, :2] - b.pos[i, :2]
             length = float(np.hypot(travel[0], travel[1]))
-            load = self.loads.get(i, 0.0)
             force, terms = np.zeros(3), CutTerms(0.0, 0.0, 0.0, 0.0)
             if length >= MIN_TRAVEL_M:
                 turn = rotation(b.quat[i])
                 blade = blade_geometry(turn, np.asarray(body.dimensions), float(self._kin_target[i, 2]), travel)
                 # A bucket takes soil in through its mouth only: moved back, its back wall is a blade.
-                room = body.capacity_m3 - load if float(travel @ turn[:2, 0]) > 0.0 else 0.0
+                room = body.capacity_m3 - self.loads.get(i, 0.0) if float(travel @ turn[:2, 0]) > 0.0 else 0.0
                 result = cut(self.soil.surface, self._loose_box, self.geometry, self.material, self._kin_target[i, :2],
                              blade, length, room, self._pile_heights.get(i, 0.0))
                 self._pile_heights[i] = result.pile_height
                 if result.box is not None:
                     box = union_box(box, self._put_down(result.box, result.change, result.loose_change))
                     force, terms = result.force, result.terms
-                    load += terms.load_m3
+                    if body.shape == BodyShape.BUCKET:
+                        self.loads[i] = self.loads.get(i, 0.0) + terms.load_m3
+            cuts[i] = (force, terms)
+        for i, body in enumerate(self.bodies):
             if body.shape == BodyShape.BUCKET:
-                poured = self._pour(i, body, load)
-                if poured is not None:
-                    load -= poured[0]
-                    box = union_box(box, poured[1])
-                self.loads[i] = load
+                box = union_box(box, self._pour(i, body))
+        density = self.material.bulk_density
+        for i, (force, terms) in cuts.items():
+            if self.bodies[i].shape == BodyShape.BUCKET:
+                load = self.loads.get(i, 0.0)
                 force = force + np.array([0.0, 0.0, -density * GRAVITY * load])  # the load's weight
                 results[i] = (force, terms._replace(load_m3=load, load_kg=density * load))
             elif terms.cut_m3 > 0.0 or terms.depth > 0.0:
@@ -466,9 +468,12 @@ class TerrainSimulator:
         add_to_box(self.loose.index, box[0], box[1], loose_change)
         return box
 
-    def _pour(self, i: int, body: RigidBody, load: float):
+    def _pour(self, i: int, body: RigidBody):
         """A bucket tipped with its mouth more than the angle of repose below the horizontal pours
-        its load over its lip, emptying in POUR_SECONDS: (volume poured, box changed), or None."""
+        its load over its lip, emptying in POUR_SECONDS: into the first bucket whose mouth the
+        soil falls into from the lip (as much as it has room for), the rest onto the ground. The
+        box of the ground changed, or None."""
+        load = self.loads.get(i, 0.0)
         if load <= 0.0:
             return None
         b = self.body_arrays
@@ -483,11 +488,33 @@ class TerrainSimulator:
         if span < 1e-6:
             return None
         volume = min(load, body.capacity_m3 * self.dt / POUR_SECONDS)
+        self.loads[i] = load - volume
+        receiver = self._bucket_below(lip, i)
+        if receiver is not None:
+            caught = min(volume, self.bodies[receiver].capacity_m3 - self.loads.get(receiver, 0.0))
+            self.loads[receiver] = self.loads.get(receiver, 0.0) + caught
+            volume -= caught
+        if volume <= 0.0:
+            return None
         poured = pour(self.soil.surface, self._loose_box, self.geometry, self.material, lip[:2], across / span,
                       half[1] * span, volume)
-        if poured is None:
+        if poured is None:  # off the grid: it stays in the bucket
+            self.loads[i] += volume
             return None
-        return volume, self._put_down(*poured)
+        return self._put_down(*poured)
+
+    def _bucket_below(self, point: np.ndarray, pouring: int) -> int | None:
+        """The bucket (other than `pouring`) whose mouth soil falling straight down from point
+        enters first, or None."""
+        b = self.body_arrays
+        best, highest = None, -math.inf
+        for j, body in enumerate(self.bodies):
+            if j == pouring or body.shape != BodyShape.BUCKET:
+                continue
+            z = mouth_crossing(b.pos[j], rotation(b.quat[j]), np.asarray(body.dimensions), point)
+            if z is not None and z > highest:
+                best, highest = j, z
+        return best
 
     def _loose_box(self, row0: int, col0: int, row1: int, col1: int) -> np.ndarray:
         out = np.zeros((row1 - row0 + 1, col1 - col0 + 1))
@@ -723,7 +750,7 @@ class TerrainSimulator:
         centres = np.array([self._activation_centre.get(i, unset) for i in range(n)])
         lo, hi, reach, wide_lo, wide_hi, wide_reach, needs_wide = swept_boxes(
             b.shape, b.dims, b.quat, b.mode == MODE_KINEMATIC, b.pos, b.vel, self._kin_target, b.bound, centres,
-            self.dt, 0.5 * g.resolution, ACTIVATION_SLACK * g.resolution)
+            self.dt, 0.5 * g.resolution, ACTIVATION_SLACK * g.resolution, self._floor_gaps())
         cells, cell_offsets = self._cells(lo, hi, b.pos, reach)
         corners, corner_offsets = corners_of_bodies(cells, cell_offsets, g.size_x)
         wide = np.nonzero(needs_wide)[0]
@@ -768,6 +795,11 @@ class TerrainSimulator:
                                                   g.resolution)
         bvh.nodes_visited += visited
         return cells, offsets
+
+    def _floor_gaps(self) -> np.ndarray:
+        """How far below each body's lowest point it has cut the ground (core.cutting), m: 0 for
+        bodies that do not cut."""
+        return np.array([FLOOR_CLEARANCE_M if body.cutting else 0.0 for body in self.bodies])
 
     def _samples_per_side(self) -> np.ndarray:
         """Contact samples per cell side of each body: one (its nodes), or where a body spans few

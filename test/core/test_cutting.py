@@ -192,3 +192,102 @@ def test_ten_digs_carries_and_dumps_keep_the_soil():
     tan_repose = math.tan(math.radians(sim.material.angle_of_repose_deg))
     slope = np.abs(np.diff(z[:, int(3.3 / h):], axis=1)) / h
     assert slope[pile[:, 1:] & pile[:, :-1]].max() <= tan_repose * 1.05
+
+
+def _mouth_up():
+    """A bucket turned mouth up (-90 deg about +y): a hopper open to the sky."""
+    half = math.radians(-90.0) / 2.0
+    return (math.cos(half), 0.0, math.sin(half), 0.0)
+
+
+def test_soil_poured_over_another_buckets_mouth_falls_in_and_is_its_load():
+    sim = _bucket_sim(cells_x=200)
+    # A second bucket stands mouth up clear of the ground (0.4 m tall that way, its floor 5 cm
+    # up): its mouth, 0.3 m x 0.5 m, is 0.45 m up, under where the first one's lip will be.
+    tip_x = 2.6
+    lip_x = tip_x + 0.2 * math.cos(math.radians(70.0)) - 0.15 * math.sin(math.radians(70.0))
+    sim.add_body(RigidBody("hopper", 0.3, 80.0, mode="kinematic", shape="bucket", size=(0.4, 0.5, 0.3),
+                           position=(lip_x, 0.8, 0.25)))
+    sim.set_body_pose("hopper", (lip_x, 0.8, 0.25), orientation=_mouth_up())
+    z_cut = -0.05 + 0.15
+    _move(sim, (0.6, 0.8, 1.0), (0.6, 0.8, 0.16), 0.5)
+    _move(sim, (0.6, 0.8, 0.16), (0.75, 0.8, z_cut), 0.5)
+    _move(sim, (0.75, 0.8, z_cut), (1.05, 0.8, z_cut), 1.0)
+    lifted = _move(sim, (1.05, 0.8, z_cut), (1.05, 0.8, 0.9), 1.0)
+    _move(sim, (1.05, 0.8, 0.9), (tip_x, 0.8, 0.9), 1.0)
+    ground_before = _soil_m3(sim)
+    held = lifted.cut.load_m3
+    assert held > 0.005
+    steps = int(round(2.0 / sim.dt))
+    for _ in range(steps):  # tipped 70 deg above the hopper's mouth: it pours everything out
+        sim.set_body_pose("bucket", (tip_x, 0.8, 0.9), orientation=_tilt(70.0))
+        reports = sim.step().bodies
+    bucket, hopper = reports
+    assert bucket.cut.load_m3 == pytest.approx(0.0, abs=1e-12)
+    # All of it in the hopper, none on the ground; the hopper's wrench is its load's weight.
+    assert hopper.cut.load_m3 == pytest.approx(held, rel=1e-9)
+    assert _soil_m3(sim) == pytest.approx(ground_before, abs=1e-9)
+    density = sim.material.bulk_density
+    assert hopper.force[2] == pytest.approx(-density * 9.81 * held, rel=1e-6) and not hopper.in_contact
+    # Poured beside the hopper's mouth, it goes to the ground.
+    sim.set_body_pose("hopper", (lip_x + 1.0, 0.8, 0.25), orientation=_mouth_up())
+    sim.loads[0] = 0.01
+    for _ in range(steps):
+        sim.set_body_pose("bucket", (tip_x, 0.8, 0.9), orientation=_tilt(70.0))
+        reports = sim.step().bodies
+    assert reports[1].cut.load_m3 == pytest.approx(held, rel=1e-9)
+    assert _soil_m3(sim) == pytest.approx(ground_before + 0.01, rel=1e-3)
+
+
+def test_a_load_dumped_into_a_crater_fills_it():
+    sim = _bucket_sim(cells_x=200)
+    crater_x = 2.6
+    sim.explode((crater_x, 0.8, 0.0), 0.2)  # 9 l, 10 cm deep in sand
+    for _ in range(600):
+        sim.step()
+        if not sim.patches and not sim.blasts:
+            break
+    assert not sim.patches
+    h = sim.geometry.resolution
+    x = sim.geometry.origin_x + (np.arange(sim.geometry.size_x) + 0.5) * h
+    y = sim.geometry.origin_y + (np.arange(sim.geometry.size_y) + 0.5) * h
+    around = np.hypot(x[None, :] - crater_x, y[:, None] - 0.8) <= 0.45
+
+    def deficit():  # the crater's volume below the level ground, m^3
+        return float(np.sum(np.maximum(-sim.soil.surface.astype(np.float64), 0.0)[around])) * h * h
+
+    def soil():
+        return float(np.sum(sim.soil.surface.astype(np.float64))) * h * h + sim.loads.get(0, 0.0)
+
+    empty, deepest, before = deficit(), -float(sim.soil.surface[around].min()), soil()
+    assert empty > 0.005 and deepest > 0.05
+    tip_x = crater_x - 0.2 * math.cos(math.radians(70.0)) + 0.15 * math.sin(math.radians(70.0))
+    _, lifted, _, _ = _dig_carry_dump(sim, 0.3, tip_x)
+    load = lifted.cut.load_m3
+    assert load > 0.005 and sim.loads[0] == pytest.approx(0.0, abs=1e-12)
+    # The soil is kept through the dig and the dump, and the crater holds most of the load.
+    assert soil() == pytest.approx(before, abs=0.005 * load)
+    assert empty - deficit() >= 0.8 * min(load, empty)
+    assert -float(sim.soil.surface[around].min()) < deepest - 0.02
+
+
+def test_the_floor_a_bucket_cut_is_left_pinned_and_one_pressed_straight_down_still_bears():
+    sim = _bucket_sim()
+    z_cut = -0.05 + 0.15
+    _move(sim, (0.6, 0.8, 1.0), (0.6, 0.8, 0.16), 0.5)
+    _move(sim, (0.6, 0.8, 0.16), (0.75, 0.8, z_cut), 0.5)
+    dug = _move(sim, (0.75, 0.8, z_cut), (1.05, 0.8, z_cut), 1.0)
+    assert dug.cut.depth == pytest.approx(0.05, rel=0.05)
+    # The floor under the bucket, more than a cell in from its sides and face (the cells there
+    # reach the uncut ground), is 1 mm below it: it touches nothing, and its particles stay pinned.
+    h = sim.geometry.resolution
+    p = sim.soil.particles
+    rows, cols = np.divmod(p.home[p.free], sim.geometry.size_x)
+    x, y = (cols + 0.5) * h, (rows + 0.5) * h
+    under = (np.abs(x - 1.05) < 0.2 - 1.5 * h) & (np.abs(y - 0.8) < 0.25 - 1.5 * h)
+    assert not under.any()
+    # Lowered flat onto fresh ground without moving on, the bucket's floor presses it as a box's does.
+    for k in range(1, 31):
+        sim.set_body_pose("bucket", (2.2, 0.8, 0.16 - 0.03 * k / 30), orientation=_tilt(0.0))
+        report = sim.step().bodies[0]
+    assert report.in_contact and report.force[2] > 100.0
