@@ -68,7 +68,7 @@ from .state import (
     set_at_nodes,
     step_loads,
 )
-from .surface import COMPACT_EVERY_STEPS, MAX_SUBSTEPS, SAFETY, SurfaceSim, checked_heights
+from .surface import COMPACT_EVERY_STEPS, MAX_SUBSTEPS, SAFETY, SurfaceSim, checked_heights, shifted
 from .types import BodyMode, BodyShape
 
 log = logging.getLogger(__name__)
@@ -270,6 +270,23 @@ class TerrainSimulator:
         """Make heights the initial surface and reset onto it (bodies to their initial states)."""
         self.soil.initial = checked_heights(self.geometry, heights)
         self.reset()
+
+    def move_window(self, geometry: GridGeometry, rows: int, cols: int, incoming) -> None:
+        """Move the grid over a larger world by (rows, cols) nodes to `geometry` between steps
+        (core.world; SurfaceSim.move_window): the ground in view keeps everything, the ground
+        coming into view comes from incoming(row0, col0, row1, col1) as (heights, initial heights,
+        disturbance) over that box of the new grid. Bodies keep their world poses. Refused
+        (ValueError) while a blast is in progress or where a free particle would leave the view."""
+        if self.patches or self.queued:
+            raise ValueError("a blast is in progress: move the grid once it has settled")
+        self.soil.move_window(geometry, rows, cols, incoming)
+        for name in ("pressure", "loose"):
+            layer = TileMap(geometry.size_x, geometry.size_y, np.float32, 0.0)
+            layer.fill_from(shifted(getattr(self, name).to_dense(), rows, cols)[0])
+            setattr(self, name, layer)
+        self.geometry = geometry
+        self.berms.start(self.soil.particles.z_rest)
+        self._activation_centre = {}
 
     def add_body(self, body: RigidBody) -> int:
         if body.name in self._body_index:

@@ -179,6 +179,27 @@ class TileMap:
         tiles = (tr * self.index.tiles_x + tc).ravel()
         self._allocate(tiles[self.index.tile_block[tiles] < 0])
 
+    def to_dense(self) -> np.ndarray:
+        """Every node's value as a (size_y, size_x) array (`fill` where a tile has no block)."""
+        ix = self.index
+        tiles_y = len(ix.tile_block) // ix.tiles_x
+        blocks = np.vstack([ix.blocks, np.full((1, TILE * TILE), self.fill, dtype=ix.blocks.dtype)])
+        tiled = blocks[np.where(ix.tile_block >= 0, ix.tile_block, len(ix.blocks))]
+        dense = tiled.reshape(tiles_y, ix.tiles_x, TILE, TILE).transpose(0, 2, 1, 3)
+        return dense.reshape(tiles_y * TILE, ix.tiles_x * TILE)[:ix.size_y, :ix.size_x].copy()
+
+    def fill_from(self, dense: np.ndarray) -> None:
+        """Take every node's value from a (size_y, size_x) array; only tiles holding a value other
+        than `fill` get a block (the map must be empty)."""
+        ix = self.index
+        tiles_y = len(ix.tile_block) // ix.tiles_x
+        padded = np.full((tiles_y * TILE, ix.tiles_x * TILE), self.fill, dtype=ix.blocks.dtype)
+        padded[:ix.size_y, :ix.size_x] = dense
+        tiled = padded.reshape(tiles_y, TILE, ix.tiles_x, TILE).transpose(0, 2, 1, 3).reshape(-1, TILE * TILE)
+        used = np.nonzero((tiled != self.fill).any(axis=1))[0]
+        self._allocate(used)
+        self.index.blocks[self.index.tile_block[used]] = tiled[used]
+
     def lookup(self, nodes: np.ndarray) -> np.ndarray:
         """The value at each flat node index, `fill` where the tile has no block (vectorised)."""
         nodes = np.asarray(nodes, dtype=np.int64)
@@ -195,6 +216,13 @@ class NodeIndexMap(TileMap):
 
     def __init__(self, size_x: int, size_y: int):
         super().__init__(size_x, size_y, np.int32, -1)
+
+    def fill_from_nodes(self, nodes: np.ndarray, particles: np.ndarray) -> None:
+        """Each of these flat node indices holds that particle (vectorised; the nodes distinct)."""
+        rows, cols = np.divmod(np.asarray(nodes, dtype=np.int64), self.index.size_x)
+        tiles = (rows >> TILE_SHIFT) * self.index.tiles_x + (cols >> TILE_SHIFT)
+        self._allocate(np.unique(tiles[self.index.tile_block[tiles] < 0]))
+        self.index.blocks[self.index.tile_block[tiles], ((rows & TILE_MASK) << TILE_SHIFT) | (cols & TILE_MASK)] = particles
 
     def lookup(self, nodes: np.ndarray) -> np.ndarray:
         return super().lookup(nodes).astype(np.int64)

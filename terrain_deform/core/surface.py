@@ -63,6 +63,22 @@ def checked_heights(geometry: GridGeometry, heights) -> np.ndarray:
     return np.array(heights, dtype=HEIGHT_DTYPE)
 
 
+def shifted(grid: np.ndarray, rows: int, cols: int, fill=0.0) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
+    """grid seen from a window moved by (rows, cols) nodes (new[r, c] = grid[r + rows, c + cols]),
+    `fill` where that lies outside it; and the node boxes (row0, col0, row1, col1, inclusive) of
+    the new window not covered by the old one (at most two)."""
+    size_y, size_x = grid.shape
+    out = np.full_like(grid, fill)
+    r0, r1 = max(0, -rows), min(size_y, size_y - rows)
+    c0, c1 = max(0, -cols), min(size_x, size_x - cols)
+    if r0 >= r1 or c0 >= c1:
+        return out, [(0, 0, size_y - 1, size_x - 1)]
+    out[r0:r1, c0:c1] = grid[r0 + rows:r1 + rows, c0 + cols:c1 + cols]
+    boxes = [(a, 0, b - 1, size_x - 1) for a, b in ((0, r0), (r1, size_y)) if b > a]
+    boxes += [(r0, a, r1 - 1, b - 1) for a, b in ((0, c0), (c1, size_x)) if b > a]
+    return out, boxes
+
+
 def _box(box: np.ndarray):
     return None if box[0] < 0 else (int(box[0]), int(box[1]), int(box[2]), int(box[3]))
 
@@ -150,6 +166,47 @@ class SurfaceSim:
                 p.z_virgin[inside] += dz
         self.bvh.mark_dirty_box(row0, col0, row1, col1)
         return inside, dz
+
+    def move_window(self, geometry: GridGeometry, rows: int, cols: int, incoming) -> None:
+        """Move the grid over the world by (rows, cols) nodes to `geometry` (its new node (r, c) is
+        the old (r + rows, c + cols); same size and resolution). What stays in view keeps its
+        heights, surface, undisturbed surface and particles; incoming(row0, col0, row1, col1), a
+        node box of the new grid, gives (heights, initial heights, disturbance) of the ground coming
+        into view. Pinned particles that leave the view are dropped; a free one may not leave
+        (ValueError: wait until it has come to rest)."""
+        old = self.geometry
+        if (geometry.size_x, geometry.size_y, geometry.resolution) != (old.size_x, old.size_y, old.resolution):
+            raise ValueError("a moved grid keeps its size and resolution")
+        p = self.store.live
+        row, col = np.divmod(p.home, old.size_x)
+        row, col = row - rows, col - cols
+        keep = (row >= 0) & (row < geometry.size_y) & (col >= 0) & (col < geometry.size_x)
+        if np.any(p.free & ~keep):
+            raise ValueError("a free particle would leave the grid")
+        heights, new_boxes = shifted(self.heights, rows, cols)
+        surface, _ = shifted(self.surface, rows, cols)
+        initial, _ = shifted(self.initial, rows, cols)
+        disturbance, _ = shifted(self.disturbance.to_dense(), rows, cols)
+        for box in new_boxes:
+            r0, c0, r1, c1 = box
+            h, i, d = incoming(*box)
+            heights[r0:r1 + 1, c0:c1 + 1] = h
+            surface[r0:r1 + 1, c0:c1 + 1] = h
+            initial[r0:r1 + 1, c0:c1 + 1] = i
+            disturbance[r0:r1 + 1, c0:c1 + 1] = d
+        self.geometry = geometry
+        self.node_x, self.node_y = geometry.node_xy()
+        self.heights, self.surface, self.initial = heights, surface, initial
+        self.disturbance = TileMap(geometry.size_x, geometry.size_y, np.float32, 0.0)
+        self.disturbance.fill_from(disturbance)
+        self.store.take(keep)
+        homes = row[keep] * geometry.size_x + col[keep]
+        self.store.live.home[:] = homes
+        self.nodes = NodeIndexMap(geometry.size_x, geometry.size_y)
+        self.nodes.fill_from_nodes(homes, np.arange(len(homes), dtype=np.int32))
+        self.neighbours = BondList()
+        self.halo_pending = True
+        self.bvh = TerrainBVH(geometry, self.surface, lazy=self.optimise)
 
     # ------------------------------------------------------------ activation
     def free_nodes(self, nodes: np.ndarray) -> None:
@@ -269,4 +326,4 @@ class SurfaceSim:
             self.neighbours.invalidate()
 
 
-__all__ = ["COMPACT_EVERY_STEPS", "MAX_SUBSTEPS", "NO_BLAST", "SurfaceSim", "checked_heights"]
+__all__ = ["COMPACT_EVERY_STEPS", "MAX_SUBSTEPS", "NO_BLAST", "SurfaceSim", "checked_heights", "shifted"]

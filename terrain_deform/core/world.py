@@ -1,0 +1,271 @@
+"""A world larger than one grid: the simulator's grid is a window that follows the bodies over a
+world of up to 2^20 nodes a side, the ground it leaves is kept in a store of changed tiles, and
+the rest is the base surface (flat, or an elevation model read window by window).
+
+Memory follows the ground touched: the window (a TerrainSimulator of window_nodes^2, everything the
+bodies can reach in the next seconds, particles and all), plus 8 bytes a node (static heights and
+the blasts' and edits' change of the undisturbed surface, float32) for each tile of tile_nodes^2
+that something changed, plus nothing for ground never touched. A tile that is back to its base
+when the window leaves it is dropped. docs/MODEL.md, *Large worlds*, has the decisions.
+
+The window moves in whole tiles, between steps, once a body comes within follow_margin_m of its
+edge, so as to centre the bodies again; never while a blast settles or while a particle still
+moving would leave it (it moves on a later step). What leaves it keeps its heights; the loose
+layer of cut soil, the contact pressures and the particles' hardening do not leave it (they
+become ground, as in a saved map).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grid import GridGeometry, bilinear_heights
+from .materials import Material
+from .simulator import StepReport, TerrainSimulator
+from .state import TILE
+
+MAX_WORLD_NODES_PER_SIDE = 1 << 20
+DEFAULT_TILE_NODES = 256  # 5.12 m at 2 cm
+DEFAULT_WINDOW_NODES = 1024
+
+
+@dataclass(frozen=True)
+class WorldExtent:
+    """The whole world's node grid (node (0, 0)'s cell corner at the origin, as GridGeometry's)."""
+
+    size_x: int
+    size_y: int
+    resolution: float
+    origin_x: float = 0.0
+    origin_y: float = 0.0
+
+    def __post_init__(self):
+        for name in ("size_x", "size_y"):
+            value = getattr(self, name)
+            if not (2 <= int(value) <= MAX_WORLD_NODES_PER_SIDE):
+                raise ValueError(f"world {name} must be in [2, {MAX_WORLD_NODES_PER_SIDE}], got {value}")
+        if not (np.isfinite(self.resolution) and 1e-4 <= self.resolution <= 1e3):
+            raise ValueError(f"world resolution must be in [1e-4, 1e3] m, got {self.resolution}")
+        if not (np.isfinite(self.origin_x) and np.isfinite(self.origin_y)):
+            raise ValueError("world origin must be finite")
+
+    def geometry_of(self, row0: int, col0: int, rows: int, cols: int) -> GridGeometry:
+        """The grid of the world's nodes [row0, row0 + rows) x [col0, col0 + cols)."""
+        h = self.resolution
+        return GridGeometry(cols, rows, h, self.origin_x + col0 * h, self.origin_y + row0 * h)
+
+
+class FlatBase:
+    """Level ground at one height."""
+
+    def __init__(self, height: float = 0.0):
+        self.height = float(height)
+
+    def heights(self, geometry: GridGeometry) -> np.ndarray:
+        return np.full((geometry.size_y, geometry.size_x), self.height, dtype=np.float32)
+
+
+class ElevationBase:
+    """An elevation model (core.elevation: GeoTIFF through rasterio), read for each grid asked for."""
+
+    def __init__(self, path: str, offset=(0.0, 0.0), height_scale: float = 1.0):
+        self.path, self.offset, self.height_scale = str(path), tuple(offset), float(height_scale)
+
+    def heights(self, geometry: GridGeometry) -> np.ndarray:
+        from .elevation import read_elevation
+        return read_elevation(self.path, geometry, self.offset, self.height_scale).heights.astype(np.float32)
+
+
+class TileStore:
+    """The world's tiles whose ground is not the base's: (static heights, disturbance), float32
+    (tile_nodes, tile_nodes) each, by (tile row, tile column)."""
+
+    def __init__(self, tile_nodes: int):
+        self.tile_nodes = tile_nodes
+        self.tiles: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def put(self, key: tuple[int, int], heights: np.ndarray, disturbance: np.ndarray, base: np.ndarray) -> None:
+        """Keep a tile's ground, or drop the tile where it is the base again."""
+        if np.array_equal(heights, base) and not np.any(disturbance):
+            self.tiles.pop(key, None)
+        else:
+            self.tiles[key] = (np.array(heights, dtype=np.float32), np.array(disturbance, dtype=np.float32))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(h.nbytes + d.nbytes for h, d in self.tiles.values())
+
+
+class TiledWorld:
+    """A TerrainSimulator whose grid is a window over a world (the module's docstring)."""
+
+    def __init__(self, extent: WorldExtent, material: Material, base=None, window_nodes: int = DEFAULT_WINDOW_NODES,
+                 tile_nodes: int = DEFAULT_TILE_NODES, centre=None, follow_margin_m: float | None = None,
+                 **simulator_options):
+        if tile_nodes % TILE or tile_nodes <= 0:
+            raise ValueError(f"tile_nodes must be a positive multiple of {TILE}")
+        if window_nodes % tile_nodes or window_nodes < 2 * tile_nodes:
+            raise ValueError("window_nodes must be a multiple of tile_nodes, at least two tiles")
+        if window_nodes > min(extent.size_x, extent.size_y):
+            raise ValueError("the window must fit in the world")
+        self.extent = extent
+        self.base = base if base is not None else FlatBase()
+        self.window_nodes = window_nodes
+        self.tile_nodes = tile_nodes
+        window_m = window_nodes * extent.resolution
+        self.follow_margin_m = 0.25 * window_m if follow_margin_m is None else float(follow_margin_m)
+        if not (0.0 < self.follow_margin_m < 0.5 * window_m):
+            raise ValueError("follow_margin_m must be in (0, half the window)")
+        self.store = TileStore(tile_nodes)
+        self.moves = 0
+        if centre is None:
+            centre = (extent.origin_x + 0.5 * extent.size_x * extent.resolution,
+                      extent.origin_y + 0.5 * extent.size_y * extent.resolution)
+        self.row0, self.col0 = self._window_corner(centre)
+        geometry = extent.geometry_of(self.row0, self.col0, window_nodes, window_nodes)
+        self.sim = TerrainSimulator(geometry, material, heights=self.base.heights(geometry), **simulator_options)
+
+    # ------------------------------------------------------------- stepping
+    def step(self) -> StepReport:
+        """Move the window to the bodies where they near its edge, then one simulator step."""
+        self.follow()
+        return self.sim.step()
+
+    def follow(self) -> bool:
+        """Move the window, in whole tiles, so that it centres the bodies, once one of them is
+        within follow_margin_m of its edge. Returns whether it moved."""
+        pos = self.sim.body_arrays.pos
+        if len(pos) == 0:
+            return False
+        lo, hi = pos[:, :2].min(axis=0), pos[:, :2].max(axis=0)
+        g = self.sim.geometry
+        m = self.follow_margin_m
+        if (lo[0] >= g.origin_x + m and lo[1] >= g.origin_y + m and hi[0] <= g.origin_x + g.extent_x - m
+                and hi[1] <= g.origin_y + g.extent_y - m):
+            return False
+        return self.move_to(0.5 * (lo + hi))
+
+    def move_to(self, centre) -> bool:
+        """Move the window so that it centres `centre` (x, y) as nearly as whole tiles allow.
+        Returns whether it moved (not while a blast settles, nor while a particle still moving
+        would leave it)."""
+        row0, col0 = self._window_corner(centre)
+        rows, cols = row0 - self.row0, col0 - self.col0
+        if (rows == 0 and cols == 0) or self.sim.patches or self.sim.queued:
+            return False
+        leaving = self._leaving_tiles(row0, col0)
+        try:
+            self.sim.move_window(self.extent.geometry_of(row0, col0, self.window_nodes, self.window_nodes), rows, cols,
+                                 self._incoming(row0, col0))
+        except ValueError:
+            return False
+        for key, ground in leaving.items():
+            self.store.put(key, *ground)
+        self.row0, self.col0 = row0, col0
+        self.moves += 1
+        return True
+
+    # --------------------------------------------------------------- ground
+    def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """Heights at plan points anywhere in the world (bilinear between nodes): the window's
+        visible surface where they lie in it, the stored or base ground elsewhere; and whether
+        each point is in the world."""
+        x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+        y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+        z, inside = self.sim.heights_at(x, y)
+        e = self.extent
+        h = e.resolution
+        with np.errstate(invalid="ignore", over="ignore"):
+            fx = (x - e.origin_x) / h - 0.5
+            fy = (y - e.origin_y) / h - 0.5
+        valid = np.isfinite(fx) & np.isfinite(fy) & (fx >= -0.5) & (fx <= e.size_x - 0.5) & (fy >= -0.5) \
+            & (fy <= e.size_y - 0.5)
+        for k in np.nonzero(valid & ~inside)[0]:
+            # The 2 x 2 nodes around the point, as a small grid read from the store or the base.
+            c0 = min(max(int(math.floor(fx[k])), 0), e.size_x - 2)
+            r0 = min(max(int(math.floor(fy[k])), 0), e.size_y - 2)
+            patch = self.ground(r0, c0, r0 + 1, c0 + 1)[0]
+            z[k] = bilinear_heights(e.geometry_of(r0, c0, 2, 2), patch, x[k:k + 1], y[k:k + 1])[0][0]
+        return np.where(valid, z, np.nan), valid
+
+    def ground(self, row0: int, col0: int, row1: int, col1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(static heights, base heights, disturbance) of the world's node box [row0, row1] x
+        [col0, col1] outside the window: stored tiles where something changed them, the base
+        elsewhere (a box in the window reads what the window held when it last left it)."""
+        t = self.tile_nodes
+        rows, cols = row1 - row0 + 1, col1 - col0 + 1
+        geometry = self.extent.geometry_of(row0, col0, rows, cols)
+        base = self.base.heights(geometry)
+        heights, disturbance = base.copy(), np.zeros_like(base)
+        for tr in range(row0 // t, row1 // t + 1):
+            for tc in range(col0 // t, col1 // t + 1):
+                stored = self.store.tiles.get((tr, tc))
+                if stored is None:
+                    continue
+                # The overlap of the tile and the box, in world nodes.
+                a0, a1 = max(row0, tr * t), min(row1, tr * t + t - 1)
+                b0, b1 = max(col0, tc * t), min(col1, tc * t + t - 1)
+                box = np.s_[a0 - row0:a1 - row0 + 1, b0 - col0:b1 - col0 + 1]
+                tile = np.s_[a0 - tr * t:a1 - tr * t + 1, b0 - tc * t:b1 - tc * t + 1]
+                heights[box] = stored[0][tile]
+                disturbance[box] = stored[1][tile]
+        return heights, base, disturbance
+
+    def flush(self) -> None:
+        """Put every tile of the window into the store (its ground as of now: the visible surface
+        is written back only as particles come to rest)."""
+        for key, ground in self._window_tiles(lambda key: True).items():
+            self.store.put(key, *ground)
+
+    def reset(self) -> None:
+        """Back to the base everywhere, bodies at their initial states (the window stays where it
+        is: its initial heights are the base)."""
+        self.store.tiles.clear()
+        self.sim.reset()
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes the world holds: the window's terrain and the stored tiles."""
+        return self.sim.memory_bytes + self.store.nbytes
+
+    # ------------------------------------------------------------- internals
+    def _window_corner(self, centre) -> tuple[int, int]:
+        """The tile-aligned world node of the corner of a window centred as nearly as possible on
+        centre, inside the world."""
+        e, t, n = self.extent, self.tile_nodes, self.window_nodes
+        corner = []
+        for value, origin, size in ((centre[1], e.origin_y, e.size_y), (centre[0], e.origin_x, e.size_x)):
+            node = (float(value) - origin) / e.resolution - 0.5 * n
+            node = int(round(node / t)) * t if np.isfinite(node) else 0
+            corner.append(min(max(node, 0), (size - n) // t * t))
+        return corner[0], corner[1]
+
+    def _window_tiles(self, chosen) -> dict:
+        """(heights, disturbance, base) of the window's tiles for which chosen(key) holds."""
+        t = self.tile_nodes
+        soil = self.sim.soil
+        disturbance = soil.disturbance.to_dense()
+        out = {}
+        for r in range(0, self.window_nodes, t):
+            for c in range(0, self.window_nodes, t):
+                key = ((self.row0 + r) // t, (self.col0 + c) // t)
+                if chosen(key):
+                    box = np.s_[r:r + t, c:c + t]
+                    out[key] = (soil.heights[box].copy(), disturbance[box].copy(), soil.initial[box].copy())
+        return out
+
+    def _leaving_tiles(self, row0: int, col0: int) -> dict:
+        t, n = self.tile_nodes, self.window_nodes
+
+        def leaves(key):
+            return not (row0 <= key[0] * t < row0 + n and col0 <= key[1] * t < col0 + n)
+        return self._window_tiles(leaves)
+
+    def _incoming(self, row0: int, col0: int):
+        """incoming(...) for TerrainSimulator.move_window to a window with corner (row0, col0)."""
+        def incoming(r0, c0, r1, c1):
+            heights, base, disturbance = self.ground(row0 + r0, col0 + c0, row0 + r1, col0 + c1)
+            return heights, base, disturbance
+        return incoming

@@ -1,0 +1,153 @@
+"""A world larger than the grid (core.world): the window follows the bodies, the ground it leaves
+is kept by tile and comes back as it was, untouched ground costs nothing, a wheel rolls on across
+the window's moves as on one grid, an elevation model is read as the window moves."""
+import math
+
+import numpy as np
+import pytest
+
+from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+from terrain_deform.core.edits import EditOperation, EditShape, TerrainEdit
+from terrain_deform.core.world import MAX_WORLD_NODES_PER_SIDE, ElevationBase, TiledWorld, WorldExtent
+
+RADIUS, WIDTH, MASS, SPEED = 0.3, 0.2, 50.0, 1.0  # core.scenes' rig wheel
+
+
+def _wheel(sim, x, y):
+    """A rig wheel at (x, y), rolling along +x at SPEED without slip, set on the ground."""
+    sim.add_body(RigidBody("wheel", RADIUS, MASS, mode="rig", shape="cylinder", width=WIDTH,
+                           position=(x, y, RADIUS)))
+    sim.place_body("wheel", (x, y, RADIUS), (SPEED, 0.0, 0.0), angular_velocity=(0.0, SPEED / RADIUS, 0.0))
+
+
+def _world(size=MAX_WORLD_NODES_PER_SIDE, window=256, tile=64, centre=(20.0, 20.0), **options):
+    return TiledWorld(WorldExtent(size, size, 0.02), material_preset("sand"), window_nodes=window, tile_nodes=tile,
+                      centre=centre, **options)
+
+
+def test_a_world_a_million_nodes_a_side_holds_its_window_and_the_tiles_a_wheel_touched():
+    world = _world()  # 21 km square at 2 cm: 4 TB dense
+    g = world.sim.geometry
+    _wheel(world.sim, g.origin_x + 1.5, g.origin_y + 2.56)
+    for _ in range(int(round(12.0 / SPEED / world.sim.dt))):  # 12 m: the 5.12 m window moves on
+        report = world.step()
+    assert world.moves >= 3
+    x_wheel = float(world.sim.body_arrays.pos[0, 0])
+    # Only the tiles along the rut are kept (1.28 m tiles; the rut is 0.2 m wide), 8 B a node.
+    travelled_tiles = (x_wheel - (g.origin_x + 1.5)) / (64 * 0.02)
+    assert 0 < len(world.store.tiles) <= 2 * (travelled_tiles + 2)
+    assert world.store.nbytes == len(world.store.tiles) * 64 * 64 * 8
+    assert world.memory_bytes < world.sim.memory_bytes + 2e6
+    # Behind the window the rut is read from the store, as deep as the wheel sinks; far away the base.
+    behind = g.origin_x + 3.0
+    assert behind < world.sim.geometry.origin_x
+    z, valid = world.heights_at([behind, behind, 1.0e4], [g.origin_y + 2.56, g.origin_y + 3.2, 1.0e4])
+    assert valid.all()
+    assert -z[0] == pytest.approx(report.bodies[0].sinkage, rel=0.25) and z[0] < -0.005
+    assert z[1] == 0.0 and z[2] == 0.0
+    assert not world.heights_at([-1.0, 1e9], [0.0, 0.0])[1].any()
+
+
+def test_a_wheel_rolls_on_across_the_windows_moves_as_on_one_grid():
+    """The same wheel over 8 m on a 5.12 m window that moves four times, and on one 10 m grid:
+    its sinkage step by step (20 mm) and the rut it leaves agree to 1 mm (measured 0.4 mm; a grid
+    of another shape alone, whose particles are summed in another order, differs by 0.2 mm)."""
+    world = _world(size=4096, centre=(3.0, 3.0))
+    g = world.sim.geometry
+    start = (g.origin_x + 1.5, g.origin_y + 2.56)
+    _wheel(world.sim, *start)
+    dense = TerrainSimulator(GridGeometry(512, 256, 0.02, g.origin_x, g.origin_y), material_preset("sand"))
+    _wheel(dense, *start)
+    steps = int(round(8.0 / SPEED / dense.dt))
+    sink_world, sink_dense = [], []
+    for _ in range(steps):
+        sink_world.append(world.step().bodies[0].sinkage)
+        sink_dense.append(dense.step().bodies[0].sinkage)
+    assert world.moves >= 4
+    assert np.max(np.abs(np.array(sink_world) - np.array(sink_dense))) < 1e-3
+    xs = np.linspace(start[0] + 0.5, start[0] + 6.0, 50)
+    ys = np.full_like(xs, start[1])
+    assert np.max(np.abs(world.heights_at(xs, ys)[0] - dense.heights_at(xs, ys)[0])) < 1e-3
+
+
+def _dig(world, x, y, depth=0.1):
+    return world.sim.modify(TerrainEdit(EditOperation.DIG, EditShape.CIRCLE, (x, y), amount=depth, radius_x=0.3))
+
+
+def test_ground_the_window_leaves_comes_back_as_it_was_and_ground_back_at_its_base_is_dropped():
+    world = _world(size=8192, centre=(40.0, 40.0))
+    g = world.sim.geometry
+    x, y = g.origin_x + 2.0, g.origin_y + 2.0
+    _dig(world, x, y)
+    held = np.array(world.sim.heights, dtype=np.float32)
+    assert world.move_to((x + 30.0, y))  # far off: the dig leaves the window
+    assert 0 < len(world.store.tiles) <= 4
+    z = world.heights_at([x, x + 0.2, x + 1.0], [y, y, y])[0]
+    assert z[0] == pytest.approx(-0.1, abs=1e-6) and z[1] == pytest.approx(-0.1, abs=1e-6) and z[2] == 0.0
+    assert world.move_to((x + 0.56, y + 0.56))  # back: the same window as before
+    assert world.sim.geometry == g
+    np.testing.assert_array_equal(np.array(world.sim.heights), held)
+    # Filled back to the base, the tiles are dropped when the window leaves them.
+    world.sim.modify(TerrainEdit(EditOperation.SET, EditShape.CIRCLE, (x, y), amount=0.0, radius_x=0.5))
+    assert world.move_to((x + 30.0, y))
+    assert world.store.tiles == {}
+
+
+def test_reset_brings_the_whole_world_back_to_its_base():
+    world = _world(size=8192, centre=(40.0, 40.0))
+    g = world.sim.geometry
+    _dig(world, g.origin_x + 2.0, g.origin_y + 2.0)
+    world.move_to((g.origin_x + 30.0, g.origin_y + 2.0))
+    _dig(world, world.sim.geometry.origin_x + 2.0, world.sim.geometry.origin_y + 2.0)
+    world.reset()
+    assert world.store.tiles == {}
+    assert not np.any(world.sim.heights)
+    assert world.heights_at([g.origin_x + 2.0], [g.origin_y + 2.0])[0][0] == 0.0
+
+
+def test_the_window_waits_for_a_blast_to_settle_and_for_moving_soil_to_rest():
+    world = _world(size=8192, centre=(40.0, 40.0))
+    g = world.sim.geometry
+    world.sim.explode((g.origin_x + 2.56, g.origin_y + 2.56, 0.0), 0.05)
+    world.sim.step()
+    assert world.sim.patches and not world.move_to((g.origin_x + 30.0, g.origin_y))
+    while world.sim.patches:
+        world.sim.step()
+    crater = np.array(world.sim.heights, dtype=np.float32)
+    assert crater.min() < -0.03
+    assert world.move_to((g.origin_x + 30.0, g.origin_y))
+    assert world.move_to((g.origin_x + 2.56, g.origin_y + 2.56))
+    np.testing.assert_array_equal(np.array(world.sim.heights), crater)
+
+
+def test_a_window_over_an_elevation_model_reads_it_as_it_moves(tmp_path):
+    pytest.importorskip("rasterio")
+    from elevation_cases import EAST, NORTH, plane, write_dem
+    path = write_dem(tmp_path / "plane.tif", plane(120, 120))  # 120 m square at 1 m
+    # The terrain frame's origin at the raster's south-west corner; 2 cm nodes, 10.24 m windows.
+    world = TiledWorld(WorldExtent(5000, 5000, 0.02), material_preset("sand"),
+                       base=ElevationBase(path, offset=(EAST, NORTH - 120.0)), window_nodes=512, tile_nodes=128,
+                       centre=(20.0, 20.0))
+
+    def expected(x, y):  # the plane at terrain (x, y): E' = x, N' = y from the south-west corner
+        return 100.0 + 0.02 * x - 0.01 * y
+
+    xs, ys = world.sim.soil.node_x, world.sim.soil.node_y
+    inner = np.s_[60:-60, 60:-60]  # nodes more than half a raster cell in from the raster's edge
+    np.testing.assert_allclose(np.array(world.sim.heights), expected(xs[None, :], ys[:, None]), atol=2e-3)
+    assert world.move_to((60.0, 70.0))
+    xs, ys = world.sim.soil.node_x, world.sim.soil.node_y
+    np.testing.assert_allclose(np.array(world.sim.heights)[inner], expected(xs[None, :], ys[:, None])[inner],
+                               atol=2e-3)
+    z = world.heights_at([10.0, 100.0], [10.0, 30.0])[0]
+    np.testing.assert_allclose(z, expected(np.array([10.0, 100.0]), np.array([10.0, 30.0])), atol=2e-3)
+
+
+@pytest.mark.parametrize("bad", [dict(window=100), dict(window=128, tile=64 + 1), dict(window=64, tile=64),
+                                 dict(size=200, window=256)])
+def test_a_window_that_does_not_tile_or_fit_is_refused(bad):
+    with pytest.raises(ValueError):
+        _world(**bad)
+    with pytest.raises(ValueError):
+        WorldExtent(MAX_WORLD_NODES_PER_SIDE + 1, 10, 0.02)
+    assert math.isfinite(MAX_WORLD_NODES_PER_SIDE)
