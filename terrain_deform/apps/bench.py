@@ -398,6 +398,59 @@ def _run_node_blast(name, queue):
 
 # Traversability cost map on a grid (nodes per side, at 2 cm) with a settled 20 kg crater: the
 # first full update, then incremental updates over the boxes the stack's publications bring.
+# A world of (nodes a side, spacing m, metres driven): four wheels in vehicle_1024's layout, held
+# at 2 m/s (rig spheres, as a driven rover), on a 1024^2 window that follows them (core.world).
+WORLD_CASES = {"world_1km_2cm": (50_000, 0.02, 1000.0)}
+WORLD_RSS_TARGET_MB = 2048.0
+WORLD_STEP_RATIO_TARGET = 1.2
+
+
+def _run_world_case(name, queue):
+    """The rover's ms per step over the whole drive (window moves included), the window's moves,
+    the tiles kept and the peak RSS; then the same rover on a plain 1024^2 grid, for the ratio."""
+    from ..core import GridGeometry, RigidBody, TerrainSimulator, material_preset
+    from ..core.warmup import warm_up
+    from ..core.world import TiledWorld, WorldExtent
+    warm_up()
+    base_mb = _current_rss_mb()
+    nodes, spacing, metres = WORLD_CASES[name]
+    speed = 2.0
+    world = TiledWorld(WorldExtent(nodes, nodes, spacing), material_preset("sand"), window_nodes=1024,
+                       tile_nodes=256, centre=(10.0, 500.0))
+
+    def rover(sim, x0, y0):
+        for i in range(4):
+            x, y = x0 + 1.2 * (i // 2), y0 + 1.0 * (i % 2)
+            sim.add_body(RigidBody(f"wheel{i}", 0.3, 45.0, mode="rig", position=(x, y, 0.3)))
+            sim.place_body(f"wheel{i}", (x, y, 0.3), (speed, 0.0, 0.0), angular_velocity=(0.0, speed / 0.3, 0.0))
+
+    rover(world.sim, 5.0, 499.74)
+    t_start = time.perf_counter()
+    steps = int(round(metres / speed / world.sim.dt))
+    step_times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        world.step()
+        step_times.append(time.perf_counter() - t0)
+    wall_s = time.perf_counter() - t_start
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    median, p90 = _percentiles(step_times)
+    record = {"case": name, "nodes_per_side": nodes, "spacing_m": spacing, "steps": steps,
+              "distance_m": float(world.sim.body_arrays.pos[0, 0] - 5.0), "median_ms": median, "p90_ms": p90,
+              "max_ms": float(np.max(step_times) * 1e3), "wall_s": wall_s, "window_moves": world.moves,
+              "tiles_kept": len(world.store.tiles), "tiles_mb": world.store.nbytes / 1e6,
+              "window_mb": world.sim.memory_bytes / 1e6, "peak_rss_mb": peak_mb, "baseline_rss_mb": base_mb}
+    plain = TerrainSimulator(GridGeometry(1024, 1024, spacing), material_preset("sand"))
+    rover(plain, 2.0, 9.74)
+    plain_times = []
+    for _ in range(300):
+        t0 = time.perf_counter()
+        plain.step()
+        plain_times.append(time.perf_counter() - t0)
+    record["plain_1024_median_ms"] = _percentiles(plain_times)[0]
+    queue.put(record)
+
+
 TRAVERSABILITY_CASES = {"traversability_1024": 1024}
 TRAVERSABILITY_TARGETS_MS = {"full": 1000.0, "incremental": 5.0}
 # One 0.2 s publication period of a wheel at 1 m/s: 0.2 m of travel plus the contact patch along
@@ -588,6 +641,15 @@ def _table(records):
                          f"{first if first is not None else float('nan'):>16.1f} {r['node_rss_mb']:>8.0f} "
                          f"{r['baseline_rss_mb']:>8.0f}")
     for r in records:
+        if r["case"] in WORLD_CASES:
+            lines.append("")
+            lines.append(f"{r['case']}: {r['nodes_per_side']}^2 nodes at {r['spacing_m'] * 100:.0f} cm, four wheels "
+                         f"{r['distance_m']:.0f} m in {r['steps']} steps: {r['median_ms']:.2f} ms median "
+                         f"(p90 {r['p90_ms']:.2f}, max {r['max_ms']:.1f}; the same rover on 1024^2 "
+                         f"{r['plain_1024_median_ms']:.2f}), {r['window_moves']} window moves, "
+                         f"{r['tiles_kept']} tiles kept ({r['tiles_mb']:.1f} MB), window {r['window_mb']:.0f} MB, "
+                         f"peak RSS {r['peak_rss_mb']:.0f} MB (baseline {r['baseline_rss_mb']:.0f})")
+    for r in records:
         if r["case"] in NODE_BLAST_CASES:
             lines.append("")
             lines.append(f"terrain_node, {r['case']}: {r['accepted']} of {r['charges']} charges from the explosions "
@@ -636,7 +698,8 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer steps, optimisations on only")
     parser.add_argument("--cases", nargs="*",
                         default=list(CASES) + list(BLAST_CASES) + list(MAP_CASES) + list(NODE_SHELL_CASES)
-                        + list(NODE_BLAST_CASES) + list(TRAVERSABILITY_CASES) + list(COUPLING_CASES))
+                        + list(NODE_BLAST_CASES) + list(TRAVERSABILITY_CASES) + list(COUPLING_CASES)
+                        + list(WORLD_CASES))
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     records = []
@@ -649,6 +712,8 @@ def main(argv=None) -> int:
             records.append(_in_process(_run_node_blast, name))
         elif name in TRAVERSABILITY_CASES:
             records.append(_in_process(_run_traversability_case, name))
+        elif name in WORLD_CASES:
+            records.append(_in_process(_run_world_case, name))
         elif name in COUPLING_CASES:
             runner = _run_lockstep_rover if name.startswith("node_") else _run_mujoco_rover
             records.append(_in_process(runner, name))
@@ -676,7 +741,8 @@ def main(argv=None) -> int:
             "memory_target_mb": MEMORY_TARGET_MB, "map_start_target_s": MAP_START_TARGET_S,
             "map_bytes_per_node_target": MAP_BYTES_PER_NODE_TARGET,
             "first_heightmap_target_ms": FIRST_HEIGHTMAP_TARGET_MS,
-            "traversability_targets_ms": TRAVERSABILITY_TARGETS_MS}
+            "traversability_targets_ms": TRAVERSABILITY_TARGETS_MS, "world_rss_target_mb": WORLD_RSS_TARGET_MB,
+            "world_step_ratio_target": WORLD_STEP_RATIO_TARGET}
     (OUT / "results.json").write_text(json.dumps({"meta": meta, "records": records}, indent=2))
     (OUT / "table.txt").write_text(table + "\n")
     print(f"\nwrote {OUT / 'results.json'}")

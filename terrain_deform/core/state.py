@@ -222,7 +222,8 @@ class NodeIndexMap(TileMap):
         rows, cols = np.divmod(np.asarray(nodes, dtype=np.int64), self.index.size_x)
         tiles = (rows >> TILE_SHIFT) * self.index.tiles_x + (cols >> TILE_SHIFT)
         self._allocate(np.unique(tiles[self.index.tile_block[tiles] < 0]))
-        self.index.blocks[self.index.tile_block[tiles], ((rows & TILE_MASK) << TILE_SHIFT) | (cols & TILE_MASK)] = particles
+        offsets = ((rows & TILE_MASK) << TILE_SHIFT) | (cols & TILE_MASK)
+        self.index.blocks[self.index.tile_block[tiles], offsets] = particles
 
     def lookup(self, nodes: np.ndarray) -> np.ndarray:
         return super().lookup(nodes).astype(np.int64)

@@ -34,16 +34,16 @@ class MapOutputs:
         self._stats = stats
         span = float(heights.max() - heights.min())
         self._z_range = (float(heights.min()) - max(1.0, 0.5 * span), float(heights.max()) + 0.1 * max(span, 1.0))
-        self.tiler = convert.MeshTiler(cfg.geometry, cfg.mesh.tile_cells, cfg.mesh.max_cells)
+        self.tiler = convert.MeshTiler(sim.geometry, cfg.mesh.tile_cells, cfg.mesh.max_cells)
         self.heightmap_pub = node._publisher(HeightMap, "terrain/heightmap", LATCHED)
-        self._elevation = convert.elevation_buffer(cfg.geometry)  # reused by every full HeightMap
+        self._elevation = convert.elevation_buffer(sim.geometry)  # reused by every full HeightMap
         self.update_pub = node._publisher(HeightMapUpdate, "terrain/heightmap_updates", STREAM)
         from grid_map_msgs.msg import GridMap  # built in the venv where the ROS install lacks it
         self.grid_map_pub = node._publisher(GridMap, "terrain/grid_map", LATCHED)
         self.grid_map_update_pub = node._publisher(GridMap, "terrain/grid_map_updates", STREAM)
         self.traversability_pub = node._publisher(OccupancyGrid, "terrain/traversability", LATCHED)
         trav = cfg.traversability
-        self.traversability = TraversabilityMap(cfg.geometry, trav.max_slope_deg, trav.max_step_m,
+        self.traversability = TraversabilityMap(sim.geometry, trav.max_slope_deg, trav.max_step_m,
                                                 trav.footprint_radius_m)
         self.mesh_pub = node._publisher(MarkerArray, "terrain/mesh", STREAM)
         self.schedule = MapSchedule()
@@ -70,13 +70,24 @@ class MapOutputs:
 
     def terrain_replaced(self) -> None:
         """After a reset or a load: everything is new, and goes out at once."""
-        g = self._config.geometry
+        g = self._sim.geometry
         whole = (0, 0, g.size_y - 1, g.size_x - 1)
         self.schedule.replaced(whole)
         self._traversability_boxes = [whole]
         self._dirty_tiles = set(range(self.tiler.tile_count))
         self.publish_heightmap(force=True)
         self.publish_traversability(force=True)
+
+    def window_moved(self) -> None:
+        """The grid moved over its world (core.world): the mesh tiles and the costs are of the
+        new window, and every map goes out at once, latched."""
+        g = self._sim.geometry
+        cfg = self._config
+        self.tiler = convert.MeshTiler(g, cfg.mesh.tile_cells, cfg.mesh.max_cells)
+        old = self.traversability
+        self.traversability = TraversabilityMap(g, old.max_slope_deg, old.max_step_m, old.footprint_radius_m,
+                                                old.max_roughness_m)
+        self.terrain_replaced()
 
     def traversability_limits_changed(self, max_slope_deg: float, max_step_m: float, footprint_radius_m: float,
                                       active: bool) -> None:
@@ -109,7 +120,7 @@ class MapOutputs:
             return
         stamp = self._node._stamp()
         frame = self._config.frame_id
-        geometry = self._config.geometry
+        geometry = self._sim.geometry
         if due.full_heightmap:
             t0 = time.perf_counter()
             self.heightmap_pub.publish(convert.heightmap_msg(geometry, self._sim.surface, frame, stamp,
@@ -126,7 +137,7 @@ class MapOutputs:
 
     def _grid_map_layers(self, box) -> dict[str, np.ndarray]:
         """The GridMap layers over a node box (None: the whole grid), HeightMap order."""
-        g = self._config.geometry
+        g = self._sim.geometry
         r0, c0, r1, c1 = box if box is not None else (0, 0, g.size_y - 1, g.size_x - 1)
         elevation = self._sim.surface[r0:r1 + 1, c0:c1 + 1]
         return {"elevation": elevation,
@@ -147,7 +158,7 @@ class MapOutputs:
             self.traversability.update(self._sim.surface, box)
         self._traversability_boxes = []
         self._last_traversability = now
-        self.traversability_pub.publish(convert.occupancy_grid_msg(self._config.geometry, self.traversability.cost,
+        self.traversability_pub.publish(convert.occupancy_grid_msg(self._sim.geometry, self.traversability.cost,
                                                                    self._config.frame_id, self._node._stamp()))
 
     def publish_mesh(self) -> None:

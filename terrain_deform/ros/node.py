@@ -14,6 +14,7 @@ import sys
 import time
 import traceback
 from collections import Counter
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -32,9 +33,11 @@ from tf2_msgs.msg import TFMessage
 
 from ..core import StepReport, TerrainSimulator
 from ..core.edits import EditError, EditOperation, EditResult, EditShape
+from ..core.elevation import is_raster
 from ..core.persistence import MapError, PathError, load_initial_surface
 from ..core.types import BodyMode
 from ..core.warmup import uncompiled, warm_up
+from ..core.world import ElevationBase, FlatBase, TiledWorld, WorldExtent
 from ..shell.body_inputs import BodyInputs
 from ..shell.input_guard import InputGuard
 from ..shell.map_store import MapStore
@@ -50,6 +53,8 @@ from .tf_input import TF_QOS, make_tf_input
 STEP_HISTORY = 600  # steps kept for the step-time statistics
 RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
 TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
+WORLD_MAPS = ("a world's maps are not saved or loaded (its tiles are kept in memory only): set grid.world_size_x "
+              "and grid.world_size_y to 0 for a terrain that ~/save and ~/load serve")
 MAX_CATCH_UP = 15  # most steps one timer callback takes to catch up with the clock (0.25 s at 60 Hz)
 HEAP_TRIM_PERIOD_S = 30.0
 TF_SPIN_WINDOW_S = 0.05  # a tf body's angular velocity: its turn over this long before the step
@@ -71,6 +76,28 @@ def trim_heap() -> None:
     ratchets up over hours. Well under a millisecond."""
     if _LIBC is not None:
         _LIBC.malloc_trim(0)
+
+
+def build_world(cfg, options: dict) -> TiledWorld:
+    """The world grid.world_size_x x grid.world_size_y nodes, its corner at grid.origin, that the
+    grid (size_x nodes square) is a window over, centred on the bodies' starts; its base 'flat' or
+    an elevation model. ValueError for what cannot be one."""
+    grid = cfg.grid
+    if grid.size_x != grid.size_y:
+        raise ValueError("a world's window is square: grid.size_x and grid.size_y must be equal")
+    spec = grid.initial_surface
+    base: FlatBase | ElevationBase
+    if spec == "flat":
+        base = FlatBase(0.0)
+    elif is_raster(spec):
+        base = ElevationBase(spec, (grid.crs_offset_x, grid.crs_offset_y), grid.height_scale)
+    else:
+        raise ValueError(f"a world's grid.initial_surface is 'flat' or an elevation model, not {spec!r}")
+    extent = WorldExtent(grid.world_size_x, grid.world_size_y, grid.resolution, grid.origin_x, grid.origin_y)
+    starts = np.array([b.position[:2] for b in cfg.bodies]).reshape(-1, 2)
+    centre = 0.5 * (starts.min(axis=0) + starts.max(axis=0)) if len(starts) else None
+    return TiledWorld(extent, cfg.material, base, window_nodes=grid.size_x, tile_nodes=grid.world_tile_nodes,
+                      centre=centre, **options)
 
 
 class _LogBridge(logging.Handler):
@@ -101,6 +128,7 @@ class TerrainShell(Node):
 
     # None only while unconfigured (the managed node before configure and after cleanup).
     sim: TerrainSimulator = None  # type: ignore[assignment]
+    world: TiledWorld | None = None  # the world the grid is a window over (grid.world_size_*), if any
     active = False
 
     def _declare(self) -> None:
@@ -121,24 +149,29 @@ class TerrainShell(Node):
     def _build(self) -> None:
         cfg = self.config
         grid = cfg.grid
-        heights = load_initial_surface(cfg.geometry, grid.initial_surface, grid.height_scale, grid.hills_amplitude,
-                                       (grid.crs_offset_x, grid.crs_offset_y),
-                                       [tuple(b.position[:2]) for b in cfg.bodies], self.get_logger().info)
         t0 = time.perf_counter()
         warm_up(self.get_logger().info)
         compiled = uncompiled()
         self.get_logger().info(f"kernels ready in {time.perf_counter() - t0:.1f} s"
                                + (f" ({len(compiled)} compiled: numba's cache was cold; `make setup` fills it)"
                                   if compiled else " (from numba's cache)"))
-        sim = TerrainSimulator(cfg.geometry, cfg.material, heights, dt=1.0 / cfg.node.step_rate_hz,
-                               particle_mass=cfg.particle_mass, optimise=cfg.node.optimise,
-                               max_body_speed=read_limits(self).max_body_speed_mps)
+        options: dict[str, Any] = dict(dt=1.0 / cfg.node.step_rate_hz, particle_mass=cfg.particle_mass,
+                                       optimise=cfg.node.optimise, max_body_speed=read_limits(self).max_body_speed_mps)
+        self.world = build_world(cfg, options) if grid.world_size_x or grid.world_size_y else None
+        if self.world is not None:
+            sim = self.world.sim
+            heights = np.asarray(sim.initial_heights)
+        else:
+            heights = load_initial_surface(cfg.geometry, grid.initial_surface, grid.height_scale,
+                                           grid.hills_amplitude, (grid.crs_offset_x, grid.crs_offset_y),
+                                           [tuple(b.position[:2]) for b in cfg.bodies], self.get_logger().info)
+            sim = TerrainSimulator(cfg.geometry, cfg.material, heights, **options)
         for body in cfg.bodies:
             sim.add_body(body)
         self.maps = MapStore(cfg.persistence.directory, cfg.geometry, cfg.frame_id, cfg.material.name,
                              sim.surface, cfg.persistence.autosave_name)
         self.sim = sim
-        self.guard = InputGuard(cfg.geometry, cfg.frame_id, read_limits(self),
+        self.guard = InputGuard(sim.geometry, cfg.frame_id, read_limits(self),
                                 warn=self.get_logger().warning)
 
         # Publishers, subscriptions and services, all with relative names.
@@ -299,6 +332,8 @@ class TerrainShell(Node):
         self._set_timer("autosave", float(self._param("persistence.autosave_period_s")), self._on_autosave)
 
     def _on_autosave(self) -> None:
+        if self.world is not None:
+            return  # WORLD_MAPS
         try:
             self.maps.autosave(self.sim.surface, self.sim.time)
         except OSError as error:  # e.g. the directory cannot be created; the next period retries
@@ -423,18 +458,21 @@ class TerrainShell(Node):
             return response
         x = np.asarray(request.x, dtype=np.float64)
         y = np.asarray(request.y, dtype=np.float64)
-        z, valid = self.sim.heights_at(x, y)
+        z, valid = (self.world or self.sim).heights_at(x, y)
         response.z = convert.float64_sequence(z)
         response.valid = valid.tolist()
         return response
 
     def _on_reset(self, request, response):
-        self.sim.reset()
+        (self.world or self.sim).reset()
         self._terrain_replaced()
         response.success, response.message = True, "terrain and bodies back to their initial state"
         return response
 
     def _on_save(self, request: SaveMap.Request, response: SaveMap.Response):
+        if self.world is not None:
+            response.success, response.message = False, self.guard.reject("world", WORLD_MAPS)
+            return response
         try:
             written = self.maps.save(request.name, self.sim.surface, self.sim.time)
         except PathError as error:
@@ -449,6 +487,9 @@ class TerrainShell(Node):
         return response
 
     def _on_load(self, request: LoadMap.Request, response: LoadMap.Response):
+        if self.world is not None:
+            response.success, response.message = False, self.guard.reject("world", WORLD_MAPS)
+            return response
         try:
             terrain = self.maps.load(request.name)
         except MapError as error:  # a path refused, or a map unreadable, damaged or not fitting
@@ -492,6 +533,8 @@ class TerrainShell(Node):
         for name, position, orientation, spin in self.inputs.take(self._now_s(), self.sim.time):
             self.sim.set_body_pose(name, position, orientation, spin)
         t_core = time.perf_counter()
+        if self.world is not None and self.world.follow():
+            self._window_moved(self.world)
         try:
             report = self.sim.step()
         except Exception as error:  # a defect in the core must not take the node and its terrain down
@@ -526,6 +569,15 @@ class TerrainShell(Node):
             self.tf_pub.publish(TFMessage(transforms=transforms))
         self.outputs.after_step()
         self.step_stats.add_step(core_ms, (time.perf_counter() - t0) * 1e3)
+
+    def _window_moved(self, world: TiledWorld) -> None:
+        """The grid moved over its world: inputs are checked against the new window, and every
+        map of it goes out at once."""
+        g = self.sim.geometry
+        self.guard.geometry = g
+        self.outputs.window_moved()
+        self.get_logger().debug(f"window moved to ({g.origin_x:.2f}, {g.origin_y:.2f}) ({world.moves} moves, "
+                                f"{len(world.store.tiles)} tiles kept)")
 
     def _note_terrain_change(self, changed_box, loaded_box=None) -> None:
         """Heights changed over a node box (a step's or an edit's): every output and the autosave

@@ -76,6 +76,12 @@ class GridSettings:
                                   -1e12, 1e12)
     height_scale: float = setting(1.0, "Metres per unit of an initial-surface file", 1e-9, 1e6)
     hills_amplitude: float = setting(1.0, "Amplitude of the 'hills' surface, m", 0.0, 1e4)
+    world_size_x: int = setting(0, "Nodes along +x of a world the grid is a window over (core.world: the window, "
+                                "size_x nodes square, follows the bodies; origin_x is the world's corner); 0: the "
+                                "grid is the whole terrain", 0, 1 << 20)
+    world_size_y: int = setting(0, "Nodes along +y of such a world; 0: the grid is the whole terrain", 0, 1 << 20)
+    world_tile_nodes: int = setting(256, "Nodes per side of the tiles a world keeps the ground it changed in (a "
+                                    "multiple of 32 that divides size_x)", 32, 4096)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,96 @@
+"""terrain_node over a world larger than its grid (grid.world_size_*, core.world): the grid is a
+window that follows the bodies, every move sends the new window's full maps, latched, and a
+GridMap consumer places them right (grid_map's indexing, checked against ~/get_heights, which
+answers anywhere in the world)."""
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from grid_map_msgs.msg import GridMap
+from nav_msgs.msg import OccupancyGrid
+from rclpy.parameter import Parameter
+from terrain_deform_msgs.srv import GetHeights, SaveMap
+
+from terrain_deform.testing import LATCHED, TerrainHarness
+
+RADIUS, WIDTH = 0.1, 0.08
+SPEED = 2.0  # m/s
+
+
+def _params(**extra):
+    """A 6.4 m window (128 nodes at 5 cm) over a 204.8 m world, 1.6 m tiles; one wheel pressed 2 cm
+    in, driven along +x on its pose topic."""
+    values = {"grid.size_x": 128, "grid.size_y": 128, "grid.resolution": 0.05, "grid.world_size_x": 4096,
+              "grid.world_size_y": 4096, "grid.world_tile_nodes": 32, "heightmap_rate_hz": 20.0,
+              "bodies.names": ["wheel"], "bodies.wheel.mode": "kinematic", "bodies.wheel.shape": "cylinder",
+              "bodies.wheel.radius": RADIUS, "bodies.wheel.width": WIDTH, "bodies.wheel.mass": 5.0,
+              "bodies.wheel.initial_position": [100.0, 100.0, RADIUS]} | extra
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def _cell_positions(msg):
+    """(x, y) of each GridMap cell (i along -x, j along -y, data[j * nx + i]: grid_map's indexing,
+    from the map's centre, independently of the node's conversion) and the elevation layer."""
+    info = msg.info
+    nx, ny = round(info.length_x / info.resolution), round(info.length_y / info.resolution)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
+    x = info.pose.position.x + 0.5 * info.length_x - (i + 0.5) * info.resolution
+    y = info.pose.position.y + 0.5 * info.length_y - (j + 0.5) * info.resolution
+    data = np.frombuffer(memoryview(msg.data[0].data), dtype=np.float32).reshape(ny, nx)
+    return x, y, data
+
+
+def test_the_window_follows_a_wheel_and_each_move_latches_a_grid_map_that_get_heights_confirms():
+    with TerrainHarness(parameter_overrides=_params()) as h:
+        world = h.node.world
+        assert world is not None and world.moves == 0
+        start = h.node.sim.geometry
+        maps = h.collect(GridMap, "terrain/grid_map", LATCHED)
+        costs = h.collect(OccupancyGrid, "terrain/traversability", LATCHED)
+        pose = h.publisher(PoseStamped, "bodies/wheel/pose")
+        t0 = h.node.sim.time
+        sent = [-1.0]
+
+        def drive():  # the next pose once the node has stepped
+            if h.node.sim.time == sent[0]:
+                return
+            sent[0] = h.node.sim.time
+            msg = PoseStamped()
+            msg.header.frame_id = "map"
+            x = 100.0 + SPEED * (h.node.sim.time - t0)
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, 100.0, RADIUS - 0.02
+            msg.pose.orientation.w = 1.0
+            pose.publish(msg)
+
+        deadline = time.monotonic() + 60.0
+        while world.moves < 3 and time.monotonic() < deadline:
+            h.spin_for(0.1, every=drive)
+        assert world.moves >= 3
+        window = h.node.sim.geometry
+        assert window.origin_x > start.origin_x + 1.0
+        # The last full GridMap is of the window as it is now, centred on it.
+        assert h.spin_until(lambda: maps and abs(maps[-1].info.pose.position.x
+                                                 - (window.origin_x + 0.5 * window.extent_x)) < 1e-6)
+        x, y, elevation = _cell_positions(maps[-1])
+        assert maps[-1].info.pose.position.y == pytest.approx(window.origin_y + 0.5 * window.extent_y)
+        # get_heights at every tenth cell's centre says what the map says.
+        pick = np.s_[::10, ::10]
+        answer = h.call(GetHeights, "terrain_deform/get_heights",
+                        GetHeights.Request(x=x[pick].ravel().tolist(), y=y[pick].ravel().tolist()))
+        assert all(answer.valid)
+        np.testing.assert_allclose(np.asarray(answer.z), elevation[pick].ravel(), atol=1e-3)
+        # The rut behind the window is still there, read from the world's tiles.
+        behind = h.call(GetHeights, "terrain_deform/get_heights", GetHeights.Request(x=[100.5, 100.5], y=[100.0, 90.0]))
+        assert 100.5 < window.origin_x
+        assert behind.z[0] < -0.01 and behind.z[1] == 0.0
+        # The costmap follows the window too.
+        assert h.spin_until(lambda: costs and costs[-1].info.origin.position.x == pytest.approx(window.origin_x))
+
+
+def test_a_world_refuses_saves_and_a_window_that_is_not_square():
+    with TerrainHarness(parameter_overrides=_params()) as h:
+        answer = h.call(SaveMap, "terrain_deform/save", SaveMap.Request(name="w"))
+        assert not answer.success and answer.message.startswith("world")
+    with pytest.raises(ValueError, match="square"):
+        TerrainHarness(parameter_overrides=_params(**{"grid.size_y": 64}))
