@@ -14,7 +14,7 @@ setup(
         (f"share/{package_name}/config", glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
-    extras_require={"mujoco": ["mujoco>=3.1"], "dem": ["rasterio>=1.3"]},
+    extras_require={"mujoco": ["mujoco>=3.1"], "dem": ["rasterio>=1.3"], "world": ["zarr>=3"]},
     zip_safe=False,
     maintainer="terrain_deform maintainers",
     maintainer_email="maintainers@terrain-deform.dev",

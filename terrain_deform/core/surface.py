@@ -167,6 +167,16 @@ class SurfaceSim:
         self.bvh.mark_dirty_box(row0, col0, row1, col1)
         return inside, dz
 
+    def set_ground(self, heights: np.ndarray, initial: np.ndarray, disturbance: np.ndarray) -> None:
+        """New static heights, initial heights and disturbance over the whole grid (no particle
+        may exist: after reset())."""
+        self.heights = np.array(heights, dtype=HEIGHT_DTYPE)
+        self.surface = self.heights.copy()
+        self.initial = np.array(initial, dtype=HEIGHT_DTYPE)
+        self.disturbance = TileMap(self.geometry.size_x, self.geometry.size_y, np.float32, 0.0)
+        self.disturbance.fill_from(disturbance)
+        self.bvh = TerrainBVH(self.geometry, self.surface, lazy=self.optimise)
+
     def move_window(self, geometry: GridGeometry, rows: int, cols: int, incoming) -> None:
         """Move the grid over the world by (rows, cols) nodes to `geometry` (its new node (r, c) is
         the old (r + rows, c + cols); same size and resolution). What stays in view keeps its

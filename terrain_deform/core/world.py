@@ -85,6 +85,11 @@ class TileStore:
     def __init__(self, tile_nodes: int):
         self.tile_nodes = tile_nodes
         self.tiles: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        # Each put is numbered: a save writes the tiles put since the number it last saw, unless
+        # the whole store was replaced since (a new generation).
+        self.puts = 0
+        self.put_number: dict[tuple[int, int], int] = {}
+        self.generation = 0
 
     def put(self, key: tuple[int, int], heights: np.ndarray, disturbance: np.ndarray, base: np.ndarray) -> None:
         """Keep a tile's ground, or drop the tile where it is the base again."""
@@ -92,6 +97,19 @@ class TileStore:
             self.tiles.pop(key, None)
         else:
             self.tiles[key] = (np.array(heights, dtype=np.float32), np.array(disturbance, dtype=np.float32))
+        self.puts += 1
+        self.put_number[key] = self.puts
+
+    def replace(self, tiles: dict) -> None:
+        """Hold these tiles, and only these (a loaded world's)."""
+        self.tiles = dict(tiles)
+        self.puts += 1
+        self.put_number = dict.fromkeys(self.tiles, self.puts)
+        self.generation += 1
+
+    def put_since(self, number: int) -> list[tuple[int, int]]:
+        """The tiles put (kept or dropped) after put number `number`."""
+        return [key for key, n in self.put_number.items() if n > number]
 
     @property
     def nbytes(self) -> int:
@@ -213,17 +231,31 @@ class TiledWorld:
                 disturbance[box] = stored[1][tile]
         return heights, base, disturbance
 
-    def flush(self) -> None:
-        """Put every tile of the window into the store (its ground as of now: the visible surface
-        is written back only as particles come to rest)."""
-        for key, ground in self._window_tiles(lambda key: True).items():
-            self.store.put(key, *ground)
-
     def reset(self) -> None:
         """Back to the base everywhere, bodies at their initial states (the window stays where it
         is: its initial heights are the base)."""
-        self.store.tiles.clear()
+        self.store.replace({})
         self.sim.reset()
+
+    def replace_ground(self, tiles: dict) -> None:
+        """The world's ground becomes these tiles (key: (heights, disturbance)) over the base (a
+        loaded world): the window shows them where it is, with no particle free and bodies at
+        their initial states."""
+        self.store.replace(tiles)
+        self.sim.reset()
+        n = self.window_nodes
+        heights, base, disturbance = self.ground(self.row0, self.col0, self.row0 + n - 1, self.col0 + n - 1)
+        self.sim.soil.set_ground(heights, base, disturbance)
+
+    def window_tiles(self) -> dict:
+        """(visible heights, disturbance, base) of each tile of the window, as of now."""
+        return self._window_tiles(lambda key: True, visible=True)
+
+    @property
+    def window_keys(self) -> list[tuple[int, int]]:
+        t = self.tile_nodes
+        return [((self.row0 + r) // t, (self.col0 + c) // t) for r in range(0, self.window_nodes, t)
+                for c in range(0, self.window_nodes, t)]
 
     @property
     def memory_bytes(self) -> int:
@@ -242,18 +274,20 @@ class TiledWorld:
             corner.append(min(max(node, 0), (size - n) // t * t))
         return corner[0], corner[1]
 
-    def _window_tiles(self, chosen) -> dict:
-        """(heights, disturbance, base) of the window's tiles for which chosen(key) holds."""
+    def _window_tiles(self, chosen, visible: bool = False) -> dict:
+        """(static heights, or with visible the surface; disturbance, base) of the window's tiles
+        for which chosen(key) holds."""
         t = self.tile_nodes
         soil = self.sim.soil
         disturbance = soil.disturbance.to_dense()
+        heights = soil.surface if visible else soil.heights
         out = {}
         for r in range(0, self.window_nodes, t):
             for c in range(0, self.window_nodes, t):
                 key = ((self.row0 + r) // t, (self.col0 + c) // t)
                 if chosen(key):
                     box = np.s_[r:r + t, c:c + t]
-                    out[key] = (soil.heights[box].copy(), disturbance[box].copy(), soil.initial[box].copy())
+                    out[key] = (heights[box].copy(), disturbance[box].copy(), soil.initial[box].copy())
         return out
 
     def _leaving_tiles(self, row0: int, col0: int) -> dict:

@@ -53,8 +53,6 @@ from .tf_input import TF_QOS, make_tf_input
 STEP_HISTORY = 600  # steps kept for the step-time statistics
 RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
 TELEPORT_LOG_PERIOD_S = 2.0  # one teleport message per body per period
-WORLD_MAPS = ("a world's maps are not saved or loaded (its tiles are kept in memory only): set grid.world_size_x "
-              "and grid.world_size_y to 0 for a terrain that ~/save and ~/load serve")
 MAX_CATCH_UP = 15  # most steps one timer callback takes to catch up with the clock (0.25 s at 60 Hz)
 HEAP_TRIM_PERIOD_S = 30.0
 TF_SPIN_WINDOW_S = 0.05  # a tf body's angular velocity: its turn over this long before the step
@@ -332,11 +330,12 @@ class TerrainShell(Node):
         self._set_timer("autosave", float(self._param("persistence.autosave_period_s")), self._on_autosave)
 
     def _on_autosave(self) -> None:
-        if self.world is not None:
-            return  # WORLD_MAPS
         try:
-            self.maps.autosave(self.sim.surface, self.sim.time)
-        except OSError as error:  # e.g. the directory cannot be created; the next period retries
+            if self.world is not None:  # only what changed since the last autosave, in this thread
+                self.maps.autosave_world(self.world, self.sim.time)
+            else:
+                self.maps.autosave(self.sim.surface, self.sim.time)
+        except (MapError, OSError) as error:  # e.g. the directory cannot be created; the next period retries
             self.maps.autosave_failures += 1
             self.get_logger().error(f"autosave failed: {error}", throttle_duration_sec=10.0)
 
@@ -470,11 +469,11 @@ class TerrainShell(Node):
         return response
 
     def _on_save(self, request: SaveMap.Request, response: SaveMap.Response):
-        if self.world is not None:
-            response.success, response.message = False, self.guard.reject("world", WORLD_MAPS)
-            return response
         try:
-            written = self.maps.save(request.name, self.sim.surface, self.sim.time)
+            if self.world is not None:
+                written = self.maps.save_world(request.name, self.world, self.sim.time)
+            else:
+                written = self.maps.save(request.name, self.sim.surface, self.sim.time)
         except PathError as error:
             response.success, response.message = False, self.guard.reject("path", str(error)) + f": {error}"
             return response
@@ -487,19 +486,21 @@ class TerrainShell(Node):
         return response
 
     def _on_load(self, request: LoadMap.Request, response: LoadMap.Response):
-        if self.world is not None:
-            response.success, response.message = False, self.guard.reject("world", WORLD_MAPS)
-            return response
         try:
-            terrain = self.maps.load(request.name)
+            if self.world is not None:
+                saved = self.maps.load_world(request.name, self.world)
+                self.world.replace_ground(saved.tiles)
+                sim_time_s = saved.sim_time_s
+            else:
+                terrain = self.maps.load(request.name)
+                self.sim.replace_terrain(terrain.heights)
+                sim_time_s = terrain.sim_time_s
         except MapError as error:  # a path refused, or a map unreadable, damaged or not fitting
             reason = "path" if isinstance(error, PathError) else "bad_map"
             response.success, response.message = False, self.guard.reject(reason, str(error)) + f": {error}"
             return response
-        self.sim.replace_terrain(terrain.heights)
         self._terrain_replaced()
-        self.get_logger().info(f"terrain loaded from map {request.name!r} "
-                               f"(saved at sim time {terrain.sim_time_s:.2f} s)")
+        self.get_logger().info(f"terrain loaded from map {request.name!r} (saved at sim time {sim_time_s:.2f} s)")
         response.success = True
         return response
 

@@ -38,6 +38,7 @@ class MapStore:
         self.autosaves_skipped = 0  # due while the previous one was still writing
         self.max_snapshot_ms = 0.0  # the longest a snapshot held the step
         self.last_autosave_wall: float | None = None
+        self._world_saves: dict = {}  # map directory: core.world_maps.SaveState of its last save
 
     def path(self, name: str) -> pathlib.Path:
         """The map directory for name; PathError when the name would leave the directory."""
@@ -62,6 +63,28 @@ class MapStore:
         if mismatch:
             raise MapError(f"map {name!r} does not fit this grid: {mismatch}")
         return terrain
+
+    # A world (core.world) is saved as its changed tiles (core.world_maps), each save into a
+    # directory writing only what changed since the last one into it, in the caller's thread.
+    def save_world(self, name: str, world, sim_time_s: float) -> pathlib.Path:
+        from ..core.world_maps import save_world
+        target = self.path(name)
+        written, self._world_saves[target] = save_world(target, world, self.frame_id, self.material, sim_time_s,
+                                                        self._world_saves.get(target))
+        return written
+
+    def load_world(self, name: str, world):
+        from ..core.world_maps import load_world
+        target = self.path(name)
+        saved = load_world(target, world)
+        self._world_saves[target] = saved.state
+        return saved
+
+    def autosave_world(self, world, sim_time_s: float) -> None:
+        """A save into the autosave directory (MapError or OSError: the caller counts the failure)."""
+        self.save_world(self.autosave_name, world, sim_time_s)
+        self.autosaves += 1
+        self.last_autosave_wall = time.time()
 
     def autosave(self, surface: np.ndarray, sim_time_s: float) -> bool:
         """Start a background save unless one is still writing; False when skipped."""

@@ -151,3 +151,63 @@ def test_a_window_that_does_not_tile_or_fit_is_refused(bad):
     with pytest.raises(ValueError):
         WorldExtent(MAX_WORLD_NODES_PER_SIDE + 1, 10, 0.02)
     assert math.isfinite(MAX_WORLD_NODES_PER_SIDE)
+
+
+def test_a_saved_world_loads_back_and_a_save_writes_only_what_changed_since_the_last(tmp_path):
+    pytest.importorskip("zarr")
+    from terrain_deform.core.world_maps import MAX_LAYERS, load_world, save_world
+    world = _world(size=8192, centre=(40.0, 40.0))
+    g = world.sim.geometry
+    x, y = g.origin_x + 2.0, g.origin_y + 2.0
+    _dig(world, x, y)
+    world.move_to((x + 30.0, y))  # the dig in the store, the window elsewhere
+    far = world.sim.geometry
+    _dig(world, far.origin_x + 0.64, far.origin_y + 0.64, depth=0.05)  # inside one 1.28 m tile
+    _, state = save_world(tmp_path / "w", world, "map", "sand", 1.5)
+    first = state.layers[-1]
+    assert len(first["tiles"]) == 2  # the dig's tile (kept) and the window's dug tile
+    # Nothing changed: the next save writes no tile; a new dig: only its tile.
+    _, state = save_world(tmp_path / "w", world, "map", "sand", 2.0, state)
+    assert state.layers[-1]["tiles"] == []
+    _dig(world, far.origin_x + 4.48, far.origin_y + 4.48, depth=0.02)
+    _, state = save_world(tmp_path / "w", world, "map", "sand", 2.5, state)
+    assert len(state.layers[-1]["tiles"]) == 1 and len(state.layers) == 3
+    expected = {key: (h.copy(), d.copy()) for key, (h, d, base) in world.window_tiles().items()
+                if not (np.array_equal(h, base) and not d.any())}
+    expected.update({k: v for k, v in world.store.tiles.items() if k not in expected})
+    # Into a fresh world of the same shape: the same tiles, and the window shows them.
+    other = _world(size=8192, centre=(40.0, 40.0))
+    loaded = load_world(tmp_path / "w", other)
+    assert loaded.sim_time_s == 2.5 and set(loaded.tiles) == set(expected)
+    for key, (h, d) in expected.items():
+        np.testing.assert_array_equal(loaded.tiles[key][0], h)
+        np.testing.assert_array_equal(loaded.tiles[key][1], d)
+    other.replace_ground(loaded.tiles)
+    assert other.heights_at([x], [y])[0][0] == pytest.approx(-0.1, abs=1e-6)
+    other.move_to((x + 30.0, y))
+    np.testing.assert_array_equal(np.array(other.sim.heights), np.array(world.sim.heights))
+    # Past MAX_LAYERS a save writes every kept tile as one layer.
+    for k in range(MAX_LAYERS):
+        _dig(world, far.origin_x + 1.0 + 0.05 * (k % 40), far.origin_y + 2.5, depth=0.01)
+        _, state = save_world(tmp_path / "w", world, "map", "sand", 3.0 + k, state)
+    assert len(state.layers) < MAX_LAYERS
+    assert len(list((tmp_path / "w" / "tiles.zarr").glob("layer-*"))) == sum(1 for a in state.layers if a["name"])
+    assert set(map(tuple, (k for a in state.layers for k in a["tiles"]))) >= set(world.store.tiles)
+
+
+def test_a_saved_world_that_does_not_fit_or_is_damaged_is_refused(tmp_path):
+    pytest.importorskip("zarr")
+    from terrain_deform.core.persistence import MapError
+    from terrain_deform.core.world_maps import load_world, save_world
+    world = _world(size=8192, centre=(40.0, 40.0))
+    _dig(world, world.sim.geometry.origin_x + 2.0, world.sim.geometry.origin_y + 2.0)
+    save_world(tmp_path / "w", world, "map", "sand", 1.0)
+    with pytest.raises(MapError, match="world of"):
+        load_world(tmp_path / "w", _world(size=4096, centre=(40.0, 40.0)))
+    chunk = next(p for p in (tmp_path / "w" / "tiles.zarr").rglob("*") if p.is_file() and p.parent.name.isdigit())
+    chunk.write_bytes(chunk.read_bytes()[:-3] + b"xyz")
+    with pytest.raises(MapError):
+        load_world(tmp_path / "w", world)
+    (tmp_path / "w" / "world.json").write_text("{")
+    with pytest.raises(MapError):
+        load_world(tmp_path / "w", world)

@@ -10,7 +10,9 @@ from geometry_msgs.msg import PoseStamped
 from grid_map_msgs.msg import GridMap
 from nav_msgs.msg import OccupancyGrid
 from rclpy.parameter import Parameter
-from terrain_deform_msgs.srv import GetHeights, SaveMap
+from std_srvs.srv import Trigger
+from terrain_deform_msgs.msg import TerrainEdit
+from terrain_deform_msgs.srv import GetHeights, LoadMap, ModifyTerrain, SaveMap
 
 from terrain_deform.testing import LATCHED, TerrainHarness
 
@@ -74,12 +76,17 @@ def test_the_window_follows_a_wheel_and_each_move_latches_a_grid_map_that_get_he
                                                  - (window.origin_x + 0.5 * window.extent_x)) < 1e-6)
         x, y, elevation = _cell_positions(maps[-1])
         assert maps[-1].info.pose.position.y == pytest.approx(window.origin_y + 0.5 * window.extent_y)
-        # get_heights at every tenth cell's centre says what the map says.
-        pick = np.s_[::10, ::10]
+        # get_heights says what the map says at every third cell's centre away from the wheel
+        # (where the soil still moves as it rolls on): the rut behind it and the level ground.
+        wheel_x = float(h.node.sim.body_arrays.pos[0, 0])
+        pick = (np.hypot(x - wheel_x, y - 100.0) > 1.0) & (x < wheel_x + 0.5)
+        pick[1::3, :] = pick[2::3, :] = False
+        pick[:, 1::3] = pick[:, 2::3] = False
+        assert np.count_nonzero(pick & (elevation < -0.01)) > 3  # cells in the rut among them
         answer = h.call(GetHeights, "terrain_deform/get_heights",
-                        GetHeights.Request(x=x[pick].ravel().tolist(), y=y[pick].ravel().tolist()))
+                        GetHeights.Request(x=x[pick].tolist(), y=y[pick].tolist()))
         assert all(answer.valid)
-        np.testing.assert_allclose(np.asarray(answer.z), elevation[pick].ravel(), atol=1e-3)
+        np.testing.assert_allclose(np.asarray(answer.z), elevation[pick], atol=1e-4)
         # The rut behind the window is still there, read from the world's tiles.
         behind = h.call(GetHeights, "terrain_deform/get_heights", GetHeights.Request(x=[100.5, 100.5], y=[100.0, 90.0]))
         assert 100.5 < window.origin_x
@@ -88,9 +95,37 @@ def test_the_window_follows_a_wheel_and_each_move_latches_a_grid_map_that_get_he
         assert h.spin_until(lambda: costs and costs[-1].info.origin.position.x == pytest.approx(window.origin_x))
 
 
-def test_a_world_refuses_saves_and_a_window_that_is_not_square():
-    with TerrainHarness(parameter_overrides=_params()) as h:
-        answer = h.call(SaveMap, "terrain_deform/save", SaveMap.Request(name="w"))
-        assert not answer.success and answer.message.startswith("world")
+def test_a_world_saves_as_tiles_resets_to_its_base_and_loads_back(tmp_path):
+    pytest.importorskip("zarr")
+    params = _params(**{"persistence.directory": str(tmp_path), "bodies.wheel.initial_position": [100.0, 100.0, 1.0]})
+    with TerrainHarness(parameter_overrides=params) as h:
+        world = h.node.world
+        g = h.node.sim.geometry
+        # A dig inside the window, then the window sent far away: the dig is kept as a tile.
+        dig = TerrainEdit(operation=TerrainEdit.DIG, shape=TerrainEdit.CIRCLE, amount=0.1, radius_x=0.3)
+        dig.header.frame_id = "map"
+        dig.centre.x, dig.centre.y = g.origin_x + 1.0, g.origin_y + 1.0
+        assert h.call(ModifyTerrain, "terrain_deform/modify", ModifyTerrain.Request(edit=dig)).accepted
+        assert world.move_to((160.0, 160.0))
+        heights = GetHeights.Request(x=[g.origin_x + 1.0], y=[g.origin_y + 1.0])
+
+        def dug():
+            return h.call(GetHeights, "terrain_deform/get_heights", heights).z[0]
+        assert dug() == pytest.approx(-0.1, abs=1e-6)
+        saved = h.call(SaveMap, "terrain_deform/save", SaveMap.Request(name="site"))
+        assert saved.success and saved.path.endswith("world.json")
+        assert h.call(Trigger, "terrain_deform/reset", Trigger.Request()).success
+        assert dug() == 0.0 and world.store.tiles == {}
+        assert h.call(LoadMap, "terrain_deform/load", LoadMap.Request(name="site")).success
+        assert dug() == pytest.approx(-0.1, abs=1e-6)
+        # A plain terrain's map is no world: refused with the reason, the world kept.
+        bad = h.call(LoadMap, "terrain_deform/load", LoadMap.Request(name="nothing_here"))
+        assert not bad.success and bad.message.startswith("bad_map")
+        assert dug() == pytest.approx(-0.1, abs=1e-6)
+
+
+def test_a_world_window_must_be_square_and_its_base_flat_or_an_elevation_model():
     with pytest.raises(ValueError, match="square"):
         TerrainHarness(parameter_overrides=_params(**{"grid.size_y": 64}))
+    with pytest.raises(ValueError, match="elevation model"):
+        TerrainHarness(parameter_overrides=_params(**{"grid.initial_surface": "hills"}))
