@@ -119,7 +119,7 @@ def check_edit(edit: TerrainEdit, geometry: GridGeometry) -> None:
             raise EditError("bad_value", f"raster values outside [{low:g}, {high:g}] m")
 
 
-def _plan_bounds(edit: TerrainEdit) -> tuple[float, float, float, float]:
+def plan_bounds(edit: TerrainEdit) -> tuple[float, float, float, float]:
     """(x0, y0, x1, y1) of what the edit covers, m."""
     cx, cy = edit.centre
     if edit.shape == EditShape.CIRCLE:
@@ -161,7 +161,7 @@ def _inside_polygon(px, py, xs, ys, out):
 def footprint(edit: TerrainEdit, geometry: GridGeometry) -> Footprint:
     """The nodes the edit covers (their centres inside its shape) and its amount there. Raises
     EditError when it covers no node of the grid or more than MAX_EDIT_NODES."""
-    x0, y0, x1, y1 = _plan_bounds(edit)
+    x0, y0, x1, y1 = plan_bounds(edit)
     res = geometry.resolution
     # Compared as floats first: a shape near 1e308 m has bounds that overflow to inf.
     gx0, gy0 = geometry.origin_x, geometry.origin_y

@@ -700,6 +700,12 @@ class TerrainSimulator:
                row0 + int(changed[0].max()), col0 + int(changed[1].max()))
         return EditResult(box, result.removed_m3, result.added_m3, result.nodes)
 
+    def add_height_change(self, box, change: np.ndarray):
+        """Add a height change (rows, cols, m) over a node box, as an edit does (the ground there
+        is new: bodies and ruts ride along). Returns the box."""
+        self._shift_terrain(box, np.asarray(change, dtype=np.float64), new_ground=True)
+        return box
+
     # ------------------------------------------------------------ reporting
     def _guard_finite_bodies(self) -> None:
         """Bodies that went non-finite (never expected) go back to their start."""

@@ -21,7 +21,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import GridGeometry, bilinear_heights
+from .edits import (
+    MAX_EDIT_NODES,
+    EditError,
+    EditResult,
+    TerrainEdit,
+    check_edit,
+    edited_heights,
+    footprint,
+    plan_bounds,
+)
+from .grid import MAX_CELLS_PER_SIDE, GridGeometry, bilinear_heights
 from .materials import Material
 from .simulator import StepReport, TerrainSimulator
 from .state import TILE
@@ -29,6 +39,25 @@ from .state import TILE
 MAX_WORLD_NODES_PER_SIDE = 1 << 20
 DEFAULT_TILE_NODES = 256  # 5.12 m at 2 cm
 DEFAULT_WINDOW_NODES = 1024
+
+
+def _world_box(edit: TerrainEdit, extent) -> tuple[int, int, int, int] | None:
+    """The world nodes (row0, col0, row1, col1) whose centres an edit's plan bounds hold, or None."""
+    try:
+        x0, y0, x1, y1 = plan_bounds(edit)
+    except (TypeError, ValueError, IndexError) as error:
+        raise EditError("bad_value", f"the edit's shape cannot be read: {error}") from error
+    h = extent.resolution
+    with np.errstate(invalid="ignore", over="ignore"):
+        bounds = np.array([(x0 - extent.origin_x) / h - 0.5, (y0 - extent.origin_y) / h - 0.5,
+                           (x1 - extent.origin_x) / h - 0.5, (y1 - extent.origin_y) / h - 0.5])
+    if not np.all(np.isfinite(bounds)):
+        raise EditError("bad_value", "non-finite number in the edit")
+    col0, row0 = max(int(math.ceil(bounds[0])), 0), max(int(math.ceil(bounds[1])), 0)
+    col1, row1 = min(int(math.floor(bounds[2])), extent.size_x - 1), min(int(math.floor(bounds[3])), extent.size_y - 1)
+    if col1 < col0 or row1 < row0:
+        return None
+    return row0, col0, row1, col1
 
 
 @dataclass(frozen=True)
@@ -184,6 +213,77 @@ class TiledWorld:
         self.row0, self.col0 = row0, col0
         self.moves += 1
         return True
+
+    # ---------------------------------------------------------------- edits
+    def modify(self, edit: TerrainEdit) -> EditResult:
+        """A terrain edit (core.edits) anywhere in the world: inside the window as
+        TerrainSimulator.modify; otherwise over the nodes it covers, on the window's part as an
+        edit there and on the kept tiles (or the base) for the rest. The result's box is the
+        window's nodes it changed (None where none). EditError when it is refused."""
+        e = self.extent
+        box = _world_box(edit, e)
+        if box is None:
+            raise EditError("off_grid", "the edit covers no node of the world")
+        row0, col0, row1, col1 = box
+        n = self.window_nodes
+        if self.row0 <= row0 and row1 < self.row0 + n and self.col0 <= col0 and col1 < self.col0 + n:
+            return self.sim.modify(edit)
+        if self.sim.patches or self.sim.queued:
+            raise EditError("busy", "a blast is in progress: edit once it has settled")
+        # The edit over its own grid of the world's nodes, its current heights the window's
+        # visible surface where it overlaps the window and the kept ground elsewhere.
+        rows, cols = max(row1 - row0 + 1, 2), max(col1 - col0 + 1, 2)
+        if rows * cols > MAX_EDIT_NODES or max(rows, cols) > MAX_CELLS_PER_SIDE:
+            raise EditError("too_large", f"the edit spans more than {MAX_EDIT_NODES} nodes")
+        geometry = e.geometry_of(row0, col0, rows, cols)
+        check_edit(edit, geometry)
+        fp = footprint(edit, geometry)
+        r0, c0, r1, c1 = (fp.box[0] + row0, fp.box[1] + col0, fp.box[2] + row0, fp.box[3] + col0)
+        current = self.ground(r0, c0, r1, c1)[0].astype(np.float64)
+        inside = self._window_part(r0, c0, r1, c1)
+        if inside is not None:
+            (a0, b0, a1, b1), (w0, v0) = inside
+            current[a0:a1 + 1, b0:b1 + 1] = self.sim.soil.surface[w0:w0 + a1 - a0 + 1, v0:v0 + b1 - b0 + 1]
+        change = edited_heights(current, fp.covered, fp.amount, edit.operation) - current
+        area = e.resolution * e.resolution
+        removed, added = float(np.sum(np.maximum(-change, 0.0)) * area), float(np.sum(np.maximum(change, 0.0)) * area)
+        window_box = None
+        if inside is not None:
+            (a0, b0, a1, b1), (w0, v0) = inside
+            part = change[a0:a1 + 1, b0:b1 + 1]
+            if np.any(part):
+                window_box = self.sim.add_height_change((w0, v0, w0 + a1 - a0, v0 + b1 - b0), part)
+        self._change_tiles(r0, c0, r1, c1, change)
+        return EditResult(window_box, removed, added, int(np.count_nonzero(fp.covered)))
+
+    def _window_part(self, r0: int, c0: int, r1: int, c1: int):
+        """The part of a world node box inside the window: ((row0, col0, row1, col1) within the
+        box, (row, col) of its corner in the window), or None."""
+        n = self.window_nodes
+        a0, a1 = max(r0, self.row0), min(r1, self.row0 + n - 1)
+        b0, b1 = max(c0, self.col0), min(c1, self.col0 + n - 1)
+        if a0 > a1 or b0 > b1:
+            return None
+        return (a0 - r0, b0 - c0, a1 - r0, b1 - c0), (a0 - self.row0, b0 - self.col0)
+
+    def _change_tiles(self, r0: int, c0: int, r1: int, c1: int, change: np.ndarray) -> None:
+        """Add a height change over a world node box to the ground outside the window (the kept
+        tiles, or the base), as an edit moves it: heights and disturbance alike."""
+        t, n = self.tile_nodes, self.window_nodes
+        for tr in range(r0 // t, r1 // t + 1):
+            for tc in range(c0 // t, c1 // t + 1):
+                if self.row0 <= tr * t < self.row0 + n and self.col0 <= tc * t < self.col0 + n:
+                    continue  # the window's: changed there
+                a0, a1 = max(r0, tr * t), min(r1, tr * t + t - 1)
+                b0, b1 = max(c0, tc * t), min(c1, tc * t + t - 1)
+                part = change[a0 - r0:a1 - r0 + 1, b0 - c0:b1 - c0 + 1]
+                if not np.any(part):
+                    continue
+                heights, base, disturbance = self.ground(tr * t, tc * t, tr * t + t - 1, tc * t + t - 1)
+                box = np.s_[a0 - tr * t:a1 - tr * t + 1, b0 - tc * t:b1 - tc * t + 1]
+                heights[box] = (heights[box] + part).astype(np.float32)
+                disturbance[box] = (disturbance[box] + part).astype(np.float32)
+                self.store.put((tr, tc), heights, disturbance, base)
 
     # --------------------------------------------------------------- ground
     def heights_at(self, x, y) -> tuple[np.ndarray, np.ndarray]:

@@ -427,7 +427,7 @@ class TerrainShell(Node):
         if reason:
             return reason, None
         try:
-            result = self.sim.modify(convert.terrain_edit_from_msg(msg))
+            result = (self.world or self.sim).modify(convert.terrain_edit_from_msg(msg))
         except EditError as error:
             return self.guard.reject(f"edit_{error.reason}", str(error)) + f": {error}", None
         self.edits_accepted += 1

@@ -71,7 +71,7 @@ def test_a_wheel_rolls_on_across_the_windows_moves_as_on_one_grid():
 
 
 def _dig(world, x, y, depth=0.1):
-    return world.sim.modify(TerrainEdit(EditOperation.DIG, EditShape.CIRCLE, (x, y), amount=depth, radius_x=0.3))
+    return world.modify(TerrainEdit(EditOperation.DIG, EditShape.CIRCLE, (x, y), amount=depth, radius_x=0.3))
 
 
 def test_ground_the_window_leaves_comes_back_as_it_was_and_ground_back_at_its_base_is_dropped():
@@ -211,3 +211,25 @@ def test_a_saved_world_that_does_not_fit_or_is_damaged_is_refused(tmp_path):
     (tmp_path / "w" / "world.json").write_text("{")
     with pytest.raises(MapError):
         load_world(tmp_path / "w", world)
+
+
+def test_an_edit_works_anywhere_in_the_world_across_the_windows_edge_too():
+    world = _world(size=8192, centre=(40.0, 40.0))
+    g = world.sim.geometry
+    far = (g.origin_x + 60.0, g.origin_y + 3.0)
+    result = _dig(world, *far)  # far outside the window: on the tiles
+    assert result.box is None and result.removed_m3 == pytest.approx(math.pi * 0.09 * 0.1, rel=0.05)
+    assert world.heights_at([far[0]], [far[1]])[0][0] == pytest.approx(-0.1, abs=1e-6)
+    assert np.all(np.array(world.sim.heights) == 0.0)
+    # Across the window's edge: the part inside changes the window, the rest the tiles, as one dig.
+    edge = (g.origin_x + g.extent_x, g.origin_y + 2.0)
+    result = _dig(world, *edge)
+    assert result.box is not None and result.removed_m3 == pytest.approx(math.pi * 0.09 * 0.1, rel=0.05)
+    xs = np.array([edge[0] - 0.15, edge[0] + 0.15])
+    np.testing.assert_allclose(world.heights_at(xs, np.full(2, edge[1]))[0], -0.1, atol=1e-6)
+    # The dug far place comes into the window as it was.
+    world.move_to(far)
+    assert world.sim.heights_at(np.array([far[0]]), np.array([far[1]]))[0][0] == pytest.approx(-0.1, abs=1e-6)
+    from terrain_deform.core.edits import EditError
+    with pytest.raises(EditError):
+        _dig(world, 1.0e7, 1.0e7)
