@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .craters import PATCH_HALF_SIZE
 from .edits import (
     MAX_EDIT_NODES,
     EditError,
@@ -39,6 +40,7 @@ from .state import TILE
 MAX_WORLD_NODES_PER_SIDE = 1 << 20
 DEFAULT_TILE_NODES = 256  # 5.12 m at 2 cm
 DEFAULT_WINDOW_NODES = 1024
+SITE_MARGIN_M = 0.5  # a blast site reaches this far beyond its blast patch, each way
 
 
 def _world_box(edit: TerrainEdit, extent) -> tuple[int, int, int, int] | None:
@@ -79,6 +81,12 @@ class WorldExtent:
             raise ValueError(f"world resolution must be in [1e-4, 1e3] m, got {self.resolution}")
         if not (np.isfinite(self.origin_x) and np.isfinite(self.origin_y)):
             raise ValueError("world origin must be finite")
+
+    def contains_xy(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """Whether (x, y) lies in the world, at least margin inside its edges."""
+        x1 = self.origin_x + self.size_x * self.resolution
+        y1 = self.origin_y + self.size_y * self.resolution
+        return bool(self.origin_x + margin <= x <= x1 - margin and self.origin_y + margin <= y <= y1 - margin)
 
     def geometry_of(self, row0: int, col0: int, rows: int, cols: int) -> GridGeometry:
         """The grid of the world's nodes [row0, row0 + rows) x [col0, col0 + cols)."""
@@ -145,6 +153,22 @@ class TileStore:
         return sum(h.nbytes + d.nbytes for h, d in self.tiles.values())
 
 
+@dataclass
+class BlastSite:
+    """A charge outside the window: a grid of its own over the crater's ground (whole tiles, its
+    corner at world node (row0, col0), nodes a side), stepped beside the window until the crater
+    has settled; then its ground goes to the store."""
+    row0: int
+    col0: int
+    nodes: int
+    sim: TerrainSimulator
+
+    def overlaps(self, row0: int, col0: int, rows: int, cols: int) -> bool:
+        return (row0 < self.row0 + self.nodes and self.row0 < row0 + rows and col0 < self.col0 + self.nodes
+                and self.col0 < col0 + cols)
+
+
+
 class TiledWorld:
     """A TerrainSimulator whose grid is a window over a world (the module's docstring)."""
 
@@ -173,12 +197,24 @@ class TiledWorld:
         self.row0, self.col0 = self._window_corner(centre)
         geometry = extent.geometry_of(self.row0, self.col0, window_nodes, window_nodes)
         self.sim = TerrainSimulator(geometry, material, heights=self.base.heights(geometry), **simulator_options)
+        self._simulator_options = simulator_options
+        self.sites: list[BlastSite] = []
 
     # ------------------------------------------------------------- stepping
     def step(self) -> StepReport:
-        """Move the window to the bodies where they near its edge, then one simulator step."""
+        """Move the window to the bodies where they near its edge, then one simulator step (and
+        one of each blast site's; those that have settled give their ground to the store)."""
         self.follow()
-        return self.sim.step()
+        report = self.sim.step()
+        self.step_sites()
+        return report
+
+    def step_sites(self) -> None:
+        """One step of each blast site; those that have settled give their ground to the store."""
+        for site in list(self.sites):
+            site.sim.step()
+            if site.sim.settled:
+                self._close_site(site)
 
     def follow(self) -> bool:
         """Move the window, in whole tiles, so that it centres the bodies, once one of them is
@@ -200,7 +236,9 @@ class TiledWorld:
         would leave it)."""
         row0, col0 = self._window_corner(centre)
         rows, cols = row0 - self.row0, col0 - self.col0
-        if (rows == 0 and cols == 0) or self.sim.patches or self.sim.queued:
+        n = self.window_nodes
+        if (rows == 0 and cols == 0) or self.sim.patches or self.sim.queued \
+                or any(site.overlaps(row0, col0, n, n) for site in self.sites):
             return False
         leaving = self._leaving_tiles(row0, col0)
         try:
@@ -213,6 +251,55 @@ class TiledWorld:
         self.row0, self.col0 = row0, col0
         self.moves += 1
         return True
+
+    # ------------------------------------------------------------- charges
+    def explode(self, position, tnt_mass_kg: float) -> tuple[float, float]:
+        """A charge anywhere in the world: in the window where its crater falls inside it, in the
+        blast site whose ground holds it, or on a new blast site (a grid of whole tiles over the
+        crater's ground, stepped beside the window until it settles). Returns the predicted
+        crater (width, depth). ValueError for a crater that would straddle the window's or a
+        site's edge (it would be cut there)."""
+        p = np.asarray(position, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError("charge position must be three finite numbers")
+        ground = float(self.heights_at(p[:1], p[1:2])[0][0])
+        if not np.isfinite(ground):
+            raise ValueError("charge outside the world")
+        blast = self.sim.blast_for(tnt_mass_kg)
+        width, _ = blast.predicted_crater(p[2] - ground)
+        reach = PATCH_HALF_SIZE * blast.yield_radius_m + SITE_MARGIN_M  # the blast patch's ground
+        e, t = self.extent, self.tile_nodes
+        nodes = ((-(-int(math.ceil(2.0 * reach / e.resolution)) // t)) + 1) * t
+        row0, col0 = self._corner((p[0], p[1]), nodes)
+        for holder, r0, c0, size in [(self.sim, self.row0, self.col0, self.window_nodes)] + \
+                [(site.sim, site.row0, site.col0, site.nodes) for site in self.sites]:
+            if r0 <= row0 and row0 + nodes <= r0 + size and c0 <= col0 and col0 + nodes <= c0 + size:
+                return holder.explode(p, tnt_mass_kg)
+        n = self.window_nodes
+        if any(site.overlaps(row0, col0, nodes, nodes) for site in self.sites) or \
+                BlastSite(self.row0, self.col0, n, self.sim).overlaps(row0, col0, nodes, nodes):
+            raise ValueError(f"a crater {width:.1f} m wide here would straddle the edge of the simulated window "
+                             f"or of another blast's ground")
+        if nodes > min(e.size_x, e.size_y):
+            raise ValueError("a crater wider than the world")
+        geometry = e.geometry_of(row0, col0, nodes, nodes)
+        heights, base, disturbance = self.ground(row0, col0, row0 + nodes - 1, col0 + nodes - 1)
+        sim = TerrainSimulator(geometry, self.sim.material, heights=base, **self._simulator_options)
+        sim.soil.set_ground(heights, base, disturbance)
+        site = BlastSite(row0, col0, nodes, sim)
+        self.sites.append(site)
+        return sim.explode(p, tnt_mass_kg)
+
+    def _close_site(self, site: BlastSite) -> None:
+        t = self.tile_nodes
+        soil = site.sim.soil
+        disturbance = soil.disturbance.to_dense()
+        for r in range(0, site.nodes, t):
+            for c in range(0, site.nodes, t):
+                box = np.s_[r:r + t, c:c + t]
+                self.store.put(((site.row0 + r) // t, (site.col0 + c) // t), soil.heights[box], disturbance[box],
+                               soil.initial[box])
+        self.sites.remove(site)
 
     # ---------------------------------------------------------------- edits
     def modify(self, edit: TerrainEdit) -> EditResult:
@@ -228,7 +315,8 @@ class TiledWorld:
         n = self.window_nodes
         if self.row0 <= row0 and row1 < self.row0 + n and self.col0 <= col0 and col1 < self.col0 + n:
             return self.sim.modify(edit)
-        if self.sim.patches or self.sim.queued:
+        if self.sim.patches or self.sim.queued or any(
+                site.overlaps(row0, col0, row1 - row0 + 1, col1 - col0 + 1) for site in self.sites):
             raise EditError("busy", "a blast is in progress: edit once it has settled")
         # The edit over its own grid of the world's nodes, its current heights the window's
         # visible surface where it overlaps the window and the kept ground elsewhere.
@@ -293,6 +381,9 @@ class TiledWorld:
         x = np.atleast_1d(np.asarray(x, dtype=np.float64))
         y = np.atleast_1d(np.asarray(y, dtype=np.float64))
         z, inside = self.sim.heights_at(x, y)
+        for site in self.sites:
+            zs, in_site = site.sim.heights_at(x, y)
+            z, inside = np.where(in_site & ~inside, zs, z), inside | in_site
         e = self.extent
         h = e.resolution
         with np.errstate(invalid="ignore", over="ignore"):
@@ -335,6 +426,7 @@ class TiledWorld:
         """Back to the base everywhere, bodies at their initial states (the window stays where it
         is: its initial heights are the base)."""
         self.store.replace({})
+        self.sites.clear()
         self.sim.reset()
 
     def replace_ground(self, tiles: dict) -> None:
@@ -342,14 +434,26 @@ class TiledWorld:
         loaded world): the window shows them where it is, with no particle free and bodies at
         their initial states."""
         self.store.replace(tiles)
+        self.sites.clear()
         self.sim.reset()
         n = self.window_nodes
         heights, base, disturbance = self.ground(self.row0, self.col0, self.row0 + n - 1, self.col0 + n - 1)
         self.sim.soil.set_ground(heights, base, disturbance)
 
     def window_tiles(self) -> dict:
-        """(visible heights, disturbance, base) of each tile of the window, as of now."""
-        return self._window_tiles(lambda key: True, visible=True)
+        """(visible heights, disturbance, base) of each tile of the window and of the blast
+        sites, as of now."""
+        tiles = self._window_tiles(lambda key: True, visible=True)
+        t = self.tile_nodes
+        for site in self.sites:
+            soil = site.sim.soil
+            disturbance = soil.disturbance.to_dense()
+            for r in range(0, site.nodes, t):
+                for c in range(0, site.nodes, t):
+                    box = np.s_[r:r + t, c:c + t]
+                    tiles[((site.row0 + r) // t, (site.col0 + c) // t)] = (
+                        soil.surface[box].copy(), disturbance[box].copy(), soil.initial[box].copy())
+        return tiles
 
     @property
     def window_keys(self) -> list[tuple[int, int]]:
@@ -360,13 +464,16 @@ class TiledWorld:
     @property
     def memory_bytes(self) -> int:
         """Bytes the world holds: the window's terrain and the stored tiles."""
-        return self.sim.memory_bytes + self.store.nbytes
+        return self.sim.memory_bytes + self.store.nbytes + sum(site.sim.memory_bytes for site in self.sites)
 
     # ------------------------------------------------------------- internals
     def _window_corner(self, centre) -> tuple[int, int]:
-        """The tile-aligned world node of the corner of a window centred as nearly as possible on
-        centre, inside the world."""
-        e, t, n = self.extent, self.tile_nodes, self.window_nodes
+        return self._corner(centre, self.window_nodes)
+
+    def _corner(self, centre, n: int) -> tuple[int, int]:
+        """The tile-aligned world node of the corner of a square of n nodes centred as nearly as
+        possible on centre, inside the world."""
+        e, t = self.extent, self.tile_nodes
         corner = []
         for value, origin, size in ((centre[1], e.origin_y, e.size_y), (centre[0], e.origin_x, e.size_x)):
             node = (float(value) - origin) / e.resolution - 0.5 * n

@@ -169,7 +169,8 @@ class TerrainShell(Node):
         self.maps = MapStore(cfg.persistence.directory, cfg.geometry, cfg.frame_id, cfg.material.name,
                              sim.surface, cfg.persistence.autosave_name)
         self.sim = sim
-        self.guard = InputGuard(sim.geometry, cfg.frame_id, read_limits(self),
+        self.guard = InputGuard(self.world.extent if self.world is not None else sim.geometry, cfg.frame_id,
+                                read_limits(self),
                                 warn=self.get_logger().warning)
 
         # Publishers, subscriptions and services, all with relative names.
@@ -296,7 +297,10 @@ class TerrainShell(Node):
 
     def _ground_at(self, x: float, y: float) -> float:
         """Ground height under (x, y), at the nearest edge of the grid when outside it (a charge
-        off the grid is still judged against the ground it would act on)."""
+        off the grid is still judged against the ground it would act on; anywhere in a world)."""
+        if self.world is not None:
+            z, valid = self.world.heights_at(np.array([x]), np.array([y]))
+            return float(z[0]) if valid[0] else math.nan
         g = self.config.geometry
         x = min(max(x, g.origin_x), g.origin_x + g.extent_x)
         y = min(max(y, g.origin_y), g.origin_y + g.extent_y)
@@ -402,7 +406,10 @@ class TerrainShell(Node):
             self.guard.check_explosion(header.frame_id, pos, tnt_mass_kg, ground)
         if reason:
             return False, reason, 0.0
-        width, _ = self.sim.explode(pos, tnt_mass_kg)
+        try:
+            width, _ = (self.world or self.sim).explode(pos, tnt_mass_kg)
+        except ValueError as error:  # a world's charge whose crater would straddle the window's edge
+            return False, self.guard.reject("across_window", str(error)), 0.0
         self.explosions_accepted += 1
         self.get_logger().info(f"explosion of {tnt_mass_kg:g} kg TNT at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}); "
                                f"predicted crater width {width:.2f} m")
@@ -538,6 +545,8 @@ class TerrainShell(Node):
             self._window_moved(self.world)
         try:
             report = self.sim.step()
+            if self.world is not None:
+                self.world.step_sites()
         except Exception as error:  # a defect in the core must not take the node and its terrain down
             self.step_errors += 1
             if self.step_errors == 1:
@@ -572,10 +581,8 @@ class TerrainShell(Node):
         self.step_stats.add_step(core_ms, (time.perf_counter() - t0) * 1e3)
 
     def _window_moved(self, world: TiledWorld) -> None:
-        """The grid moved over its world: inputs are checked against the new window, and every
-        map of it goes out at once."""
+        """The grid moved over its world: every map of the new window goes out at once."""
         g = self.sim.geometry
-        self.guard.geometry = g
         self.outputs.window_moved()
         self.get_logger().debug(f"window moved to ({g.origin_x:.2f}, {g.origin_y:.2f}) ({world.moves} moves, "
                                 f"{len(world.store.tiles)} tiles kept)")

@@ -10,11 +10,11 @@ import logging
 import math
 import time
 from collections import Counter
+from typing import Protocol
 
 import numpy as np
 
 from ..core.explosion import MIN_TNT_MASS_KG
-from ..core.grid import GridGeometry
 from ..core.math3d import unit_quaternion
 from .settings import Limits
 
@@ -41,8 +41,14 @@ class TokenBucket:
         return False
 
 
+class Area(Protocol):
+    """Where charges may go off: the grid (core.grid.GridGeometry), or a world (core.world.WorldExtent)."""
+
+    def contains_xy(self, x: float, y: float, margin: float = 0.0) -> bool: ...
+
+
 class InputGuard:
-    def __init__(self, geometry: GridGeometry, frame_id: str, limits: Limits,
+    def __init__(self, geometry: Area, frame_id: str, limits: Limits,
                  log_period_s: float = 2.0, warn=None, clock=time.monotonic):
         self.geometry = geometry
         self.frame_id = frame_id

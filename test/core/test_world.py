@@ -233,3 +233,28 @@ def test_an_edit_works_anywhere_in_the_world_across_the_windows_edge_too():
     from terrain_deform.core.edits import EditError
     with pytest.raises(EditError):
         _dig(world, 1.0e7, 1.0e7)
+
+
+def test_a_charge_anywhere_in_the_world_leaves_its_crater_there():
+    world = _world(size=8192, centre=(40.0, 40.0))
+    g = world.sim.geometry
+    far = (g.origin_x + 60.0, g.origin_y + 3.0, 0.0)
+    width, _ = world.explode(far, 0.2)
+    assert len(world.sites) == 1 and not world.sim.patches  # beside the window, on a grid of its own
+    assert world.move_to((far[0], far[1])) is False  # the window waits for the blast's ground
+    while world.sites:
+        world.step()
+    assert world.heights_at([far[0]], [far[1]])[0][0] < -0.05  # the crater, kept in the store
+    # The same charge in a window of its own: the same crater.
+    alone = _world(size=8192, centre=(far[0], far[1]))
+    alone.sim.explode(far, 0.2)
+    while alone.sim.patches or alone.sim.queued or np.any(alone.sim.soil.particles.free):
+        alone.sim.step()
+    assert world.move_to((far[0], far[1]))
+    np.testing.assert_allclose(np.array(world.sim.heights), np.array(alone.sim.heights), atol=1e-6)
+    # A charge inside the window goes off there; one whose crater would straddle its edge is refused.
+    world.explode((world.sim.geometry.origin_x + 2.56, world.sim.geometry.origin_y + 2.56, 0.0), 0.05)
+    assert world.sim.queued and not world.sites
+    edge = world.sim.geometry
+    with pytest.raises(ValueError, match="straddle"):
+        world.explode((edge.origin_x + edge.extent_x + 0.2, edge.origin_y + 2.56, 0.0), 0.2)

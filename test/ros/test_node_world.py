@@ -12,7 +12,7 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from terrain_deform_msgs.msg import TerrainEdit
-from terrain_deform_msgs.srv import GetHeights, LoadMap, ModifyTerrain, SaveMap
+from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain, SaveMap
 
 from terrain_deform.testing import LATCHED, TerrainHarness
 
@@ -129,3 +129,21 @@ def test_a_world_window_must_be_square_and_its_base_flat_or_an_elevation_model()
         TerrainHarness(parameter_overrides=_params(**{"grid.size_y": 64}))
     with pytest.raises(ValueError, match="elevation model"):
         TerrainHarness(parameter_overrides=_params(**{"grid.initial_surface": "hills"}))
+
+
+def test_a_charge_far_from_the_window_leaves_its_crater_in_the_world():
+    with TerrainHarness(parameter_overrides=_params()) as h:
+        world = h.node.world
+        request = Explode.Request(tnt_mass_kg=0.2)
+        request.header.frame_id = "map"
+        request.position.x, request.position.y = 150.0, 60.0  # 50 m from the window
+        answer = h.call(Explode, "terrain_deform/explode", request)
+        assert answer.accepted and answer.predicted_crater_width_m > 0.3
+        assert world.sites
+        assert h.spin_until(lambda: not world.sites, timeout_s=30.0)
+        crater = h.call(GetHeights, "terrain_deform/get_heights", GetHeights.Request(x=[150.0], y=[60.0]))
+        assert crater.valid[0] and crater.z[0] < -0.05
+        outside = Explode.Request(tnt_mass_kg=0.2)
+        outside.header.frame_id = "map"
+        outside.position.x = 1.0e4
+        assert h.call(Explode, "terrain_deform/explode", outside).reason == "outside_terrain"
