@@ -216,13 +216,14 @@ class TiledWorld:
             if site.sim.settled:
                 self._close_site(site)
 
-    def follow(self) -> bool:
-        """Move the window, in whole tiles, so that it centres the bodies, once one of them is
-        within follow_margin_m of its edge. Returns whether it moved."""
-        pos = self.sim.body_arrays.pos
-        if len(pos) == 0:
+    def follow(self, points=None) -> bool:
+        """Move the window, in whole tiles, so that it centres the bodies (or the plan points
+        given, (n, 2): a robot's frame), once one of them is within follow_margin_m of its edge.
+        Returns whether it moved."""
+        pos = self.sim.body_arrays.pos[:, :2] if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if len(pos) == 0 or not np.all(np.isfinite(pos)):
             return False
-        lo, hi = pos[:, :2].min(axis=0), pos[:, :2].max(axis=0)
+        lo, hi = pos.min(axis=0), pos.max(axis=0)
         g = self.sim.geometry
         m = self.follow_margin_m
         if (lo[0] >= g.origin_x + m and lo[1] >= g.origin_y + m and hi[0] <= g.origin_x + g.extent_x - m

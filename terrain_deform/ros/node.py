@@ -205,7 +205,8 @@ class TerrainShell(Node):
                 entities.append(self.create_subscription(TwistStamped, f"bodies/{n}/twist",
                                                          functools.partial(self._on_twist, n), STREAM))
         self.tf_input = None
-        if self.body_frames:
+        self.follow_frame = grid.world_follow_frame.lstrip("/") if self.world is not None else ""
+        if self.body_frames or self.follow_frame:
             self.tf_input = make_tf_input(self, on_bad=lambda detail: self.guard.reject("bad_tf", detail))
         tf_path = self.tf_input.path if self.tf_input else "none (no body names a frame)"
         self.config_body_names = {b.name for b in cfg.bodies}
@@ -541,7 +542,7 @@ class TerrainShell(Node):
         for name, position, orientation, spin in self.inputs.take(self._now_s(), self.sim.time):
             self.sim.set_body_pose(name, position, orientation, spin)
         t_core = time.perf_counter()
-        if self.world is not None and self.world.follow():
+        if self.world is not None and self.world.follow(self._followed(step_time)):
             self._window_moved(self.world)
         try:
             report = self.sim.step()
@@ -579,6 +580,21 @@ class TerrainShell(Node):
             self.tf_pub.publish(TFMessage(transforms=transforms))
         self.outputs.after_step()
         self.step_stats.add_step(core_ms, (time.perf_counter() - t0) * 1e3)
+
+    def _followed(self, step_time: float):
+        """Where the world's window is to follow: grid.world_follow_frame's position in the
+        terrain frame (None, the bodies, where no frame is set; [] while it cannot be looked up:
+        the window stays)."""
+        if not self.follow_frame or self.tf_input is None:
+            return None
+        try:
+            pose = self.tf_input.lookup(self.config.frame_id, self.follow_frame,
+                                        step_time - self._param("tf_lookup_delay_s"), self.guard.limits.max_tf_age_s)
+        except (StaleTransform, TransformGap) as error:
+            self.guard.reject("stale_tf" if isinstance(error, StaleTransform) else "tf_gap",
+                              f"the window holds where it is: {error}")
+            return []
+        return [pose.translation[:2]]
 
     def _window_moved(self, world: TiledWorld) -> None:
         """The grid moved over its world: every map of the new window goes out at once."""

@@ -82,6 +82,8 @@ class GridSettings:
     world_size_y: int = setting(0, "Nodes along +y of such a world; 0: the grid is the whole terrain", 0, 1 << 20)
     world_tile_nodes: int = setting(256, "Nodes per side of the tiles a world keeps the ground it changed in (a "
                                     "multiple of 32 that divides size_x)", 32, 4096)
+    world_follow_frame: str = setting("", "A tf frame (e.g. the robot's base_link) the world's window, and with it "
+                                      "every map, follows; '': the window follows the bodies")
 
 
 @dataclass(frozen=True)

@@ -147,3 +147,24 @@ def test_a_charge_far_from_the_window_leaves_its_crater_in_the_world():
         outside.header.frame_id = "map"
         outside.position.x = 1.0e4
         assert h.call(Explode, "terrain_deform/explode", outside).reason == "outside_terrain"
+
+
+def test_the_window_follows_a_robots_tf_frame():
+    from terrain_deform.testing import TfTreePublisher
+    with TerrainHarness(parameter_overrides=_params(**{"grid.world_follow_frame": "rover/base_link"})) as h:
+        world = h.node.world
+        tree = TfTreePublisher(h)
+        t0 = time.monotonic()
+
+        def drive():  # the robot at 3 m/s along +y, the body (unposed) left behind
+            tree.set("map", "rover/base_link", (100.0, 100.0 + 3.0 * (time.monotonic() - t0), 0.0))
+            tree.tick()
+
+        deadline = time.monotonic() + 30.0
+        while world.moves < 2 and time.monotonic() < deadline:
+            h.spin_for(0.1, every=drive)
+        assert world.moves >= 2
+        g = h.node.sim.geometry
+        robot_y = tree.links["rover/base_link"][1][1]
+        assert g.origin_y < robot_y < g.origin_y + g.extent_y and g.origin_x < 100.0 < g.origin_x + g.extent_x
+        assert g.origin_y > 100.0 - 0.5 * g.extent_y  # the body at y = 100 is no longer what it follows
