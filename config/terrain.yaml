@@ -31,8 +31,9 @@
       hills_amplitude: 1.0  # Amplitude of the 'hills' surface, m [0, 10000]
       world_size_x: 0  # Nodes along +x of a world the grid is a window over (core.world: the window, size_x nodes square, follows the bodies; origin_x is the world's corner); 0: the grid is the whole terrain [0, 1.04858e+06]
       world_size_y: 0  # Nodes along +y of such a world; 0: the grid is the whole terrain [0, 1.04858e+06]
-      world_tile_nodes: 256  # Nodes per side of the tiles a world keeps the ground it changed in (a multiple of 32 that divides size_x) [32, 4096]
-      world_follow_frame: ""  # A tf frame (e.g. the robot's base_link) the world's window, and with it every map, follows; '': the window follows the bodies
+      world_tile_nodes: 64  # Nodes per side of the tiles a world keeps the ground it changed in (a multiple of 32 that divides size_x) [32, 4096]
+    outputs:
+      window_frame: ""  # On a world (grid.world_size_*): the tf frame (e.g. the robot's base_link) its window follows, and with it every map, costmap and mesh (the window is the grid, size_x x resolution square); '': the window follows the bodies
     mesh:
       tile_cells: 32  # Decimated cells per mesh tile side [2, 256]
       max_cells: 256  # The mesh is decimated to at most this many cells per side [8, 4096]

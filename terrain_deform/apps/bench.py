@@ -399,7 +399,8 @@ def _run_node_blast(name, queue):
 # Traversability cost map on a grid (nodes per side, at 2 cm) with a settled 20 kg crater: the
 # first full update, then incremental updates over the boxes the stack's publications bring.
 # A world of (nodes a side, spacing m, metres driven): four wheels in vehicle_1024's layout, held
-# at 2 m/s (rig spheres, as a driven rover), on a 1024^2 window that follows them (core.world).
+# at 2 m/s (rig spheres, as a driven rover), along the world's diagonal on a 1024^2 window that
+# follows them (core.world).
 WORLD_CASES = {"world_1km_2cm": (50_000, 0.02, 1000.0)}
 WORLD_RSS_TARGET_MB = 2048.0
 WORLD_STEP_RATIO_TARGET = 1.2
@@ -407,7 +408,8 @@ WORLD_STEP_RATIO_TARGET = 1.2
 
 def _run_world_case(name, queue):
     """The rover's ms per step over the whole drive (window moves included), the window's moves,
-    the tiles kept and the peak RSS; then the same rover on a plain 1024^2 grid, for the ratio."""
+    the tiles kept and the peak RSS; a save of every tile, then of what 10 m more changed; then
+    the same rover on a plain 1024^2 grid, for the ratio."""
     from ..core import GridGeometry, RigidBody, TerrainSimulator, material_preset
     from ..core.warmup import warm_up
     from ..core.world import TiledWorld, WorldExtent
@@ -415,16 +417,23 @@ def _run_world_case(name, queue):
     base_mb = _current_rss_mb()
     nodes, spacing, metres = WORLD_CASES[name]
     speed = 2.0
+    heading = math.radians(45.0)
+    along = np.array([math.cos(heading), math.sin(heading)])
+    across = np.array([-along[1], along[0]])
     world = TiledWorld(WorldExtent(nodes, nodes, spacing), material_preset("sand"), window_nodes=1024,
-                       tile_nodes=256, centre=(10.0, 500.0))
+                       tile_nodes=64, centre=(12.0, 12.0))
 
-    def rover(sim, x0, y0):
+    def rover(sim, x0, y0, direction):
+        v = speed * direction
         for i in range(4):
-            x, y = x0 + 1.2 * (i // 2), y0 + 1.0 * (i % 2)
+            x, y = np.array([x0, y0]) + 1.2 * (i // 2) * direction + 1.0 * (i % 2) * np.array([-direction[1],
+                                                                                                  direction[0]])
             sim.add_body(RigidBody(f"wheel{i}", 0.3, 45.0, mode="rig", position=(x, y, 0.3)))
-            sim.place_body(f"wheel{i}", (x, y, 0.3), (speed, 0.0, 0.0), angular_velocity=(0.0, speed / 0.3, 0.0))
+            # Rolling without slip: omega = z x v / r.
+            sim.place_body(f"wheel{i}", (x, y, 0.3), (v[0], v[1], 0.0), angular_velocity=(-v[1] / 0.3, v[0] / 0.3, 0.0))
 
-    rover(world.sim, 5.0, 499.74)
+    start = np.array([10.0, 10.0]) - 0.5 * across
+    rover(world.sim, start[0], start[1], along)
     t_start = time.perf_counter()
     steps = int(round(metres / speed / world.sim.dt))
     step_times = []
@@ -435,13 +444,30 @@ def _run_world_case(name, queue):
     wall_s = time.perf_counter() - t_start
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     median, p90 = _percentiles(step_times)
+    distance = float(np.hypot(*(world.sim.body_arrays.pos[0, :2] - start)))
+    moves, tiles_kept, tiles_mb = world.moves, len(world.store.tiles), world.store.nbytes / 1e6
+    # Saves: the whole drive's tiles into a new directory, then what 10 m more changed.
+    import tempfile
+
+    from ..core.world_maps import save_world
+    with tempfile.TemporaryDirectory() as directory:
+        t0 = time.perf_counter()
+        _, state = save_world(pathlib.Path(directory) / "world", world, "map", "sand", world.sim.time)
+        first_save_s, first_tiles = time.perf_counter() - t0, len(state.layers[-1]["tiles"])
+        for _ in range(int(round(10.0 / speed / world.sim.dt))):
+            world.step()
+        t0 = time.perf_counter()
+        _, state = save_world(pathlib.Path(directory) / "world", world, "map", "sand", world.sim.time, state)
+        next_save_s, next_tiles = time.perf_counter() - t0, len(state.layers[-1]["tiles"])
     record = {"case": name, "nodes_per_side": nodes, "spacing_m": spacing, "steps": steps,
-              "distance_m": float(world.sim.body_arrays.pos[0, 0] - 5.0), "median_ms": median, "p90_ms": p90,
-              "max_ms": float(np.max(step_times) * 1e3), "wall_s": wall_s, "window_moves": world.moves,
-              "tiles_kept": len(world.store.tiles), "tiles_mb": world.store.nbytes / 1e6,
-              "window_mb": world.sim.memory_bytes / 1e6, "peak_rss_mb": peak_mb, "baseline_rss_mb": base_mb}
+              "distance_m": distance, "median_ms": median, "p90_ms": p90,
+              "max_ms": float(np.max(step_times) * 1e3), "wall_s": wall_s, "window_moves": moves,
+              "tiles_kept": tiles_kept, "tiles_mb": tiles_mb,
+              "window_mb": world.sim.memory_bytes / 1e6, "peak_rss_mb": peak_mb, "baseline_rss_mb": base_mb,
+              "first_save_s": first_save_s, "first_save_tiles": first_tiles, "next_save_s": next_save_s,
+              "next_save_tiles": next_tiles}
     plain = TerrainSimulator(GridGeometry(1024, 1024, spacing), material_preset("sand"))
-    rover(plain, 2.0, 9.74)
+    rover(plain, 2.0, 9.74, np.array([1.0, 0.0]))
     plain_times = []
     for _ in range(300):
         t0 = time.perf_counter()
@@ -643,12 +669,15 @@ def _table(records):
     for r in records:
         if r["case"] in WORLD_CASES:
             lines.append("")
-            lines.append(f"{r['case']}: {r['nodes_per_side']}^2 nodes at {r['spacing_m'] * 100:.0f} cm, four wheels "
-                         f"{r['distance_m']:.0f} m in {r['steps']} steps: {r['median_ms']:.2f} ms median "
+            lines.append(f"{r['case']}: {r['nodes_per_side']}^2 nodes at {r['spacing_m'] * 100:.0f} cm, four "
+                         f"wheels {r['distance_m']:.0f} m along its diagonal in {r['steps']} steps: "
+                         f"{r['median_ms']:.2f} ms median "
                          f"(p90 {r['p90_ms']:.2f}, max {r['max_ms']:.1f}; the same rover on 1024^2 "
                          f"{r['plain_1024_median_ms']:.2f}), {r['window_moves']} window moves, "
                          f"{r['tiles_kept']} tiles kept ({r['tiles_mb']:.1f} MB), window {r['window_mb']:.0f} MB, "
-                         f"peak RSS {r['peak_rss_mb']:.0f} MB (baseline {r['baseline_rss_mb']:.0f})")
+                         f"peak RSS {r['peak_rss_mb']:.0f} MB (baseline {r['baseline_rss_mb']:.0f}); a save of "
+                         f"every tile {r['first_save_s']:.2f} s ({r['first_save_tiles']} tiles), after 10 m more "
+                         f"{r['next_save_s']:.3f} s ({r['next_save_tiles']} tiles)")
     for r in records:
         if r["case"] in NODE_BLAST_CASES:
             lines.append("")

@@ -13,6 +13,10 @@ edge, so as to centre the bodies again; never while a blast settles or while a p
 moving would leave it (it moves on a later step). What leaves it keeps its heights; the loose
 layer of cut soil, the contact pressures and the particles' hardening do not leave it (they
 become ground, as in a saved map).
+
+Edits and charges work anywhere: an edit outside the window changes the kept tiles (or the base),
+a charge outside it goes off on a blast site, a grid of its own over the crater's ground stepped
+beside the window until it settles. core.world_maps saves and loads a world's tiles.
 """
 from __future__ import annotations
 
@@ -38,7 +42,7 @@ from .simulator import StepReport, TerrainSimulator
 from .state import TILE
 
 MAX_WORLD_NODES_PER_SIDE = 1 << 20
-DEFAULT_TILE_NODES = 256  # 5.12 m at 2 cm
+DEFAULT_TILE_NODES = 64  # 1.28 m at 2 cm: a rut touches few nodes beyond its own
 DEFAULT_WINDOW_NODES = 1024
 SITE_MARGIN_M = 0.5  # a blast site reaches this far beyond its blast patch, each way
 

@@ -205,7 +205,7 @@ class TerrainShell(Node):
                 entities.append(self.create_subscription(TwistStamped, f"bodies/{n}/twist",
                                                          functools.partial(self._on_twist, n), STREAM))
         self.tf_input = None
-        self.follow_frame = grid.world_follow_frame.lstrip("/") if self.world is not None else ""
+        self.follow_frame = cfg.outputs.window_frame.lstrip("/") if self.world is not None else ""
         if self.body_frames or self.follow_frame:
             self.tf_input = make_tf_input(self, on_bad=lambda detail: self.guard.reject("bad_tf", detail))
         tf_path = self.tf_input.path if self.tf_input else "none (no body names a frame)"
@@ -582,7 +582,7 @@ class TerrainShell(Node):
         self.step_stats.add_step(core_ms, (time.perf_counter() - t0) * 1e3)
 
     def _followed(self, step_time: float):
-        """Where the world's window is to follow: grid.world_follow_frame's position in the
+        """Where the world's window is to follow: outputs.window_frame's position in the
         terrain frame (None, the bodies, where no frame is set; [] while it cannot be looked up:
         the window stays)."""
         if not self.follow_frame or self.tf_input is None:

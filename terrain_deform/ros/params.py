@@ -19,6 +19,7 @@ from ..shell.settings import (
     Limits,
     MeshSettings,
     NodeSettings,
+    OutputSettings,
     PersistenceSettings,
     Spec,
     TraversabilitySettings,
@@ -54,6 +55,7 @@ def dynamic_parameters() -> dict[str, tuple]:
 class NodeConfig:
     node: NodeSettings
     grid: GridSettings
+    outputs: OutputSettings
     mesh: MeshSettings
     persistence: PersistenceSettings
     traversability: TraversabilitySettings
@@ -122,7 +124,8 @@ def declare_all(node: Node) -> NodeConfig:
                                 width=b.width, size=tuple(b.size), position=tuple(b.initial_position),
                                 velocity=tuple(b.initial_velocity), restitution=b.restitution,
                                 blast_exposure=b.blast_exposure, cutting=b.cutting))
-    return NodeConfig(node=settings[""], grid=grid, mesh=settings["mesh."], persistence=settings["persistence."],
+    return NodeConfig(node=settings[""], grid=grid, outputs=settings["outputs."], mesh=settings["mesh."],
+                      persistence=settings["persistence."],
                       traversability=settings["traversability."], geometry=geometry, material=material,
                       bodies=bodies, body_frames=frames, dynamic_frames=dynamic_frames)
 

@@ -80,10 +80,15 @@ class GridSettings:
                                 "size_x nodes square, follows the bodies; origin_x is the world's corner); 0: the "
                                 "grid is the whole terrain", 0, 1 << 20)
     world_size_y: int = setting(0, "Nodes along +y of such a world; 0: the grid is the whole terrain", 0, 1 << 20)
-    world_tile_nodes: int = setting(256, "Nodes per side of the tiles a world keeps the ground it changed in (a "
+    world_tile_nodes: int = setting(64, "Nodes per side of the tiles a world keeps the ground it changed in (a "
                                     "multiple of 32 that divides size_x)", 32, 4096)
-    world_follow_frame: str = setting("", "A tf frame (e.g. the robot's base_link) the world's window, and with it "
-                                      "every map, follows; '': the window follows the bodies")
+
+
+@dataclass(frozen=True)
+class OutputSettings:
+    window_frame: str = setting("", "On a world (grid.world_size_*): the tf frame (e.g. the robot's base_link) its "
+                                "window follows, and with it every map, costmap and mesh (the window is the grid, "
+                                "size_x x resolution square); '': the window follows the bodies")
 
 
 @dataclass(frozen=True)
@@ -165,7 +170,8 @@ class BodySettings:
                             "always cut)")
 
 
-GROUPS: dict[str, type] = {"": NodeSettings, "grid.": GridSettings, "mesh.": MeshSettings, "limits.": Limits,
+GROUPS: dict[str, type] = {"": NodeSettings, "grid.": GridSettings, "outputs.": OutputSettings,
+                           "mesh.": MeshSettings, "limits.": Limits,
                            "traversability.": TraversabilitySettings, "persistence.": PersistenceSettings}
 BODY_NAMES = "bodies.names"
 BODY_NAMES_DESCRIPTION = "Names of the rigid bodies, each configured under bodies.<name>"

@@ -151,7 +151,7 @@ def test_a_charge_far_from_the_window_leaves_its_crater_in_the_world():
 
 def test_the_window_follows_a_robots_tf_frame():
     from terrain_deform.testing import TfTreePublisher
-    with TerrainHarness(parameter_overrides=_params(**{"grid.world_follow_frame": "rover/base_link"})) as h:
+    with TerrainHarness(parameter_overrides=_params(**{"outputs.window_frame": "rover/base_link"})) as h:
         world = h.node.world
         tree = TfTreePublisher(h)
         t0 = time.monotonic()
