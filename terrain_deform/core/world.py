@@ -109,14 +109,17 @@ class FlatBase:
 
 
 class ElevationBase:
-    """An elevation model (core.elevation: GeoTIFF through rasterio), read for each grid asked for."""
+    """An elevation model (core.elevation: GeoTIFF through rasterio), read for each grid asked for;
+    keep_xy: plan points (the bodies' starts) that must not fall on its nodata (ElevationError)."""
 
-    def __init__(self, path: str, offset=(0.0, 0.0), height_scale: float = 1.0):
+    def __init__(self, path: str, offset=(0.0, 0.0), height_scale: float = 1.0, keep_xy=()):
         self.path, self.offset, self.height_scale = str(path), tuple(offset), float(height_scale)
+        self.keep_xy = tuple(tuple(p) for p in keep_xy)
 
     def heights(self, geometry: GridGeometry) -> np.ndarray:
         from .elevation import read_elevation
-        return read_elevation(self.path, geometry, self.offset, self.height_scale).heights.astype(np.float32)
+        return read_elevation(self.path, geometry, self.offset, self.height_scale,
+                              self.keep_xy).heights.astype(np.float32)
 
 
 class TileStore:

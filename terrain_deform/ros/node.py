@@ -88,7 +88,8 @@ def build_world(cfg, options: dict) -> TiledWorld:
     if spec == "flat":
         base = FlatBase(0.0)
     elif is_raster(spec):
-        base = ElevationBase(spec, (grid.crs_offset_x, grid.crs_offset_y), grid.height_scale)
+        base = ElevationBase(spec, (grid.crs_offset_x, grid.crs_offset_y), grid.height_scale,
+                             [tuple(b.position[:2]) for b in cfg.bodies])
     else:
         raise ValueError(f"a world's grid.initial_surface is 'flat' or an elevation model, not {spec!r}")
     extent = WorldExtent(grid.world_size_x, grid.world_size_y, grid.resolution, grid.origin_x, grid.origin_y)

@@ -143,6 +143,26 @@ def test_a_window_over_an_elevation_model_reads_it_as_it_moves(tmp_path):
     np.testing.assert_allclose(z, expected(np.array([10.0, 100.0]), np.array([10.0, 30.0])), atol=2e-3)
 
 
+def test_a_world_on_an_elevation_model_refuses_a_start_over_its_nodata(tmp_path):
+    pytest.importorskip("rasterio")
+    from elevation_cases import EAST, NORTH, plane, write_dem
+
+    from terrain_deform.core.elevation import ElevationError
+    values = plane(120, 120)
+    values[50:70, 50:70] = -9999.0  # a hole 20 m square in the middle
+    path = write_dem(tmp_path / "hole.tif", values, nodata=-9999.0)
+    for start, refused in (((60.0, 60.0), True), ((20.0, 20.0), False)):
+        base = ElevationBase(path, offset=(EAST, NORTH - 120.0), keep_xy=[start])
+        if refused:
+            with pytest.raises(ElevationError, match="no data under the start"):
+                TiledWorld(WorldExtent(5000, 5000, 0.02), material_preset("sand"), base=base, window_nodes=512,
+                           tile_nodes=128, centre=start)
+        else:
+            world = TiledWorld(WorldExtent(5000, 5000, 0.02), material_preset("sand"), base=base, window_nodes=512,
+                               tile_nodes=128, centre=start)
+            assert np.all(np.isfinite(np.array(world.sim.heights)))
+
+
 @pytest.mark.parametrize("bad", [dict(window=100), dict(window=128, tile=64 + 1), dict(window=64, tile=64),
                                  dict(size=200, window=256)])
 def test_a_window_that_does_not_tile_or_fit_is_refused(bad):
