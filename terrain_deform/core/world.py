@@ -36,7 +36,7 @@ from .edits import (
     footprint,
     plan_bounds,
 )
-from .grid import MAX_CELLS_PER_SIDE, GridGeometry, bilinear_heights
+from .grid import MAX_CELLS_PER_SIDE, GridGeometry
 from .materials import Material
 from .simulator import StepReport, TerrainSimulator
 from .state import TILE
@@ -171,9 +171,12 @@ class BlastSite:
     sim: TerrainSimulator
 
     def overlaps(self, row0: int, col0: int, rows: int, cols: int) -> bool:
-        return (row0 < self.row0 + self.nodes and self.row0 < row0 + rows and col0 < self.col0 + self.nodes
-                and self.col0 < col0 + cols)
+        return _boxes_overlap((self.row0, self.col0, self.nodes, self.nodes), (row0, col0, rows, cols))
 
+
+def _boxes_overlap(a, b) -> bool:
+    """Whether two node boxes (row0, col0, rows, cols) share a node."""
+    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
 
 
 class TiledWorld:
@@ -278,18 +281,18 @@ class TiledWorld:
         reach = PATCH_HALF_SIZE * blast.yield_radius_m + SITE_MARGIN_M  # the blast patch's ground
         e, t = self.extent, self.tile_nodes
         nodes = ((-(-int(math.ceil(2.0 * reach / e.resolution)) // t)) + 1) * t
+        if nodes > min(e.size_x, e.size_y):
+            raise ValueError("a crater wider than the world")
         row0, col0 = self._corner((p[0], p[1]), nodes)
         for holder, r0, c0, size in [(self.sim, self.row0, self.col0, self.window_nodes)] + \
                 [(site.sim, site.row0, site.col0, site.nodes) for site in self.sites]:
             if r0 <= row0 and row0 + nodes <= r0 + size and c0 <= col0 and col0 + nodes <= c0 + size:
                 return holder.explode(p, tnt_mass_kg)
-        n = self.window_nodes
-        if any(site.overlaps(row0, col0, nodes, nodes) for site in self.sites) or \
-                BlastSite(self.row0, self.col0, n, self.sim).overlaps(row0, col0, nodes, nodes):
+        window = (self.row0, self.col0, self.window_nodes, self.window_nodes)
+        if _boxes_overlap(window, (row0, col0, nodes, nodes)) or \
+                any(site.overlaps(row0, col0, nodes, nodes) for site in self.sites):
             raise ValueError(f"a crater {width:.1f} m wide here would straddle the edge of the simulated window "
                              f"or of another blast's ground")
-        if nodes > min(e.size_x, e.size_y):
-            raise ValueError("a crater wider than the world")
         geometry = e.geometry_of(row0, col0, nodes, nodes)
         heights, base, disturbance = self.ground(row0, col0, row0 + nodes - 1, col0 + nodes - 1)
         sim = TerrainSimulator(geometry, self.sim.material, heights=base, **self._simulator_options)
@@ -299,14 +302,8 @@ class TiledWorld:
         return sim.explode(p, tnt_mass_kg)
 
     def _close_site(self, site: BlastSite) -> None:
-        t = self.tile_nodes
-        soil = site.sim.soil
-        disturbance = soil.disturbance.to_dense()
-        for r in range(0, site.nodes, t):
-            for c in range(0, site.nodes, t):
-                box = np.s_[r:r + t, c:c + t]
-                self.store.put(((site.row0 + r) // t, (site.col0 + c) // t), soil.heights[box], disturbance[box],
-                               soil.initial[box])
+        for key, ground in self._tiles_of(site.sim, site.row0, site.col0, site.nodes).items():
+            self.store.put(key, *ground)
         self.sites.remove(site)
 
     # ---------------------------------------------------------------- edits
@@ -399,13 +396,35 @@ class TiledWorld:
             fy = (y - e.origin_y) / h - 0.5
         valid = np.isfinite(fx) & np.isfinite(fy) & (fx >= -0.5) & (fx <= e.size_x - 0.5) & (fy >= -0.5) \
             & (fy <= e.size_y - 0.5)
-        for k in np.nonzero(valid & ~inside)[0]:
-            # The 2 x 2 nodes around the point, as a small grid read from the store or the base.
-            c0 = min(max(int(math.floor(fx[k])), 0), e.size_x - 2)
-            r0 = min(max(int(math.floor(fy[k])), 0), e.size_y - 2)
-            patch = self.ground(r0, c0, r0 + 1, c0 + 1)[0]
-            z[k] = bilinear_heights(e.geometry_of(r0, c0, 2, 2), patch, x[k:k + 1], y[k:k + 1])[0][0]
+        outside = np.nonzero(valid & ~inside)[0]
+        if len(outside):
+            # Bilinear between the 2 x 2 nodes around each point, read tile by tile from the store
+            # or the base (each tile once).
+            fxc = np.clip(fx[outside], 0.0, e.size_x - 1.0)
+            fyc = np.clip(fy[outside], 0.0, e.size_y - 1.0)
+            c0 = np.minimum(fxc.astype(np.int64), e.size_x - 2)
+            r0 = np.minimum(fyc.astype(np.int64), e.size_y - 2)
+            tx, ty = fxc - c0, fyc - r0
+            rows = np.stack([r0, r0, r0 + 1, r0 + 1])
+            cols = np.stack([c0, c0 + 1, c0, c0 + 1])
+            corner = self._node_heights(rows.ravel(), cols.ravel()).reshape(4, -1)
+            z[outside] = ((1 - ty) * ((1 - tx) * corner[0] + tx * corner[1])
+                          + ty * ((1 - tx) * corner[2] + tx * corner[3]))
         return np.where(valid, z, np.nan), valid
+
+    def _node_heights(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Static heights of world nodes outside the window, gathered tile by tile."""
+        t = self.tile_nodes
+        out = np.empty(len(rows))
+        keys = (rows // t) * (self.extent.size_x // t + 1) + cols // t
+        for key in np.unique(keys):
+            at = keys == key
+            tr, tc = int(rows[at][0] // t), int(cols[at][0] // t)
+            r1 = min(tr * t + t, self.extent.size_y) - 1
+            c1 = min(tc * t + t, self.extent.size_x) - 1
+            tile = self.ground(tr * t, tc * t, r1, c1)[0]
+            out[at] = tile[rows[at] - tr * t, cols[at] - tc * t]
+        return out
 
     def ground(self, row0: int, col0: int, row1: int, col1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(static heights, base heights, disturbance) of the world's node box [row0, row1] x
@@ -413,8 +432,9 @@ class TiledWorld:
         elsewhere (a box in the window reads what the window held when it last left it)."""
         t = self.tile_nodes
         rows, cols = row1 - row0 + 1, col1 - col0 + 1
-        geometry = self.extent.geometry_of(row0, col0, rows, cols)
-        base = self.base.heights(geometry)
+        # (a grid has two nodes a side at least: a one-node strip at the world's edge reads two)
+        geometry = self.extent.geometry_of(row0, col0, max(rows, 2), max(cols, 2))
+        base = np.ascontiguousarray(self.base.heights(geometry)[:rows, :cols])
         heights, disturbance = base.copy(), np.zeros_like(base)
         for tr in range(row0 // t, row1 // t + 1):
             for tc in range(col0 // t, col1 // t + 1):
@@ -452,15 +472,8 @@ class TiledWorld:
         """(visible heights, disturbance, base) of each tile of the window and of the blast
         sites, as of now."""
         tiles = self._window_tiles(lambda key: True, visible=True)
-        t = self.tile_nodes
         for site in self.sites:
-            soil = site.sim.soil
-            disturbance = soil.disturbance.to_dense()
-            for r in range(0, site.nodes, t):
-                for c in range(0, site.nodes, t):
-                    box = np.s_[r:r + t, c:c + t]
-                    tiles[((site.row0 + r) // t, (site.col0 + c) // t)] = (
-                        soil.surface[box].copy(), disturbance[box].copy(), soil.initial[box].copy())
+            tiles.update(self._tiles_of(site.sim, site.row0, site.col0, site.nodes, visible=True))
         return tiles
 
     @property
@@ -492,15 +505,21 @@ class TiledWorld:
     def _window_tiles(self, chosen, visible: bool = False) -> dict:
         """(static heights, or with visible the surface; disturbance, base) of the window's tiles
         for which chosen(key) holds."""
+        return self._tiles_of(self.sim, self.row0, self.col0, self.window_nodes, chosen, visible)
+
+    def _tiles_of(self, sim: TerrainSimulator, row0: int, col0: int, nodes: int, chosen=None,
+                  visible: bool = False) -> dict:
+        """The tiles of a grid of nodes^2 whose corner is world node (row0, col0) (the window or a
+        blast site), key: (heights, disturbance, base), copies; only those chosen(key) where given."""
         t = self.tile_nodes
-        soil = self.sim.soil
+        soil = sim.soil
         disturbance = soil.disturbance.to_dense()
         heights = soil.surface if visible else soil.heights
         out = {}
-        for r in range(0, self.window_nodes, t):
-            for c in range(0, self.window_nodes, t):
-                key = ((self.row0 + r) // t, (self.col0 + c) // t)
-                if chosen(key):
+        for r in range(0, nodes, t):
+            for c in range(0, nodes, t):
+                key = ((row0 + r) // t, (col0 + c) // t)
+                if chosen is None or chosen(key):
                     box = np.s_[r:r + t, c:c + t]
                     out[key] = (heights[box].copy(), disturbance[box].copy(), soil.initial[box].copy())
         return out
