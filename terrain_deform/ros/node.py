@@ -597,6 +597,16 @@ class TerrainShell(Node):
             return []
         return [pose.translation[:2]]
 
+    def _world_values(self) -> dict[str, str]:
+        """A world's window and store, for /diagnostics."""
+        world = self.world
+        if world is None:
+            return {}
+        g = self.sim.geometry
+        return {"world_window_origin": f"{g.origin_x:.2f}, {g.origin_y:.2f}", "world_window_moves": str(world.moves),
+                "world_tiles_kept": str(len(world.store.tiles)), "world_tiles_mb": f"{world.store.nbytes / 1e6:.1f}",
+                "world_blast_sites": str(len(world.sites))}
+
     def _window_moved(self, world: TiledWorld) -> None:
         """The grid moved over its world: every map of the new window goes out at once."""
         g = self.sim.geometry
@@ -623,7 +633,7 @@ class TerrainShell(Node):
              "rejected_total": sum(self.guard.rejected.values()), "autosaves": maps.autosaves,
              "autosave_failures": maps.autosave_failures, "autosaves_skipped": maps.autosaves_skipped},
             {"sim_time_s": f"{self.sim.time:.3f}", "autosave_snapshot_max_ms": f"{maps.max_snapshot_ms:.3f}",
-             "tf_input": self.tf_input.path if self.tf_input else "none"},
+             "tf_input": self.tf_input.path if self.tf_input else "none", **self._world_values()},
             {"rejected": self.guard.rejected, "received": self.received, "teleported": self.teleported},
             len(self.sim.bodies))
         # diagnostic_updater's conventions: "<node name>: <task>", and "none" for what is no device.

@@ -91,8 +91,10 @@ def test_the_window_follows_a_wheel_and_each_move_latches_a_grid_map_that_get_he
         behind = h.call(GetHeights, "terrain_deform/get_heights", GetHeights.Request(x=[100.5, 100.5], y=[100.0, 90.0]))
         assert 100.5 < window.origin_x
         assert behind.z[0] < -0.01 and behind.z[1] == 0.0
-        # The costmap follows the window too.
+        # The costmap follows the window too; /diagnostics says where it is.
         assert h.spin_until(lambda: costs and costs[-1].info.origin.position.x == pytest.approx(window.origin_x))
+        assert int(h.diagnostics_value("world_window_moves")) >= 3
+        assert int(h.diagnostics_value("world_tiles_kept")) > 0
 
 
 def test_a_world_saves_as_tiles_resets_to_its_base_and_loads_back(tmp_path):
