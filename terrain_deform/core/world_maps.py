@@ -117,8 +117,9 @@ def save_world(directory: pathlib.Path, world: TiledWorld, frame_id: str, materi
     dropped = [key for key, ground in changes.items() if ground is None]
     if written:
         _write_layer(zarr, codecs, directory / TILES_DIR, name, world, {key: changes[key] for key in written})
-    layers.append({"name": name if written else None, "tiles": [list(k) for k in written],
-                   "dropped": [list(k) for k in dropped]})
+    if written or dropped or not layers:  # nothing changed: no layer, only the time saved
+        layers.append({"name": name if written else None, "tiles": [list(k) for k in written],
+                       "dropped": [list(k) for k in dropped]})
     meta = {"format_version": FORMAT_VERSION, "kind": "terrain_deform world", "world": describe(world),
             "frame_id": frame_id, "material": material, "sim_time_s": float(sim_time_s),
             "saved_at": datetime.datetime.now(datetime.timezone.utc).isoformat(), "layers": layers}

@@ -186,12 +186,12 @@ def test_a_saved_world_loads_back_and_a_save_writes_only_what_changed_since_the_
     _, state = save_world(tmp_path / "w", world, "map", "sand", 1.5)
     first = state.layers[-1]
     assert len(first["tiles"]) == 2  # the dig's tile (kept) and the window's dug tile
-    # Nothing changed: the next save writes no tile; a new dig: only its tile.
+    # Nothing changed: the next save writes no tile and adds no layer; a new dig: only its tile.
     _, state = save_world(tmp_path / "w", world, "map", "sand", 2.0, state)
-    assert state.layers[-1]["tiles"] == []
+    assert len(state.layers) == 1
     _dig(world, far.origin_x + 4.48, far.origin_y + 4.48, depth=0.02)
     _, state = save_world(tmp_path / "w", world, "map", "sand", 2.5, state)
-    assert len(state.layers[-1]["tiles"]) == 1 and len(state.layers) == 3
+    assert len(state.layers[-1]["tiles"]) == 1 and len(state.layers) == 2
     expected = {key: (h.copy(), d.copy()) for key, (h, d, base) in world.window_tiles().items()
                 if not (np.array_equal(h, base) and not d.any())}
     expected.update({k: v for k, v in world.store.tiles.items() if k not in expected})
