@@ -36,6 +36,7 @@ from .edits import (
     footprint,
     plan_bounds,
 )
+from .explosion import MIN_TNT_MASS_KG
 from .grid import MAX_CELLS_PER_SIDE, GridGeometry
 from .materials import Material
 from .simulator import StepReport, TerrainSimulator
@@ -45,6 +46,7 @@ MAX_WORLD_NODES_PER_SIDE = 1 << 20
 DEFAULT_TILE_NODES = 64  # 1.28 m at 2 cm: a rut touches few nodes beyond its own
 DEFAULT_WINDOW_NODES = 1024
 SITE_MARGIN_M = 0.5  # a blast site reaches this far beyond its blast patch, each way
+MAX_BLAST_SITES = 8  # blasts settling outside the window at once (each a grid of its own)
 
 
 def _world_box(edit: TerrainEdit, extent) -> tuple[int, int, int, int] | None:
@@ -273,6 +275,8 @@ class TiledWorld:
         p = np.asarray(position, dtype=np.float64)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError("charge position must be three finite numbers")
+        if not (math.isfinite(tnt_mass_kg) and tnt_mass_kg >= MIN_TNT_MASS_KG):
+            raise ValueError(f"tnt_mass_kg must be finite and at least {MIN_TNT_MASS_KG:g} kg")
         ground = float(self.heights_at(p[:1], p[1:2])[0][0])
         if not np.isfinite(ground):
             raise ValueError("charge outside the world")
@@ -293,6 +297,8 @@ class TiledWorld:
                 any(site.overlaps(row0, col0, nodes, nodes) for site in self.sites):
             raise ValueError(f"a crater {width:.1f} m wide here would straddle the edge of the simulated window "
                              f"or of another blast's ground")
+        if len(self.sites) >= MAX_BLAST_SITES:
+            raise ValueError(f"{MAX_BLAST_SITES} blasts are settling outside the window already")
         geometry = e.geometry_of(row0, col0, nodes, nodes)
         heights, base, disturbance = self.ground(row0, col0, row0 + nodes - 1, col0 + nodes - 1)
         sim = TerrainSimulator(geometry, self.sim.material, heights=base, **self._simulator_options)

@@ -278,3 +278,19 @@ def test_a_charge_anywhere_in_the_world_leaves_its_crater_there():
     edge = world.sim.geometry
     with pytest.raises(ValueError, match="straddle"):
         world.explode((edge.origin_x + edge.extent_x + 0.2, edge.origin_y + 2.56, 0.0), 0.2)
+
+
+def test_bad_charges_and_too_many_blast_sites_are_refused_and_the_world_goes_on():
+    from terrain_deform.core.world import MAX_BLAST_SITES
+    world = _world(size=8192, centre=(40.0, 40.0))
+    for position, kg in (((60.0, 60.0, 0.0), -1.0), ((60.0, 60.0, 0.0), math.nan), ((math.inf, 0.0, 0.0), 1.0),
+                         ((1.0e9, 1.0e9, 0.0), 1.0)):
+        with pytest.raises(ValueError):
+            world.explode(position, kg)
+    for k in range(MAX_BLAST_SITES):
+        world.explode((60.0 + 5.0 * k, 100.0, 0.0), 0.05)
+    with pytest.raises(ValueError, match="settling"):
+        world.explode((60.0, 120.0, 0.0), 0.05)
+    while world.sites:
+        world.step()
+    assert np.isfinite(np.array(world.sim.heights)).all() and len(world.store.tiles) >= MAX_BLAST_SITES
