@@ -410,8 +410,8 @@ class TerrainShell(Node):
             return False, reason, 0.0
         try:
             width, _ = (self.world or self.sim).explode(pos, tnt_mass_kg)
-        except ValueError as error:  # a world's charge whose crater would straddle the window's edge
-            return False, self.guard.reject("across_window", str(error)), 0.0
+        except ValueError as error:  # a world's charge that would straddle the window's edge, or one too many
+            return False, self.guard.reject("world_charge", str(error)), 0.0
         self.explosions_accepted += 1
         self.get_logger().info(f"explosion of {tnt_mass_kg:g} kg TNT at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}); "
                                f"predicted crater width {width:.2f} m")
