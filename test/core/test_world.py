@@ -1,6 +1,7 @@
 """A world larger than the grid (core.world): the window follows the bodies, the ground it leaves
 is kept by tile and comes back as it was, untouched ground costs nothing, a wheel rolls on across
 the window's moves as on one grid, an elevation model is read as the window moves."""
+import contextlib
 import math
 
 import numpy as np
@@ -294,3 +295,30 @@ def test_bad_charges_and_too_many_blast_sites_are_refused_and_the_world_goes_on(
     while world.sites:
         world.step()
     assert np.isfinite(np.array(world.sim.heights)).all() and len(world.store.tiles) >= MAX_BLAST_SITES
+
+
+def test_edits_charges_and_queries_of_any_value_anywhere_are_refused_with_a_reason_or_applied():
+    """Every operation and shape, and charges of five masses, at a grid of positions in and out of
+    the window and the world (the edges, ±1e9, ±1e308, NaN, inf): an EditError or ValueError,
+    or applied; the heights finite after."""
+    import itertools
+
+    from terrain_deform.core.edits import EditError
+    world = _world(size=8192, window=256, tile=64, centre=(40.0, 40.0))
+    values = [0.0, 1.0, -1.0, 40.0, 100.0, 1e9, -1e9, 1e308, -1e308, math.nan, math.inf, -math.inf, 163.8, 163.84]
+    for x, y in itertools.product(values, values):
+        z, valid = world.heights_at([x], [y])
+        assert z.shape == (1,) and (np.isfinite(z[0]) if valid[0] else np.isnan(z[0]))
+        for shape, operation in itertools.product(EditShape, EditOperation):
+            polygon = np.array([[x, y], [x + 1.0, y], [x, y + 1.0]]) if shape == EditShape.POLYGON else None
+            raster = np.full((3, 3), 0.01) if shape == EditShape.RASTER else None
+            with contextlib.suppress(EditError):
+                world.modify(TerrainEdit(operation, shape, (x, y), radius_x=0.3, radius_y=0.2, amount=0.05,
+                                         polygon=polygon, raster=raster, raster_resolution=0.02))
+        for kg in (0.01, 1.0, math.nan, -1.0, 1e12):
+            with contextlib.suppress(ValueError):
+                world.explode((x, y, 0.0), kg)
+    for _ in range(5):
+        world.step()
+    assert np.isfinite(np.array(world.sim.heights)).all()
+    assert all(np.isfinite(h).all() for h, _ in world.store.tiles.values())
