@@ -19,6 +19,7 @@ from grid_map_msgs.msg import GridMap
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState
 from nav_msgs.msg import OccupancyGrid, Odometry
+from process_clients import client_node
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -338,34 +339,88 @@ def test_a_bucket_and_a_blade_from_a_params_file_dig_in_a_node_process(tmp_path)
     params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
     domain = 61
     node = NodeProcess(["--params-file", params_file], domain_id=domain, output="pipe")
-    context = Context()
-    rclpy.init(context=context, domain_id=domain)
-    executor = SingleThreadedExecutor(context=context)
     try:
-        client = rclpy.create_node("dig_client", context=context)
-        executor.add_node(client)
-        contacts: dict[str, list] = {name: [] for name in bodies}
-        pubs = {}
-        for name in bodies:
-            client.create_subscription(BodyContact, f"/bodies/{name}/contact", contacts[name].append, 10)
-            pubs[name] = client.create_publisher(PoseStamped, f"/bodies/{name}/pose", 10)
-        assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60.0)
-        start = time.monotonic()
-        while (elapsed := time.monotonic() - start) < 2.0:  # both at 0.2 m/s, 5 cm deep, mouth first
-            for name, body in bodies.items():
+        with client_node("dig_client", domain) as (client, executor):
+            contacts: dict[str, list] = {name: [] for name in bodies}
+            pubs = {}
+            for name in bodies:
+                client.create_subscription(BodyContact, f"/bodies/{name}/contact", contacts[name].append, 10)
+                pubs[name] = client.create_publisher(PoseStamped, f"/bodies/{name}/pose", 10)
+            assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60.0)
+            start = time.monotonic()
+            while (elapsed := time.monotonic() - start) < 2.0:  # both at 0.2 m/s, 5 cm deep, mouth first
+                for name, body in bodies.items():
+                    pose = PoseStamped()
+                    pose.header.frame_id = "map"
+                    pose.pose.orientation.w = 1.0
+                    x, y, z = body["initial_position"]
+                    pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x + 0.2 * elapsed, y, z
+                    pubs[name].publish(pose)
+                executor.spin_once(timeout_sec=0.01)
+            assert spin_until(executor, lambda: contacts["bucket"] and contacts["blade"], 5.0)
+            assert max(m.load_volume_m3 for m in contacts["bucket"] if math.isfinite(m.load_volume_m3)) > 0.005
+            assert max(m.draught_n for m in contacts["blade"] if math.isfinite(m.draught_n)) > 100.0
+    finally:
+        _, out = node.stop()
+    assert "Traceback" not in out, out
+
+
+@pytest.mark.timeout(120)
+def test_a_world_node_process_latches_each_windows_grid_map_where_get_heights_confirms_it(tmp_path):
+    """terrain_node started as the README starts it (`--params-file`, `-r __ns:=/sim`) on a world
+    (grid.world_size_*): a wheel driven along on its pose topic from this process moves the window;
+    the latched GridMap this process reads after the moves, placed by grid_map's own indexing
+    (cell (i, j) at centre + (L / 2 - (i + 0.5) res), data[j * nx + i]), is the window the node
+    reports, and its cells agree with ~/get_heights there."""
+    import time
+
+    from geometry_msgs.msg import PoseStamped
+    from terrain_deform_msgs.srv import GetHeights
+    if not os.path.exists(os.path.join(os.path.dirname(sys.executable), "terrain_node")):
+        pytest.skip("terrain_node is not installed (run make setup)")
+    params = {"grid.size_x": 128, "grid.size_y": 128, "grid.resolution": 0.05, "grid.world_size_x": 4096,
+              "grid.world_size_y": 4096, "grid.world_tile_nodes": 32, "heightmap_rate_hz": 20.0,
+              "bodies.names": ["wheel"], "bodies.wheel.mode": "kinematic", "bodies.wheel.shape": "cylinder",
+              "bodies.wheel.radius": 0.1, "bodies.wheel.width": 0.08, "bodies.wheel.mass": 5.0,
+              "bodies.wheel.initial_position": [100.0, 100.0, 0.1], "persistence.directory": str(tmp_path)}
+    params_file = tmp_path / "world.yaml"
+    params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
+    domain = 63
+    node = NodeProcess(["--params-file", params_file, "-r", "__ns:=/sim"], domain_id=domain, output="pipe")
+    try:
+        with client_node("world_client", domain) as (client, executor):
+            maps: list = []
+            client.create_subscription(GridMap, "/sim/terrain/grid_map", maps.append, LATCHED)
+            pose_pub = client.create_publisher(PoseStamped, "/sim/bodies/wheel/pose", 10)
+            heights = client.create_client(GetHeights, "/sim/terrain_deform/get_heights")
+            assert spin_until(executor, lambda: pose_pub.get_subscription_count() > 0 and maps, 60.0)
+            first = maps[-1].info.pose.position.x
+            start = time.monotonic()
+            while (elapsed := time.monotonic() - start) < 4.0:  # 2 m/s, 2 cm into the soil: 8 m
                 pose = PoseStamped()
                 pose.header.frame_id = "map"
                 pose.pose.orientation.w = 1.0
-                x, y, z = body["initial_position"]
-                pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x + 0.2 * elapsed, y, z
-                pubs[name].publish(pose)
-            executor.spin_once(timeout_sec=0.01)
-        assert spin_until(executor, lambda: contacts["bucket"] and contacts["blade"], 5.0)
-        assert max(m.load_volume_m3 for m in contacts["bucket"] if math.isfinite(m.load_volume_m3)) > 0.005
-        assert max(m.draught_n for m in contacts["blade"] if math.isfinite(m.draught_n)) > 100.0
-        client.destroy_node()
+                pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = 100.0 + 2.0 * elapsed, 100.0, 0.08
+                pose_pub.publish(pose)
+                executor.spin_once(timeout_sec=0.01)
+            spin_until(executor, lambda: False, 1.0)  # the node steps on; the last latched map arrives
+            grid_map = maps[-1]
+            info = grid_map.info
+            assert info.pose.position.x > first + 4.0  # the window moved on with the wheel
+            nx, ny = round(info.length_x / info.resolution), round(info.length_y / info.resolution)
+            assert (nx, ny) == (128, 128)
+            data = np.frombuffer(memoryview(grid_map.data[0].data), dtype=np.float32).reshape(ny, nx)
+            i, j = np.meshgrid(np.arange(0, nx, 8), np.arange(0, ny, 8))
+            x = info.pose.position.x + 0.5 * info.length_x - (i + 0.5) * info.resolution
+            y = info.pose.position.y + 0.5 * info.length_y - (j + 0.5) * info.resolution
+            behind = x < 100.0 + 2.0 * 4.0 - 1.0  # where the soil has stopped moving
+            assert spin_until(executor, heights.service_is_ready, 10.0)
+            future = heights.call_async(GetHeights.Request(x=x[behind].tolist(), y=y[behind].tolist()))
+            assert spin_until(executor, future.done, 10.0)
+            answer = future.result()
+            assert all(answer.valid)
+            np.testing.assert_allclose(np.asarray(answer.z), data[j[behind], i[behind]], atol=1e-4)
+            assert np.min(data[j[behind], i[behind]]) < -0.01  # the rut is among the cells compared
     finally:
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
         _, out = node.stop()
     assert "Traceback" not in out, out

@@ -7,11 +7,9 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
 from geometry_msgs.msg import PoseStamped
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from process_clients import client_node
 from terrain_deform_msgs.msg import BodyContact
 from terrain_deform_msgs.srv import GetHeights
 
@@ -39,47 +37,41 @@ def test_a_wheel_crossing_the_border_of_two_regions_leaves_one_rut(tmp_path):
     regions = {"west": 0.0, "east": BORDER}
     nodes = {name: NodeProcess(["--params-file", _params_file(tmp_path, name, x), "-r", f"__ns:=/{name}"],
                                domain_id=DOMAIN, output="pipe") for name, x in regions.items()}
-    context = Context()
-    rclpy.init(context=context, domain_id=DOMAIN)
-    executor = SingleThreadedExecutor(context=context)
     try:
-        client = rclpy.create_node("regions_client", context=context)
-        executor.add_node(client)
-        loads: dict[str, list] = {name: [] for name in regions}
-        pubs = {}
-        for name in regions:
-            client.create_subscription(BodyContact, f"/{name}/bodies/wheel/contact",
-                                       lambda m, n=name: loads[n].append(
-                                           (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.normal_load_n)), 50)
-            pubs[name] = client.create_publisher(PoseStamped, f"/{name}/bodies/wheel/pose", 10)
-        assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60.0)
-        # The stack drives the wheel through both regions, the same pose to each, 2 cm into the soil.
-        start = time.monotonic()
-        start_stamp = time.time()  # the nodes stamp with the system clock
-        while (elapsed := time.monotonic() - start) < (END - START) / SPEED:
-            pose = PoseStamped()
-            pose.header.frame_id = "map"
-            pose.pose.orientation.w = 1.0
-            pose.pose.position.x, pose.pose.position.y = START + SPEED * elapsed, Y
-            pose.pose.position.z = RADIUS - PRESS
-            for pub in pubs.values():
-                pub.publish(pose)
-            executor.spin_once(timeout_sec=0.01)
-        # The rut, each region asked for its own side of the border.
-        xs = {"west": np.arange(START + 0.6, BORDER, 0.05), "east": np.arange(BORDER + 0.025, END - 0.6, 0.05)}
-        depth = {}
-        for name in regions:
-            heights = client.create_client(GetHeights, f"/{name}/terrain_deform/get_heights")
-            assert spin_until(executor, heights.service_is_ready, 10.0)
-            future = heights.call_async(GetHeights.Request(x=xs[name].tolist(), y=[Y] * len(xs[name])))
-            assert spin_until(executor, future.done, 10.0)
-            answer = future.result()
-            assert all(answer.valid)
-            depth[name] = -np.asarray(answer.z)
-        client.destroy_node()
+        with client_node("regions_client", DOMAIN) as (client, executor):
+            loads: dict[str, list] = {name: [] for name in regions}
+            pubs = {}
+            for name in regions:
+                client.create_subscription(BodyContact, f"/{name}/bodies/wheel/contact",
+                                           lambda m, n=name: loads[n].append(
+                                               (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
+                                                m.normal_load_n)), 50)
+                pubs[name] = client.create_publisher(PoseStamped, f"/{name}/bodies/wheel/pose", 10)
+            assert spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60.0)
+            # The stack drives the wheel through both regions, the same pose to each, 2 cm into the soil.
+            start = time.monotonic()
+            start_stamp = time.time()  # the nodes stamp with the system clock
+            while (elapsed := time.monotonic() - start) < (END - START) / SPEED:
+                pose = PoseStamped()
+                pose.header.frame_id = "map"
+                pose.pose.orientation.w = 1.0
+                pose.pose.position.x, pose.pose.position.y = START + SPEED * elapsed, Y
+                pose.pose.position.z = RADIUS - PRESS
+                for pub in pubs.values():
+                    pub.publish(pose)
+                executor.spin_once(timeout_sec=0.01)
+            # The rut, each region asked for its own side of the border.
+            xs = {"west": np.arange(START + 0.6, BORDER, 0.05), "east": np.arange(BORDER + 0.025, END - 0.6, 0.05)}
+            depth = {}
+            for name in regions:
+                heights = client.create_client(GetHeights, f"/{name}/terrain_deform/get_heights")
+                assert spin_until(executor, heights.service_is_ready, 10.0)
+                future = heights.call_async(GetHeights.Request(x=xs[name].tolist(), y=[Y] * len(xs[name])))
+                assert spin_until(executor, future.done, 10.0)
+                answer = future.result()
+                assert all(answer.valid)
+                depth[name] = -np.asarray(answer.z)
     finally:
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
         outputs = {name: node.stop()[1] for name, node in nodes.items()}
     for out in outputs.values():
         assert "Traceback" not in out, out
