@@ -51,10 +51,13 @@ def _kernel_split(sim, reps=20):
     force = np.zeros((len(p.pos), 3))
     damping = np.zeros(len(p.pos))
     flowing = np.zeros(len(p.pos), dtype=np.bool_)
+    bearing = np.zeros(len(p.pos))
+    kernels.bearing_at(sim.model, p, bearing)
     t_f = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        kernels._forces(sim.model, p, p.pos, p.vel, sim.soil.neighbours.bonds, NO_BLAST, force, damping, flowing)
+        kernels._forces(sim.model, p, p.pos, p.vel, sim.soil.neighbours.bonds, NO_BLAST, bearing, force, damping,
+                        flowing)
         t_f.append(time.perf_counter() - t0)
     return float(np.median(t_f))
 

@@ -112,10 +112,12 @@ def column_yield(model, mass, bekker_k, z_virgin, z):
     return mass * model.gravity + model.area * bekker_k * sinkage ** model.bekker_n
 
 
-def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_damping, out_flowing):
+def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_force, out_damping, out_flowing):
     """All particle forces at (pos, vel) except body contact and global damping, into out_force
     (N); the global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the
-    integrator to apply (implicitly in Euler steps). Pinned particles get zero.
+    integrator to apply (implicitly in Euler steps). Pinned particles get zero. bearing holds
+    each column's column_yield at pos (the substeps keep it, bearing_at), or is empty: then it
+    is computed here (the RK4 stages' states).
 
     Bonds are the grid stencil's (neighbors.py), whatever the distance. The soil column holds
     each particle over its home node elastically (stiffness support_k in x and y); horizontal
@@ -151,6 +153,7 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
     blast_damping = blast.damping
     blast_reach = blast.reach
     n_charges = charge.shape[0]
+    kept_bearing = bearing.shape[0] > 0
     for i in prange(pos.shape[0]):
         fx = 0.0
         fy = 0.0
@@ -169,9 +172,12 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, out_force, out_da
             # pushed and applies it once the push stops, so it does not overshoot.
             flowing = False
             if s > yield_force or bekker_k[i] > 0.0:
-                bearing = column_yield(model, m_i, bekker_k[i], z_virgin[i], pos[i, 2])
-                if s >= bearing:
-                    s = bearing
+                if kept_bearing:
+                    bears = bearing[i]
+                else:
+                    bears = column_yield(model, m_i, bekker_k[i], z_virgin[i], pos[i, 2])
+                if s >= bears:
+                    s = bears
                     flowing = bekker_k[i] > 0.0
             fz += s
             ax = home_xy[i, 0]
@@ -259,12 +265,22 @@ PARALLEL_MIN_SAMPLES = 4000
 
 
 @njit(cache=True)
-def _forces(model, particles, pos, vel, bonds, blast, force, damping, flowing):
+def _forces(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing):
     """Threaded for large sets, serial for small ones."""
     if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
-        particle_forces(model, particles, pos, vel, bonds, blast, force, damping, flowing)
+        particle_forces(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing)
     else:
-        particle_forces_serial(model, particles, pos, vel, bonds, blast, force, damping, flowing)
+        particle_forces_serial(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing)
+
+
+@njit(cache=True)
+def bearing_at(model, particles, bearing):
+    """Each particle's column_yield at its height: the one transcendental power (Bekker's z^n)
+    of a hardened column, kept by the updates that move it (once per substep) and read by the
+    contact and the forces."""
+    for i in range(particles.pos.shape[0]):
+        bearing[i] = column_yield(model, particles.mass[i], particles.bekker_k[i], particles.z_virgin[i],
+                                  particles.pos[i, 2])
 
 
 @njit(cache=True, inline="always")
@@ -370,15 +386,19 @@ def body_contacts(model, particles, samples, bodies, contact, loads, h, law_hori
     Bodies whose samples share no particle are independent (contact_groups): their groups run on
     threads, each group's bodies in order, so the result is the serial loop's bit for bit.
     """
-    grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon,
+    bearing = np.zeros(particles.pos.shape[0])
+    bearing_at(model, particles, bearing)
+    grouped_body_contacts(model, particles, samples, bodies, contact, bearing, loads, h, law_horizon,
                           contact_groups(samples, particles.pos.shape[0], bodies.pos.shape[0]),
                           samples.body.shape[0] >= PARALLEL_MIN_SAMPLES)
 
 
 @njit(cache=True, parallel=True)
-def grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, law_horizon, groups, threaded):
+def grouped_body_contacts(model, particles, samples, bodies, contact, bearing, loads, h, law_horizon, groups,
+                          threaded):
     """body_contacts with the step's contact_groups (the samples do not change within a step),
-    on threads where `threaded` and there are several groups."""
+    on threads where `threaded` and there are several groups; bearing: each particle's
+    column_yield at its height (bearing_at), kept where a body changes its modulus."""
     n_bodies = bodies.pos.shape[0]
     rotations = np.empty((n_bodies, 3, 3))
     for ib in range(n_bodies):
@@ -396,19 +416,19 @@ def grouped_body_contacts(model, particles, samples, bodies, contact, loads, h, 
     if n_groups <= 1 or not threaded:
         for t in range(samples.body.shape[0]):
             _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon, t,
-                            contact, force, torque, patch, touched, push, law, bekker_k, shear)
+                            contact, bearing, force, torque, patch, touched, push, law, bekker_k, shear)
         return
     for g in prange(n_groups):
         for rank in range(starts[g], starts[g + 1]):
             ib = order[rank]
             for t in range(first[ib], end[ib]):
                 _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon, t,
-                                contact, force, torque, patch, touched, push, law, bekker_k, shear)
+                                contact, bearing, force, torque, patch, touched, push, law, bekker_k, shear)
 
 
 @njit(cache=True, inline="always")
 def _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon, t,
-                    contact, force, torque, patch, touched, pushed, law, bekker_k, shear):
+                    contact, bearing_of, force, torque, patch, touched, pushed, law, bekker_k, shear):
     """One contact sample's penalty, shear and share of its body's contact law (body_contacts);
     what it writes comes as arrays of their own (a threaded loop does not write through a tuple)."""
     with_law = law_horizon > 0.0
@@ -458,7 +478,10 @@ def _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon
         w = samples.weight[t, k]
         if w > 0.0:
             k_bekker = bodies.bekker_k[ib] if bodies.bekker_k[ib] > 0.0 else bekker_k[j]
-            yield_j = column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
+            if k_bekker == bekker_k[j]:
+                yield_j = bearing_of[j]
+            else:
+                yield_j = column_yield(model, particles.mass[j], k_bekker, particles.z_virgin[j], pos[j, 2])
             bearing += w * yield_j
             j_shear += w * shear[j]
             if not with_law:
@@ -579,8 +602,9 @@ def _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon
         if w > 0.0:
             touched[j] = True
             pushed[j] -= w * push * h  # push is the downward force on the column
-            if bodies.bekker_k[ib] > 0.0:
+            if bodies.bekker_k[ib] > 0.0 and bekker_k[j] != bodies.bekker_k[ib]:
                 bekker_k[j] = bodies.bekker_k[ib]
+                bearing_of[j] = column_yield(model, particles.mass[j], bekker_k[j], particles.z_virgin[j], pos[j, 2])
             shear[j] += w * vt * h
 
 
@@ -600,6 +624,7 @@ class Workspace(NamedTuple):
     force: np.ndarray  # (n, 3)
     damping: np.ndarray  # (n,) N s/m, the global damping (eq. 3) each particle feels
     flowing: np.ndarray  # (n,) bool, its column yields under a body (_particle_forces)
+    bearing: np.ndarray  # (n,) N, each particle's column_yield at its height (bearing_at)
     contact: np.ndarray  # (n, 3)
     kx: np.ndarray  # (n_rk, 3); n_rk is n in blast steps, else 1
     kv: np.ndarray
@@ -676,12 +701,10 @@ RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
 @njit(cache=True, inline="always")
-def _yield_limit(model, particles, i):
+def _yield_limit(model, particles, bearing, i):
     """Height above the particle at which its column's rest height stops (return mapping of the
-    soil support: the rest height follows a yielding particle down)."""
-    m = particles.mass[i]
-    force = column_yield(model, m, particles.bekker_k[i], particles.z_virgin[i], particles.pos[i, 2])
-    return (force - m * model.gravity) / model.support_k
+    soil support: the rest height follows a yielding particle down); bearing: its column_yield."""
+    return (bearing - particles.mass[i] * model.gravity) / model.support_k
 
 
 @njit(cache=True)
@@ -698,6 +721,7 @@ def _euler_update(model, particles, work, h):
     contact = work.contact
     damping = work.damping
     flowing = work.flowing
+    bearing = work.bearing
     for i in range(pos.shape[0]):
         if free[i]:
             inv_m = 1.0 / mass[i]
@@ -710,11 +734,12 @@ def _euler_update(model, particles, work, h):
             _clamp_speed(vel, i)
             for d in range(3):
                 pos[i, d] += h * vel[i, d]
+            bearing[i] = column_yield(model, mass[i], particles.bekker_k[i], particles.z_virgin[i], pos[i, 2])
             # A hardening column that was not at its yield bears its load elastically: its rest
             # height stays (the next force evaluation caps its support and flags it flowing).
             if not flowing[i] and particles.bekker_k[i] > 0.0:
                 continue
-            limit = pos[i, 2] + _yield_limit(model, particles, i)
+            limit = pos[i, 2] + _yield_limit(model, particles, bearing[i], i)
             if z_rest[i] > limit:
                 z_rest[i] = limit
 
@@ -741,7 +766,8 @@ def _integrate_particles(model, particles, bonds, blast, work, h):
         else:
             pos = particles.pos
             vel = particles.vel
-        _forces(model, particles, pos, vel, bonds, blast, work.force, work.damping, work.flowing)
+        _forces(model, particles, pos, vel, bonds, blast, work.bearing[:0] if rk4 else work.bearing,
+                work.force, work.damping, work.flowing)
         if rk4:
             if threaded:
                 rk4_derivative_threaded(particles, work, RK4_B[stage])
@@ -756,9 +782,12 @@ def _integrate_particles(model, particles, bonds, blast, work, h):
         rk4_combine_serial(particles, work, h)
     pos = particles.pos
     z_rest = particles.z_rest
+    bearing = work.bearing
     for i in range(pos.shape[0]):
         if particles.free[i]:
-            z_rest[i] = min(z_rest[i], pos[i, 2] + _yield_limit(model, particles, i))
+            bearing[i] = column_yield(model, particles.mass[i], particles.bekker_k[i], particles.z_virgin[i],
+                                      pos[i, 2])
+            z_rest[i] = min(z_rest[i], pos[i, 2] + _yield_limit(model, particles, bearing[i], i))
 
 
 @njit(cache=True)
@@ -816,9 +845,10 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
     n = particles.pos.shape[0]
     n_bodies = bodies.pos.shape[0]
     n_rk = n if blast.position.shape[0] > 0 else 1
-    work = Workspace(np.zeros((n, 3)), np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros((n, 3)), np.zeros((n_rk, 3)),
-                     np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
+    work = Workspace(np.zeros((n, 3)), np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros((n, 3)),
+                     np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)), np.zeros((n_rk, 3)),
                      np.empty((n_rk, 3)), np.empty((n_rk, 3)))
+    bearing_at(model, particles, work.bearing)
     loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, PATCH_WIDTH)),
                       totals.touched, totals.push, totals.law)
     groups = contact_groups(samples, n, n_bodies)
@@ -830,7 +860,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
         loads.patch[:, :] = 0.0
         loads.law[:, :] = 0.0
         loads.law[:, LAW_GAP] = np.inf
-        grouped_body_contacts(model, particles, samples, bodies, work.contact, loads, h,
+        grouped_body_contacts(model, particles, samples, bodies, work.contact, work.bearing, loads, h,
                               n_sub * h if s == n_sub - 1 else 0.0, groups, threaded_contacts)
         for b in range(n_bodies):  # the law's force and torque are this substep's
             for d in range(3):

@@ -71,8 +71,8 @@ def _forces(model, particles, start, idx, force, damping):
     for i in range(len(start) - 1):
         bonded = idx[start[i]:start[i + 1]]
         slots[i, :len(bonded)] = bonded
-    kernels.particle_forces_serial(model, particles, particles.pos, particles.vel, Bonds(slots), NO_BLAST, force,
-                                   damping, np.zeros(len(force), dtype=np.bool_))
+    kernels.particle_forces_serial(model, particles, particles.pos, particles.vel, Bonds(slots), NO_BLAST,
+                                   np.zeros(0), force, damping, np.zeros(len(force), dtype=np.bool_))
 
 
 def _pair_state(stretch):

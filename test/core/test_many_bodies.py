@@ -149,7 +149,7 @@ def test_bodies_that_share_no_soil_run_their_contacts_apart_and_give_the_serial_
     particle are one group (they read and write its load, shear and modulus). Two wheels in
     tandem with a foot between them are one group, two distant wheels one each; the threaded
     loop's loads, particle loads, shear and laws equal the serial loop's bit for bit."""
-    from terrain_deform.core.kernels import contact_groups, grouped_body_contacts
+    from terrain_deform.core.kernels import bearing_at, contact_groups, grouped_body_contacts
     from terrain_deform.core.state import step_loads
 
     sim = TerrainSimulator(GridGeometry(256, 256, 0.02), material_preset("sand"))
@@ -173,8 +173,11 @@ def test_bodies_that_share_no_soil_run_their_contacts_apart_and_give_the_serial_
         p = particles._replace(bekker_k=particles.bekker_k.copy(), shear=particles.shear.copy())
         loads = step_loads(n_bodies, n)
         contact = np.zeros((n, 3))
-        grouped_body_contacts(sim.model, p, samples, bodies, contact, loads, sim.dt / 12, sim.dt, which, True)
-        return [contact, p.bekker_k, p.shear, *loads]
+        bearing = np.zeros(n)
+        bearing_at(sim.model, p, bearing)
+        grouped_body_contacts(sim.model, p, samples, bodies, contact, bearing, loads, sim.dt / 12, sim.dt, which,
+                              True)
+        return [contact, bearing, p.bekker_k, p.shear, *loads]
 
     for threaded, serial in zip(run(groups), run(one_group)):
         assert np.array_equal(threaded, serial)
