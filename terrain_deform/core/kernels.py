@@ -202,10 +202,11 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_forc
                 if r0_2 < 1e-24:
                     continue
                 if even_lj and r2 >= min_ratio2 * r0_2:
-                    # Even exponents: x^m and x^n from x^2 = r0^2 / r^2, no square root.
+                    # Even exponents: x^m and x^n from x^2 = r0^2 / r^2, no square root; and
+                    # r0^2 / r^2 is x^2 itself, so one division a bond.
                     x2 = r0_2 / r2
                     x_m = _ipow(x2, half_m)
-                    f = lj_coefficient * r0_2 * (x_m * _ipow(x2, half_n - half_m) - x_m) / r2
+                    f = lj_coefficient * x2 * (x_m * _ipow(x2, half_n - half_m) - x_m)
                 else:
                     f = _bond_force_over_r(math.sqrt(r2), math.sqrt(r0_2), e0_scale, lj_m, lj_n, bond_model)
                 fx += f * dx

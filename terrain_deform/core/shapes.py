@@ -126,6 +126,36 @@ def lowest_point(kind, dims, r, cz):
 
 
 @njit(cache=True)
+def lowest_points_over(shape, dims, quat, pos, heights, origin_x, origin_y, resolution):
+    """Each body's lowest point (z) and the heights grid under its origin (bilinear as
+    grid.bilinear_heights, NaN off the grid): a step's report for every body in one call."""
+    n = pos.shape[0]
+    lowest = np.empty(n)
+    ground = np.empty(n)
+    size_y, size_x = heights.shape
+    for b in range(n):
+        lowest[b] = lowest_point(shape[b], dims[b], rotation(quat[b]), pos[b, 2])
+        fx = (pos[b, 0] - origin_x) / resolution - 0.5
+        fy = (pos[b, 1] - origin_y) / resolution - 0.5
+        if not (math.isfinite(fx) and math.isfinite(fy) and -0.5 <= fx <= size_x - 0.5
+                and -0.5 <= fy <= size_y - 0.5):
+            ground[b] = np.nan
+            continue
+        fx = min(max(fx, 0.0), size_x - 1.0)
+        fy = min(max(fy, 0.0), size_y - 1.0)
+        c0 = min(int(fx), size_x - 2)
+        r0 = min(int(fy), size_y - 2)
+        tx = fx - c0
+        ty = fy - r0
+        h00 = np.float64(heights[r0, c0])
+        h01 = np.float64(heights[r0, c0 + 1])
+        h10 = np.float64(heights[r0 + 1, c0])
+        h11 = np.float64(heights[r0 + 1, c0 + 1])
+        ground[b] = (1 - ty) * ((1 - tx) * h00 + tx * h01) + ty * ((1 - tx) * h10 + tx * h11)
+    return lowest, ground
+
+
+@njit(cache=True)
 def world_half_extents(shape, dims, quat):
     """(B, 3) half-extents along the world axes of each body's bounding box (its shape as
     oriented now): a sphere's radius; a cylinder of radius r and half-width b along its axis u,

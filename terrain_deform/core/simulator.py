@@ -46,11 +46,11 @@ from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
 from .cutting import FLOOR_CLEARANCE_M, MIN_TRAVEL_M, POUR_SECONDS, blade_geometry, cut, mouth_crossing, pour
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
-from .grid import GridGeometry, bilinear_heights, union_box
+from .grid import GridGeometry, union_box
 from .materials import Material
 from .math3d import unit_quaternion
 from .model import GRAVITY
-from .shapes import lowest_point, rotation
+from .shapes import lowest_points_over, rotation
 from .state import (
     MODE_KINEMATIC,
     NO_BLAST,
@@ -723,34 +723,40 @@ class TerrainSimulator:
 
     def _body_reports(self, totals: StepLoads, impulses, cuts: list[tuple[np.ndarray, CutTerms] | None]
                       ) -> list[BodyReport]:
-        """Each body's report; a cutting body's force includes its draught."""
-        reports = []
+        """Each body's report; a cutting body's force includes its draught. The arithmetic over
+        every body at once (a report per step and body: numpy's per-call cost is most of it)."""
         b = self.body_arrays
-        grounds = bilinear_heights(self.geometry, self.soil.heights, b.pos[:, 0], b.pos[:, 1])[0]
+        g = self.geometry
+        lowest, grounds = lowest_points_over(b.shape, b.dims, b.quat, b.pos, self.soil.heights, g.origin_x,
+                                             g.origin_y, g.resolution)
+        forces = totals.force / self.dt
+        torques = totals.torque / self.dt
+        weights = totals.patch[:, PATCH_LOAD]
+        in_contact = weights > 0.0
+        centroids = totals.patch[:, PATCH_MOMENT] / np.where(in_contact, weights, 1.0)[:, None]
+        points = np.where(in_contact[:, None], centroids, np.column_stack([b.pos[:, 0], b.pos[:, 1], lowest]))
+        areas = totals.patch[:, PATCH_AREA] / self.dt
+        pos, vel, quat, omega = b.pos.copy(), b.vel.copy(), b.quat.copy(), b.omega.copy()
+        impulses = impulses.copy()
+        bekker_n = self.material.bekker_n
+        reports = []
         for i, body in enumerate(self.bodies):
             cut_result = cuts[i]
-            force = totals.force[i] / self.dt + (cut_result[0] if cut_result is not None else 0.0)
-            torque = totals.torque[i] / self.dt
-            weight = totals.patch[i, PATCH_LOAD]
-            in_contact = weight > 0.0
-            lowest = lowest_point(b.shape[i], b.dims[i], rotation(b.quat[i]), b.pos[i, 2])
-            point = totals.patch[i, PATCH_MOMENT] / weight if in_contact \
-                else np.array([b.pos[i, 0], b.pos[i, 1], lowest])
-            ground = grounds[i]
-            sinkage = max(float(ground - lowest), 0.0) if np.isfinite(ground) and in_contact else 0.0
-            wheel = wheel_terms(b.quat[i], b.vel[i], b.omega[i], force, torque, body.radius) \
+            force = forces[i] + cut_result[0] if cut_result is not None else forces[i]
+            ground = float(grounds[i])
+            touching = bool(in_contact[i])
+            finite_ground = math.isfinite(ground)
+            sinkage = max(ground - float(lowest[i]), 0.0) if finite_ground and touching else 0.0
+            wheel = wheel_terms(quat[i], vel[i], omega[i], force, torques[i], body.radius) \
                 if body.shape == BodyShape.CYLINDER else None
             law_row = totals.law[i]
-            if not np.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
-                law_row[LAW_GAP] = max(float(lowest - ground), 0.0) if np.isfinite(ground) else 0.0
-            law = contact_law_from_columns(law_row, b.pos[i], b.vel[i], point,
-                                           loading_exponent(int(b.shape[i]), self.material.bekker_n))
-            reports.append(BodyReport(body.name, b.pos[i].copy(), b.vel[i].copy(), b.quat[i].copy(),
-                                      b.omega[i].copy(), force, torque, np.asarray(point, dtype=np.float64),
-                                      sinkage, bool(in_contact),
-                                      contact_area=float(totals.patch[i, PATCH_AREA] / self.dt),
-                                      blast_impulse=impulses[i].copy(), normal_load=float(max(force[2], 0.0)),
-                                      wheel=wheel, law=law,
+            if not math.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
+                law_row[LAW_GAP] = max(float(lowest[i]) - ground, 0.0) if finite_ground else 0.0
+            law = contact_law_from_columns(law_row, pos[i], vel[i], points[i],
+                                           loading_exponent(body.shape, bekker_n))
+            reports.append(BodyReport(body.name, pos[i], vel[i], quat[i], omega[i], force, torques[i], points[i],
+                                      sinkage, touching, contact_area=float(areas[i]), blast_impulse=impulses[i],
+                                      normal_load=float(max(force[2], 0.0)), wheel=wheel, law=law,
                                       cut=cut_result[1] if cut_result is not None else None))
         return reports
 

@@ -336,3 +336,23 @@ def test_warm_up_compiles_every_kernel_a_step_takes():
             sim.step()
     grown = {k: n for k, n in signatures().items() if n != before.get(k)}
     assert not grown, f"compiled after warm-up: {grown}"
+
+
+def test_the_reports_ground_under_each_body_is_the_bilinear_height_of_the_grid():
+    """shapes.lowest_points_over reads the ground under every body in one compiled call: the
+    same numbers as grid.bilinear_heights, at edges, off the grid and at non-finite points."""
+    from terrain_deform.core.grid import bilinear_heights
+    from terrain_deform.core.shapes import SPHERE, lowest_points_over
+    g = GridGeometry(37, 23, 0.05, origin_x=-0.3, origin_y=0.2)
+    rng = np.random.default_rng(1)
+    heights = rng.normal(0.0, 0.1, (23, 37)).astype(np.float32)
+    x = np.concatenate([rng.uniform(-0.5, 2.2, 500), [np.nan, np.inf, 1e308, -0.3, -0.3 + 36.5 * 0.05]])
+    y = np.concatenate([rng.uniform(0.0, 1.6, 500), [0.5, 0.5, 0.5, 0.2, 0.2 + 22.5 * 0.05]])
+    n = len(x)
+    lowest, ground = lowest_points_over(np.full(n, SPHERE), np.full((n, 3), 0.1), np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                                        np.column_stack([x, y, np.ones(n)]), heights, g.origin_x, g.origin_y,
+                                        g.resolution)
+    expected, on_grid = bilinear_heights(g, heights, x, y)
+    assert 200 < on_grid.sum() < n - 200  # points on and off the grid
+    np.testing.assert_array_equal(ground, expected)  # NaN where off the grid, as there
+    np.testing.assert_array_equal(lowest, 0.9)
