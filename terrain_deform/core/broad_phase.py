@@ -155,6 +155,35 @@ def corners_of_bodies(cells, offsets, size_x):
 
 
 @njit(cache=True)
+def nodes_within(nodes, offsets, surface, node_x, node_y, centre, reach, by_node):
+    """Of each body's nodes (offsets B + 1), where by_node[b] those whose point (x, y, surface)
+    lies within reach[b] of its centre; the others' kept whole: (nodes, offsets). A body sampled
+    at its nodes can touch no other this step: a cell's corners reach up to a cell beyond its
+    box's distance."""
+    n = offsets.shape[0] - 1
+    size_x = surface.shape[1]
+    out = np.empty(nodes.shape[0], dtype=np.int64)
+    out_offsets = np.zeros(n + 1, dtype=np.int64)
+    m = 0
+    for b in range(n):
+        r2 = reach[b] * reach[b]
+        for k in range(offsets[b], offsets[b + 1]):
+            node = nodes[k]
+            if by_node[b]:
+                row = node // size_x
+                col = node % size_x
+                dx = node_x[col] - centre[b, 0]
+                dy = node_y[row] - centre[b, 1]
+                dz = surface[row, col] - centre[b, 2]
+                if dx * dx + dy * dy + dz * dz > r2:
+                    continue
+            out[m] = node
+            m += 1
+        out_offsets[b + 1] = m
+    return out[:m].copy(), out_offsets
+
+
+@njit(cache=True)
 def interleave(first, first_offsets, first_of, second, second_offsets):
     """Body by body, its part of `first` (row first_of[b] of it; none where < 0) then its part of
     `second`: the nodes to free in the order a body-by-body loop frees them."""

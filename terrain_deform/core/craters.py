@@ -200,7 +200,7 @@ class BlastPatch:
                            np.array([c.blast.total_pressure_pa for c in acting]),
                            np.array([c.blast.epicentre_radius_m for c in acting]), np.array(dampings),
                            np.array([BLAST_REACH * c.blast.yield_radius_m for c in acting]))
-        n_sub = min(max(1, int(math.ceil(self.dt / soil.substep_limit(dampings, False)))), MAX_SUBSTEPS)
+        n_sub = min(max(1, int(math.ceil(self.dt / soil.substep_limit(dampings, None)))), MAX_SUBSTEPS)
         totals = step_loads(0, len(soil.particles.pos))
         soil.run_substeps(n_sub, self.dt / n_sub, field, no_samples(), self._bodies, totals)
         self.time += self.dt

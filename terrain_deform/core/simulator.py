@@ -37,6 +37,7 @@ from .broad_phase import (
     interleave,
     node_samples,
     node_samples_of_bodies,
+    nodes_within,
     particles_of,
     swept_boxes,
 )
@@ -593,7 +594,8 @@ class TerrainSimulator:
         return n_sub, totals, loaded_box
 
     def _substep_length(self, contacts: bool) -> float:
-        limit = self.soil.substep_limit([], contacts)
+        zeta = max(body.contact_damping_ratio for body in self.bodies) if contacts else None
+        limit = self.soil.substep_limit([], zeta)
         model = self.model
         for body in self.bodies:
             # Contact stiffness of a quarter of the largest area the body presses with.
@@ -780,14 +782,19 @@ class TerrainSimulator:
         lo, hi, reach, wide_lo, wide_hi, wide_reach, needs_wide = swept_boxes(
             b.shape, b.dims, b.quat, b.mode == MODE_KINEMATIC, b.pos, b.vel, self._kin_target, b.bound, centres,
             self.dt, 0.5 * g.resolution, ACTIVATION_SLACK * g.resolution, self._floor_gaps())
+        per_side = self._samples_per_side()
+        by_node = per_side == 1
         cells, cell_offsets = self._cells(lo, hi, b.pos, reach)
-        corners, corner_offsets = corners_of_bodies(cells, cell_offsets, g.size_x)
+        corners, corner_offsets = self._nodes_within(*corners_of_bodies(cells, cell_offsets, g.size_x), b.pos, reach,
+                                                     by_node)
         wide = np.nonzero(needs_wide)[0]
         if len(wide):
             for i in wide:
                 self._activation_centre[int(i)] = b.pos[i].copy()
             wide_cells, wide_cell_offsets = self._cells(wide_lo[wide], wide_hi[wide], b.pos[wide], wide_reach[wide])
-            wide_corners, wide_offsets = corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x)
+            wide_corners, wide_offsets = self._nodes_within(
+                *corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x), b.pos[wide], wide_reach[wide],
+                by_node[wide])
             wide_rank = np.full(n, -1, dtype=np.int64)
             wide_rank[wide] = np.arange(len(wide))
             soil.free_nodes(interleave(wide_corners, wide_offsets, wide_rank, corners, corner_offsets))
@@ -798,8 +805,7 @@ class TerrainSimulator:
         # free_nodes may grow the node index and the particle store: read both afresh.
         index = soil.nodes.index
         held = particles_of(index, corners)
-        per_side = self._samples_per_side()
-        if (per_side == 1).all():
+        if by_node.all():
             area = self.model.area
             return ContactSamples(*node_samples_of_bodies(index, corners, corner_offsets, soil.node_x, soil.node_y,
                                                           self.model.contact_modulus * area, CONTACT_LOAD_CAP,
@@ -810,6 +816,15 @@ class TerrainSimulator:
         if len(samples) == 1:
             return samples[0], held
         return ContactSamples(*(np.concatenate(parts) for parts in zip(*samples))), held
+
+    def _nodes_within(self, corners: np.ndarray, offsets: np.ndarray, centre: np.ndarray, reach: np.ndarray,
+                      by_node: np.ndarray):
+        """Of the cells' corners, for bodies sampled at their nodes, those within reach of the
+        centre and a cell more (the contact law's band: the loading line counts the ground within
+        a cell of touching), broad_phase.nodes_within: (corners, offsets)."""
+        soil = self.soil
+        return nodes_within(corners, offsets, soil.surface, soil.node_x, soil.node_y, np.ascontiguousarray(centre),
+                            reach + 0.5 * self.geometry.resolution, by_node)
 
     def _cells(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray, reach: np.ndarray):
         """The cells of each row's box within reach of its centre (BVH.query_cells for every body

@@ -45,6 +45,10 @@ from .write_back import reset_non_finite, retire, write_surface
 log = logging.getLogger(__name__)
 
 SAFETY = 0.5  # fraction of the explicit stability limit a substep may use
+# Fraction of the damped bound of a column under a body (damped_euler_bound, its worst mode
+# taken: every bond against it, the penalty's damper at the reduced mass of a particle alone):
+# that bound is exact for the linear column, so the margin covers the bonds' nonlinearity.
+CONTACT_SAFETY = 0.9
 RK4_LIMIT = 2.785  # RK4 stability bound on the negative real axis, times 1/omega
 COMPRESSION_STIFFENING = 5.9  # Phi''(0.8 r0) / Phi''(r0) for (m, n) = (2, 4)
 REST_SPEED_RATIO = 0.25  # particle at rest below this many grid spacings per second
@@ -54,6 +58,13 @@ RETIRE_AFTER_STEPS = 4  # steps at rest before a particle returns to the grid
 COMPACT_EVERY_STEPS = 10
 BLAST_CFL = 0.25  # a blast substep moves a particle at most this many grid spacings
 MAX_SUBSTEPS = 4000
+
+
+def damped_euler_bound(omega2: float, beta: float) -> float:
+    """Longest stable step (s) of symplectic Euler on x'' = -omega2 x - beta x' with the damping
+    explicit: the update's eigenvalues stay in the unit circle while h^2 omega2 + 2 h beta <= 4
+    (beta < 0 where an implicit damping outweighs the explicit one)."""
+    return 4.0 / (beta + math.sqrt(beta * beta + 4.0 * omega2))
 
 
 def checked_heights(geometry: GridGeometry, heights) -> np.ndarray:
@@ -283,17 +294,18 @@ class SurfaceSim:
         return self.neighbours.update(self.store.live.home, self.nodes.index, full)
 
     # -------------------------------------------------------------- substeps
-    def substep_limit(self, blast_dampings: list[float], contacts: bool) -> float:
-        """Longest stable substep of the particles (s): bonds, support and, with contacts, a body's
-        penalty (explicit Euler); under a blast's field (blast_dampings, N s/m, one per charge:
-        RK4, the bonds stiffened by compression, the flow under the capped load)."""
+    def substep_limit(self, blast_dampings: list[float], contact_damping_ratio: float | None) -> float:
+        """Longest stable substep of the particles (s): bonds and support (explicit Euler); with
+        bodies (contact_damping_ratio: the largest of their penalties' damping ratios) the
+        damped bound of a column under one (damped_euler_bound); under a blast's field
+        (blast_dampings, N s/m, one per charge: RK4, the bonds stiffened by compression, the flow
+        under the capped load)."""
         model = self.model
         m = model.particle_mass
         blast_on = bool(blast_dampings)
         stiffen = COMPRESSION_STIFFENING if blast_on else 1.0
         k_bond = 8.0 * self.material.bond_stiffness() * stiffen
-        k_contact = model.contact_modulus * model.area if contacts else 0.0
-        omega = math.sqrt((model.support_k + k_bond + k_contact) / m)
+        omega = math.sqrt((model.support_k + k_bond) / m)
         limit = (RK4_LIMIT if blast_on else 2.0) * SAFETY / omega
         # Global damping is implicit in Euler steps; the neighbours' viscous damping is not. Under
         # a blast every free particle feels the blast's damping.
@@ -303,6 +315,15 @@ class SurfaceSim:
             # Fastest soil flow under the capped load: (cap - 1) sigma A / gamma_blast.
             flow = (BLAST_LOAD_CAP - 1.0) * self.material.bearing_capacity * model.area / min(blast_dampings)
             limit = min(limit, BLAST_CFL * self.geometry.resolution / flow)
+        if contact_damping_ratio is not None:
+            # The penalty's spring and damper (reduced mass at most the particle's), on a column
+            # that bears elastically (its support's spring, the global damping implicit) and on
+            # one that flows under the body (no support spring, no global damping).
+            k_contact = model.contact_modulus * model.area
+            c_explicit = damping + 2.0 * contact_damping_ratio * math.sqrt(k_contact * m)
+            elastic = damped_euler_bound((model.support_k + k_bond + k_contact) / m, (c_explicit - model.gamma) / m)
+            flowing = damped_euler_bound((k_bond + k_contact) / m, c_explicit / m)
+            limit = min(limit, CONTACT_SAFETY * min(elastic, flowing))
         return min(limit, m / damping)
 
     def run_substeps(self, n_sub: int, h: float, blast: BlastField, samples: ContactSamples,
