@@ -234,7 +234,8 @@ def swept_boxes(shape, dims, quat, kinematic, pos, vel, target, bound, centre, d
     grown by its travel (to its target where kinematic, else its velocity over dt) and half a
     cell, as (lo, hi, reach of its bounding sphere), the same grown by its activation slack
     (min_slack, or twice its travel), and whether it needs that wider box freed: no centre yet
-    (NaN), or it moved farther from the centre than the slack covers. A body whose floor_gap is
+    (NaN), or it moved farther from the centre than the slack covers (never for a body that
+    travels half the least slack or more a step: it would every step). A body whose floor_gap is
     positive (a cutting body: it has cut the ground below it to that far under its lowest point)
     reaches down by its travel and half that gap only, in both boxes: the floor it leaves
     touches nothing."""
@@ -267,5 +268,7 @@ def swept_boxes(shape, dims, quat, kinematic, pos, vel, target, bound, centre, d
             lo[b, 2] = pos[b, 2] - margin[2] + half_cell - 0.5 * floor_gap[b]
             wide_lo[b, 2] = lo[b, 2]
         wide_reach[b] = reach[b] + slack
-        wide[b] = np.isnan(centre[b, 0]) or moved > 0.5 * slack - longest
+        # The wider box pays while the steps after it stay inside it: a body that travels half
+        # the least slack or more a step would free it every step, so it frees its own box only.
+        wide[b] = np.isnan(centre[b, 0]) or (moved > 0.5 * slack - longest and 2.0 * longest < min_slack)
     return lo, hi, reach, wide_lo, wide_hi, wide_reach, wide
