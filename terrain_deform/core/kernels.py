@@ -464,16 +464,17 @@ def _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon
     k_yielding = 0.0  # the columns' stiffness once they yield: the slope of their yield
     margin = 0.0  # N, what they bear elastically before they yield
     for k in range(4):
+        z += samples.weight[t, k] * pos[samples.particle[t, k], 2]
+    rise = z - z_in
+    if z >= z_out or (rise <= 0.0 and not with_law):
+        return  # most samples of a body's box: the columns' strength is not needed
+    for k in range(4):
         j = samples.particle[t, k]
         w = samples.weight[t, k]
-        z += w * pos[j, 2]
         vpx += w * vel[j, 0]
         vpy += w * vel[j, 1]
         vpz += w * vel[j, 2]
         m_ground += w * particles.mass[j]
-    rise = z - z_in
-    if z >= z_out or (rise <= 0.0 and not with_law):
-        return  # most samples of a body's box: the columns' strength is not needed
     for k in range(4):
         j = samples.particle[t, k]
         w = samples.weight[t, k]
