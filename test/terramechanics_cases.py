@@ -55,10 +55,10 @@ def wheel(name="wheel", radius=0.3, width=0.2, load=500.0, mode="rig", position=
     return RigidBody(name, radius, load / 9.81, mode=mode, shape="cylinder", width=width, position=position)
 
 
-def wheel_at_rest(material="sand", spacing=0.02, radius=0.3, width=0.2, load=500.0, seconds=2.0):
+def wheel_at_rest(material="sand", spacing=0.02, radius=0.3, width=0.2, load=500.0, seconds=2.0, max_substep=None):
     """A wheel lowered onto the soil with only its height free; its settled sinkage (m)."""
     cells = int(round(1.6 / spacing))
-    sim = TerrainSimulator(GridGeometry(cells, cells, spacing), material_preset(material))
+    sim = TerrainSimulator(GridGeometry(cells, cells, spacing), material_preset(material), max_substep=max_substep)
     c = 0.5 * cells * spacing
     sim.add_body(wheel(radius=radius, width=width, load=load, position=(c, c, radius)))
     for _ in range(int(seconds / sim.dt)):

@@ -60,22 +60,9 @@ def particles_of(index, nodes):
 
 @njit(cache=True)
 def node_samples(index, corners, node_x, node_y, stiffness, share, area, body):
-    """One sample per node: its own particle with weight 1."""
-    n = corners.shape[0]
-    xy = np.empty((n, 2))
-    particle = np.empty((n, 4), dtype=np.int64)
-    weight = np.zeros((n, 4))
-    for k in range(n):
-        row = corners[k] // index.size_x
-        col = corners[k] % index.size_x
-        xy[k, 0] = node_x[col]
-        xy[k, 1] = node_y[row]
-        j = particle_at(index, row, col)
-        for q in range(4):
-            particle[k, q] = j
-        weight[k, 0] = 1.0
-    return (xy, particle, weight, np.full(n, stiffness), np.full(n, share), np.full(n, area),
-            np.full(n, body, dtype=np.int64))
+    """One sample per node that holds a particle: its own particle with weight 1."""
+    return node_samples_of_bodies(index, corners, np.array([0, corners.shape[0]]), node_x, node_y, stiffness,
+                                  share, area, body)
 
 
 @njit(cache=True)
@@ -155,32 +142,42 @@ def corners_of_bodies(cells, offsets, size_x):
 
 
 @njit(cache=True)
-def nodes_within(nodes, offsets, surface, node_x, node_y, centre, reach, by_node):
+def nodes_within(nodes, offsets, surface, node_x, node_y, centre, reach, band, by_node):
     """Of each body's nodes (offsets B + 1), where by_node[b] those whose point (x, y, surface)
-    lies within reach[b] of its centre; the others' kept whole: (nodes, offsets). A body sampled
-    at its nodes can touch no other this step: a cell's corners reach up to a cell beyond its
-    box's distance."""
+    lies within reach[b] of its centre, and those within reach[b] + band; the others' kept whole
+    in both: (near, near offsets, banded, banded offsets). For a body sampled at its nodes the
+    near ones are all it can touch this step (a static node's point stays where it is)."""
     n = offsets.shape[0] - 1
     size_x = surface.shape[1]
-    out = np.empty(nodes.shape[0], dtype=np.int64)
-    out_offsets = np.zeros(n + 1, dtype=np.int64)
+    near = np.empty(nodes.shape[0], dtype=np.int64)
+    banded = np.empty(nodes.shape[0], dtype=np.int64)
+    near_offsets = np.zeros(n + 1, dtype=np.int64)
+    banded_offsets = np.zeros(n + 1, dtype=np.int64)
     m = 0
+    mb = 0
     for b in range(n):
         r2 = reach[b] * reach[b]
+        rb2 = (reach[b] + band) * (reach[b] + band)
         for k in range(offsets[b], offsets[b + 1]):
             node = nodes[k]
+            d2 = 0.0
             if by_node[b]:
                 row = node // size_x
                 col = node % size_x
                 dx = node_x[col] - centre[b, 0]
                 dy = node_y[row] - centre[b, 1]
                 dz = surface[row, col] - centre[b, 2]
-                if dx * dx + dy * dy + dz * dz > r2:
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 > rb2:
                     continue
-            out[m] = node
-            m += 1
-        out_offsets[b + 1] = m
-    return out[:m].copy(), out_offsets
+            banded[mb] = node
+            mb += 1
+            if d2 <= r2:
+                near[m] = node
+                m += 1
+        near_offsets[b + 1] = m
+        banded_offsets[b + 1] = mb
+    return near[:m].copy(), near_offsets, banded[:mb].copy(), banded_offsets
 
 
 @njit(cache=True)
@@ -219,13 +216,31 @@ def missing_particles(index, nodes):
 
 
 @njit(cache=True)
-def node_samples_of_bodies(index, corners, offsets, node_x, node_y, stiffness, share, area):
-    """node_samples of each body's corners, with the same stiffness, share and area for all."""
-    n = offsets.shape[0] - 1
-    xy, particle, weight, k, sh, ar, body = node_samples(index, corners, node_x, node_y, stiffness, share, area, 0)
-    for b in range(n):
-        body[offsets[b]:offsets[b + 1]] = b
-    return xy, particle, weight, k, sh, ar, body
+def node_samples_of_bodies(index, corners, offsets, node_x, node_y, stiffness, share, area, first_body=0):
+    """node_samples of each body's corners (offsets B + 1; body first_body + b), with the same
+    stiffness, share and area for all; a node without a particle has no sample."""
+    n = corners.shape[0]
+    xy = np.empty((n, 2))
+    particle = np.empty((n, 4), dtype=np.int64)
+    weight = np.zeros((n, 4))
+    body = np.empty(n, dtype=np.int64)
+    m = 0
+    for b in range(offsets.shape[0] - 1):
+        for k in range(offsets[b], offsets[b + 1]):
+            row = corners[k] // index.size_x
+            col = corners[k] % index.size_x
+            j = particle_at(index, row, col)
+            if j < 0:
+                continue
+            xy[m, 0] = node_x[col]
+            xy[m, 1] = node_y[row]
+            for q in range(4):
+                particle[m, q] = j
+            weight[m, 0] = 1.0
+            body[m] = first_body + b
+            m += 1
+    return (xy[:m].copy(), particle[:m].copy(), weight[:m].copy(), np.full(m, stiffness), np.full(m, share),
+            np.full(m, area), body[:m].copy())
 
 
 @njit(cache=True)

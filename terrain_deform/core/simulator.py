@@ -25,6 +25,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -145,6 +146,17 @@ class StepReport:
     teleported: list[str] = field(default_factory=list)  # kinematic bodies moved without a sweep
 
 
+class Sampling(NamedTuple):
+    """What the broad phase found to sample: each body's cells and nodes (offsets B + 1) and its
+    samples per cell side (_samples_per_side)."""
+
+    cells: np.ndarray
+    cell_offsets: np.ndarray
+    nodes: np.ndarray
+    node_offsets: np.ndarray
+    per_side: np.ndarray
+
+
 def _read_only(array: np.ndarray) -> np.ndarray:
     view = array.view()
     view.flags.writeable = False
@@ -155,9 +167,13 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 class TerrainSimulator:
     def __init__(self, geometry: GridGeometry, material: Material, heights: np.ndarray | None = None,
                  dt: float = 1.0 / 60.0, particle_mass: float | None = None, optimise: bool = True,
-                 max_body_speed: float = 30.0):
+                 max_body_speed: float = 30.0, max_substep: float | None = None):
         if not (np.isfinite(dt) and 1e-5 <= dt <= 0.1):
             raise ValueError(f"dt must be in [1e-5, 0.1] s, got {dt}")
+        # The longest substep (s): the stability bound where None; shorter for a convergence study.
+        if max_substep is not None and not (np.isfinite(max_substep) and max_substep > 0.0):
+            raise ValueError("max_substep must be positive")
+        self.max_substep = max_substep
         self.geometry = geometry
         self.material = material
         self.dt = float(dt)
@@ -406,10 +422,12 @@ class TerrainSimulator:
         with clock("cutting"):
             cuts, cut_box = self._cut()
         with clock("broad_phase"):
-            samples, held = self._broad_phase()
+            sampling, held = self._broad_phase()
         with clock("neighbours"):
             if self.soil.bond_new_particles():
                 self.timers.neighbour_builds += 1
+        with clock("broad_phase"):
+            samples = self._contact_samples_of(sampling)
         with clock("substeps"):
             n_sub, totals, loaded_box = self._substeps(samples, held)
         self.time += self.dt
@@ -596,6 +614,8 @@ class TerrainSimulator:
     def _substep_length(self, contacts: bool) -> float:
         zeta = max(body.contact_damping_ratio for body in self.bodies) if contacts else None
         limit = self.soil.substep_limit([], zeta)
+        if self.max_substep is not None:
+            limit = min(limit, self.max_substep)
         model = self.model
         for body in self.bodies:
             # Contact stiffness of a quarter of the largest area the body presses with.
@@ -763,20 +783,21 @@ class TerrainSimulator:
         return reports
 
     # ------------------------------------------------------------ broad phase
-    def _broad_phase(self) -> tuple[ContactSamples, np.ndarray]:
+    def _broad_phase(self) -> tuple[Sampling | None, np.ndarray]:
         """Free the particles under each body's swept box (its shape's box as oriented now, grown
-        by its travel and half a cell); the contact samples of its cells, and the particles under
-        the bodies (they stay free while a body is there: retiring them would only re-free them).
+        by its travel and half a cell); what to sample (_contact_samples_of, once the pinned ring
+        is kept), and the particles under the bodies (they stay free while a body is there:
+        retiring them would only re-free them).
 
         Every body at once (broad_phase.*_of_bodies): the boxes' cells, then one free of the nodes
         in the order a body-by-body loop frees them (its slack box where it moved beyond the
-        slack, then its own box: freeing a free node does nothing), then the samples."""
+        slack, then its own box: freeing a free node does nothing)."""
         g = self.geometry
         soil = self.soil
         b = self.body_arrays
         n = len(self.bodies)
         if n == 0:
-            return no_samples(), np.zeros(0, dtype=np.int64)
+            return None, np.zeros(0, dtype=np.int64)
         unset = np.full(3, np.nan)
         centres = np.array([self._activation_centre.get(i, unset) for i in range(n)])
         lo, hi, reach, wide_lo, wide_hi, wide_reach, needs_wide = swept_boxes(
@@ -785,8 +806,8 @@ class TerrainSimulator:
         per_side = self._samples_per_side()
         by_node = per_side == 1
         cells, cell_offsets = self._cells(lo, hi, b.pos, reach)
-        corners, corner_offsets = self._nodes_within(*corners_of_bodies(cells, cell_offsets, g.size_x), b.pos, reach,
-                                                     by_node)
+        corners, corner_offsets, sampled, sampled_offsets = self._nodes_within(
+            *corners_of_bodies(cells, cell_offsets, g.size_x), b.pos, reach, by_node)
         wide = np.nonzero(needs_wide)[0]
         if len(wide):
             for i in wide:
@@ -794,37 +815,47 @@ class TerrainSimulator:
             wide_cells, wide_cell_offsets = self._cells(wide_lo[wide], wide_hi[wide], b.pos[wide], wide_reach[wide])
             wide_corners, wide_offsets = self._nodes_within(
                 *corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x), b.pos[wide], wide_reach[wide],
-                by_node[wide])
+                by_node[wide])[:2]
             wide_rank = np.full(n, -1, dtype=np.int64)
             wide_rank[wide] = np.arange(len(wide))
             soil.free_nodes(interleave(wide_corners, wide_offsets, wide_rank, corners, corner_offsets))
         else:
             soil.free_nodes(corners)
-        if len(corners) == 0:
-            return no_samples(), np.zeros(0, dtype=np.int64)
+        if len(sampled) == 0:
+            return None, np.zeros(0, dtype=np.int64)
         # free_nodes may grow the node index and the particle store: read both afresh.
+        held = particles_of(soil.nodes.index, corners)
+        return Sampling(cells, cell_offsets, sampled, sampled_offsets, per_side), held
+
+    def _contact_samples_of(self, sampling: Sampling | None) -> ContactSamples:
+        """The contact samples of the broad phase's nodes and cells (read after the neighbours
+        stage: the pinned ring it keeps holds most of the nodes a cell from touching)."""
+        if sampling is None:
+            return no_samples()
+        soil = self.soil
         index = soil.nodes.index
-        held = particles_of(index, corners)
-        if by_node.all():
+        cells, cell_offsets, sampled, sampled_offsets, per_side = sampling
+        if (per_side == 1).all():
             area = self.model.area
-            return ContactSamples(*node_samples_of_bodies(index, corners, corner_offsets, soil.node_x, soil.node_y,
+            return ContactSamples(*node_samples_of_bodies(index, sampled, sampled_offsets, soil.node_x, soil.node_y,
                                                           self.model.contact_modulus * area, CONTACT_LOAD_CAP,
-                                                          area)), held
+                                                          area))
         samples = [self._contact_samples(cells[cell_offsets[i]:cell_offsets[i + 1]],
-                                         corners[corner_offsets[i]:corner_offsets[i + 1]], i, int(per_side[i]))
-                   for i in range(n) if corner_offsets[i + 1] > corner_offsets[i]]
+                                         sampled[sampled_offsets[i]:sampled_offsets[i + 1]], i, int(per_side[i]))
+                   for i in range(len(per_side)) if sampled_offsets[i + 1] > sampled_offsets[i]]
         if len(samples) == 1:
-            return samples[0], held
-        return ContactSamples(*(np.concatenate(parts) for parts in zip(*samples))), held
+            return samples[0]
+        return ContactSamples(*(np.concatenate(parts) for parts in zip(*samples)))
 
     def _nodes_within(self, corners: np.ndarray, offsets: np.ndarray, centre: np.ndarray, reach: np.ndarray,
                       by_node: np.ndarray):
         """Of the cells' corners, for bodies sampled at their nodes, those within reach of the
-        centre and a cell more (the contact law's band: the loading line counts the ground within
-        a cell of touching), broad_phase.nodes_within: (corners, offsets)."""
+        centre (to free) and those within a half cell more (to sample: the contact law's loading
+        line counts the ground within a cell of touching, pinned or not), broad_phase.nodes_within:
+        (corners, offsets, sampled, sampled offsets)."""
         soil = self.soil
         return nodes_within(corners, offsets, soil.surface, soil.node_x, soil.node_y, np.ascontiguousarray(centre),
-                            reach + 0.5 * self.geometry.resolution, by_node)
+                            reach, 0.5 * self.geometry.resolution, by_node)
 
     def _cells(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray, reach: np.ndarray):
         """The cells of each row's box within reach of its centre (BVH.query_cells for every body

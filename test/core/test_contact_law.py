@@ -129,8 +129,11 @@ def test_a_client_integrating_the_wrench_explicitly_flies_off(mass):
 @pytest.fixture(scope="module")
 def own_sinkage():
     """The sinkage the terrain's own body reaches: the wheel released at the surface, only its
-    height free (a rig's wheel), 4 s."""
-    return {mass: wheel_at_rest(load=mass * GRAVITY, seconds=4.0)[0] for mass in (25.0, 100.0)}
+    height free (a rig's wheel), 4 s, in substeps short enough that it no longer depends on them
+    (48 a step: within 1 % of what it tends to, 3.26 and 1.17 cm; 12 a step overshoot to 3.45 and
+    1.21, a plastic soil keeping the depth its fall reaches)."""
+    return {mass: wheel_at_rest(load=mass * GRAVITY, seconds=4.0, max_substep=1.0 / 60.0 / 48)[0]
+            for mass in (25.0, 100.0)}
 
 
 @pytest.mark.parametrize("delay", [0, 1, 2, 3])
@@ -142,11 +145,10 @@ def test_a_client_integrating_the_law_settles_where_the_terrain_does(mass, delay
     # Settled: the last half second moves by less than 1 % of the sinkage.
     assert np.ptp(run.sinkage[-30:]) < 0.01 * own
     assert run.overshoot <= 0.2 * run.settled
-    # Measured: 25 kg +1.6, -2.0, -2.0, -1.9 %, 100 kg -5.6, -3.1, -2.3, -0.1 % at 0 to 3 steps.
+    # Measured: 25 kg +1.7, +1.3, +0.2, -0.1 %, 100 kg -2.8, +0.4, +0.3, -0.9 % at 0 to 3 steps.
     # Without delay the 60 Hz implicit step damps the 100 kg wheel's 8-step fall, and a plastic
     # soil keeps the depth a falling wheel reaches, so it stops short (docs/MODEL.md).
-    tolerance = 0.06 if delay == 0 else 0.05
-    assert run.settled == pytest.approx(own, rel=tolerance)
+    assert run.settled == pytest.approx(own, rel=0.04)
 
 
 @pytest.fixture(scope="module")

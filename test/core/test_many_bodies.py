@@ -160,8 +160,9 @@ def test_bodies_that_share_no_soil_run_their_contacts_apart_and_give_the_serial_
                            position=(1.3, 1.2, 0.02)))
     for _ in range(10):
         sim.step()
-    samples, _ = sim._broad_phase()
+    sampling, _ = sim._broad_phase()
     sim.soil.bond_new_particles()
+    samples = sim._contact_samples_of(sampling)
     particles, bodies = sim.soil.particles, sim.body_arrays
     n, n_bodies = len(particles.pos), len(sim.bodies)
     groups = contact_groups(samples, n, n_bodies)
