@@ -775,7 +775,7 @@ class TerrainSimulator:
             if not math.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
                 law_row[LAW_GAP] = max(float(lowest[i]) - ground, 0.0) if finite_ground else 0.0
             law = contact_law_from_columns(law_row, pos[i], vel[i], points[i],
-                                           loading_exponent(body.shape, bekker_n))
+                                           loading_exponent(int(b.shape[i]), bekker_n))
             reports.append(BodyReport(body.name, pos[i], vel[i], quat[i], omega[i], force, torques[i], points[i],
                                       sinkage, touching, contact_area=float(areas[i]), blast_impulse=impulses[i],
                                       normal_load=float(max(force[2], 0.0)), wheel=wheel, law=law,
@@ -806,16 +806,17 @@ class TerrainSimulator:
         per_side = self._samples_per_side()
         by_node = per_side == 1
         cells, cell_offsets = self._cells(lo, hi, b.pos, reach)
-        corners, corner_offsets, sampled, sampled_offsets = self._nodes_within(
-            *corners_of_bodies(cells, cell_offsets, g.size_x), b.pos, reach, by_node)
+        corners, corner_offsets = corners_of_bodies(cells, cell_offsets, g.size_x)
+        corners, corner_offsets, sampled, sampled_offsets = self._nodes_within(corners, corner_offsets, b.pos, reach,
+                                                                               by_node)
         wide = np.nonzero(needs_wide)[0]
         if len(wide):
             for i in wide:
                 self._activation_centre[int(i)] = b.pos[i].copy()
             wide_cells, wide_cell_offsets = self._cells(wide_lo[wide], wide_hi[wide], b.pos[wide], wide_reach[wide])
-            wide_corners, wide_offsets = self._nodes_within(
-                *corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x), b.pos[wide], wide_reach[wide],
-                by_node[wide])[:2]
+            wide_corners, wide_offsets = corners_of_bodies(wide_cells, wide_cell_offsets, g.size_x)
+            wide_corners, wide_offsets = self._nodes_within(wide_corners, wide_offsets, b.pos[wide], wide_reach[wide],
+                                                            by_node[wide])[:2]
             wide_rank = np.full(n, -1, dtype=np.int64)
             wide_rank[wide] = np.arange(len(wide))
             soil.free_nodes(interleave(wide_corners, wide_offsets, wide_rank, corners, corner_offsets))
