@@ -213,6 +213,7 @@ class TerrainSimulator:
         self._kin_target = np.array([b.position for b in self.bodies], dtype=np.float64).reshape(-1, 3)
         self._activation_centre: dict[int, np.ndarray] = {}  # where each body last freed its slack
         self._per_side: tuple[Bodies, np.ndarray] | None = None  # _samples_per_side's, for these body arrays
+        self._substep_cache: tuple[bool, Bodies, float] | None = None  # _substep_length's, for them
         self.timers.reset()
 
     def _initial_body_arrays(self) -> Bodies:
@@ -612,16 +613,21 @@ class TerrainSimulator:
         return n_sub, totals, loaded_box
 
     def _substep_length(self, contacts: bool) -> float:
-        zeta = max(body.contact_damping_ratio for body in self.bodies) if contacts else None
-        limit = self.soil.substep_limit([], zeta)
-        if self.max_substep is not None:
-            limit = min(limit, self.max_substep)
-        model = self.model
-        for body in self.bodies:
-            # Contact stiffness of a quarter of the largest area the body presses with.
-            k_body = model.contact_modulus * body.footprint[1] * 0.25
-            limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / body.mass))
-        return limit
+        """The longest stable substep (s): the particles' (with contacts, under the bodies'
+        penalties) and each body's on its contact, at most max_substep."""
+        key = (self.body_arrays, contacts)
+        if self._substep_cache is None or self._substep_cache[0] != key[1] or self._substep_cache[1] is not key[0]:
+            zeta = max(body.contact_damping_ratio for body in self.bodies) if contacts else None
+            limit = self.soil.substep_limit([], zeta)
+            model = self.model
+            for body in self.bodies:
+                # Contact stiffness of a quarter of the largest area the body presses with.
+                k_body = model.contact_modulus * body.footprint[1] * 0.25
+                limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / body.mass))
+            # Kept with the body arrays it was computed from (bodies' constants do not change).
+            self._substep_cache = (contacts, self.body_arrays, limit)
+        limit = self._substep_cache[2]
+        return limit if self.max_substep is None else min(limit, self.max_substep)
 
     def _note_pressure(self, particles: Particles, push: np.ndarray):
         """Keep the mean pressure of this step on every node a body pressed (the sinkage_load
