@@ -463,12 +463,17 @@ def _sample_contact(model, particles, samples, bodies, rotations, h, law_horizon
     k_column = model.support_k * share_of_column
     k_yielding = 0.0  # the columns' stiffness once they yield: the slope of their yield
     margin = 0.0  # N, what they bear elastically before they yield
-    for k in range(4):
-        z += samples.weight[t, k] * pos[samples.particle[t, k], 2]
+    # A node's sample is its own particle (weight 1, the other three 0): read it once.
+    blends = samples.weight[t, 0] != 1.0
+    if blends:
+        for k in range(4):
+            z += samples.weight[t, k] * pos[samples.particle[t, k], 2]
+    else:
+        z = pos[samples.particle[t, 0], 2]
     rise = z - z_in
     if z >= z_out or (rise <= 0.0 and not with_law):
         return  # most samples of a body's box: the columns' strength is not needed
-    for k in range(4):
+    for k in range(4 if blends else 1):
         j = samples.particle[t, k]
         w = samples.weight[t, k]
         vpx += w * vel[j, 0]
