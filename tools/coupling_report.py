@@ -1,6 +1,7 @@
 """The figures of docs/MODEL.md's "Coupling a robot simulator": a client that integrates a wheel's
 height from the terrain's report, explicitly from the wrench or implicitly under the contact law,
-with the report 0 to 3 steps late, against the wheel the terrain integrates itself.
+with the report 0 to 3 steps late, against the wheel the terrain integrates itself (in substeps
+short enough that its sinkage no longer depends on them).
 
     PYTHONPATH=.:test .venv/bin/python tools/coupling_report.py [--sweep]
 
@@ -18,6 +19,8 @@ from terramechanics_cases import driven_wheel, wheel_at_rest
 from terrain_deform.core.materials import rigid_wheel_sinkage_closed_form
 
 DELAYS = (0, 1, 2, 3)
+# The core's own wheel in substeps it no longer depends on (48 a step; test_contact_law.py).
+OWN_SUBSTEP = 1.0 / 60.0 / 48
 
 
 def sweep(spacings=(0.01, 0.02, 0.05), masses=(25.0, 100.0)) -> None:
@@ -25,7 +28,7 @@ def sweep(spacings=(0.01, 0.02, 0.05), masses=(25.0, 100.0)) -> None:
     print(f"\n{'spacing cm':>10} {'mass kg':>8} {'terrain cm':>10} " + " ".join(f"{f'delay {d} %':>9}" for d in DELAYS))
     for spacing in spacings:
         for mass in masses:
-            own = wheel_at_rest(spacing=spacing, load=mass * GRAVITY, seconds=4.0)[0]
+            own = wheel_at_rest(spacing=spacing, load=mass * GRAVITY, seconds=4.0, max_substep=OWN_SUBSTEP)[0]
             errors = [(client_wheel(mass, d, seconds=4.0, spacing=spacing).settled / own - 1) * 100 for d in DELAYS]
             print(f"{spacing * 100:>10.0f} {mass:>8.0f} {own * 100:>10.2f} " + " ".join(f"{e:>+9.1f}" for e in errors))
 
@@ -37,7 +40,7 @@ def main() -> None:
     print(f"{'mass kg':>8} {'client':>10} {'delay':>5} {'settled cm':>10} {'terrain cm':>10} {'error %':>8} "
           f"{'overshoot cm':>12} {'largest |F| N':>13}")
     for mass in (25.0, 100.0):
-        own = wheel_at_rest(load=mass * GRAVITY, seconds=4.0)[0]
+        own = wheel_at_rest(load=mass * GRAVITY, seconds=4.0, max_substep=OWN_SUBSTEP)[0]
         explicit = client_wheel(mass, delay=1, seconds=2.0, law=False)
         away = f"{np.abs(explicit.sinkage).max():.1f} m off"
         print(f"{mass:>8.0f} {'explicit':>10} {1:>5} {away:>10} {own * 100:>10.2f} {'':>8} {'':>12} "

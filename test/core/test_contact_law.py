@@ -158,8 +158,8 @@ def rig_pull():
 
 @pytest.mark.parametrize("delay", [0, 3])
 def test_a_client_driving_the_wheel_under_the_law_pulls_as_the_rig_does(delay, rig_pull):
-    """Spun at slip 0.2 and 0.5 m/s, its height under the law: measured 65.4 and 69.2 N at 0 and
-    3 steps' delay against the rig's 65.6 N."""
+    """Spun at slip 0.2 and 0.5 m/s, its height under the law: measured 61.4 and 64.8 N at 0 and
+    3 steps' delay against the rig's 61.6 N."""
     start = rigid_wheel_sinkage_closed_form("sand", 500.0, 0.6, 0.2)
     run = client_wheel(500.0 / GRAVITY, delay, seconds=3.0, slip=0.2, start_sinkage=start)
     assert run.drawbar_pull == pytest.approx(rig_pull, rel=0.1)
