@@ -93,7 +93,7 @@ $(VENV)/.kernels-boundscheck.stamp: $(VENV)/.kernels.stamp
 
 # Tests run on every core (pytest-xdist, a file per worker: some files share state between
 # their tests); the layers are folders of test/ (test/conftest.py).
-PYTEST := $(PY) -m pytest -n $(shell nproc 2>/dev/null || echo 2) --dist loadfile
+PYTEST := $(PY) -m pytest -n $(shell nproc 2>/dev/null || echo 2) --dist loadfile --durations=8
 
 # The inner loop: the physics (less its slow sweeps), the node's ROS-free logic, the static checks.
 check: setup
