@@ -615,8 +615,8 @@ class TerrainSimulator:
     def _substep_length(self, contacts: bool) -> float:
         """The longest stable substep (s): the particles' (with contacts, under the bodies'
         penalties) and each body's on its contact, at most max_substep."""
-        key = (self.body_arrays, contacts)
-        if self._substep_cache is None or self._substep_cache[0] != key[1] or self._substep_cache[1] is not key[0]:
+        cached = self._substep_cache
+        if cached is None or cached[0] != contacts or cached[1] is not self.body_arrays:
             zeta = max(body.contact_damping_ratio for body in self.bodies) if contacts else None
             limit = self.soil.substep_limit([], zeta)
             model = self.model
@@ -625,9 +625,8 @@ class TerrainSimulator:
                 k_body = model.contact_modulus * body.footprint[1] * 0.25
                 limit = min(limit, SAFETY * 2.0 / math.sqrt(k_body / body.mass))
             # Kept with the body arrays it was computed from (bodies' constants do not change).
-            self._substep_cache = (contacts, self.body_arrays, limit)
-        limit = self._substep_cache[2]
-        return limit if self.max_substep is None else min(limit, self.max_substep)
+            cached = self._substep_cache = (contacts, self.body_arrays, limit)
+        return cached[2] if self.max_substep is None else min(cached[2], self.max_substep)
 
     def _note_pressure(self, particles: Particles, push: np.ndarray):
         """Keep the mean pressure of this step on every node a body pressed (the sinkage_load

@@ -305,7 +305,9 @@ class SurfaceSim:
         blast_on = bool(blast_dampings)
         stiffen = COMPRESSION_STIFFENING if blast_on else 1.0
         k_bond = 8.0 * self.material.bond_stiffness() * stiffen
-        omega = math.sqrt((model.support_k + k_bond) / m)
+        k_contact = model.contact_modulus * model.area if contact_damping_ratio is not None else 0.0
+        # RK4 (a blast's field) takes a body's penalty explicitly in its bound; Euler below.
+        omega = math.sqrt((model.support_k + k_bond + (k_contact if blast_on else 0.0)) / m)
         limit = (RK4_LIMIT if blast_on else 2.0) * SAFETY / omega
         # Global damping is implicit in Euler steps; the neighbours' viscous damping is not. Under
         # a blast every free particle feels the blast's damping.
@@ -315,11 +317,10 @@ class SurfaceSim:
             # Fastest soil flow under the capped load: (cap - 1) sigma A / gamma_blast.
             flow = (BLAST_LOAD_CAP - 1.0) * self.material.bearing_capacity * model.area / min(blast_dampings)
             limit = min(limit, BLAST_CFL * self.geometry.resolution / flow)
-        if contact_damping_ratio is not None:
+        if contact_damping_ratio is not None and not blast_on:
             # The penalty's spring and damper (reduced mass at most the particle's), on a column
             # that bears elastically (its support's spring, the global damping implicit) and on
             # one that flows under the body (no support spring, no global damping).
-            k_contact = model.contact_modulus * model.area
             c_explicit = damping + 2.0 * contact_damping_ratio * math.sqrt(k_contact * m)
             elastic = damped_euler_bound((model.support_k + k_bond + k_contact) / m, (c_explicit - model.gamma) / m)
             flowing = damped_euler_bound((k_bond + k_contact) / m, c_explicit / m)

@@ -1,5 +1,7 @@
 """Neighbour lists, the terrain BVH and the grid: exact against brute force, and the adaptive
 (lazy) variants exact against rebuilding every step."""
+import math
+
 import numpy as np
 import pytest
 
@@ -356,3 +358,34 @@ def test_the_reports_ground_under_each_body_is_the_bilinear_height_of_the_grid()
     assert 200 < on_grid.sum() < n - 200  # points on and off the grid
     np.testing.assert_array_equal(ground, expected)  # NaN where off the grid, as there
     np.testing.assert_array_equal(lowest, 0.9)
+
+
+def test_the_damped_substep_bound_is_where_symplectic_euler_stops_being_stable():
+    """surface.damped_euler_bound against the eigenvalues of the update it bounds, the column's:
+    v' = (v + h (-w2 x - c v)) / (1 + h g), x' = x + h v', with the damping c explicit and g
+    implicit: stable just below the bound of (w2, c - g), unstable just above, for an undamped,
+    a damped and an implicitly over-damped column (c < g)."""
+    from terrain_deform.core.surface import damped_euler_bound
+
+    def spectral_radius(h, omega2, explicit, implicit):
+        relax = 1.0 / (1.0 + h * implicit)
+        v_row = relax * np.array([-h * omega2, 1.0 - h * explicit])
+        update = np.array([[1.0, 0.0], [0.0, 0.0]]) + np.outer([h, 1.0], v_row)
+        return np.abs(np.linalg.eigvals(update)).max()
+
+    for omega2, explicit, implicit in [(483750.0, 0.0, 0.0), (390000.0, 646.0, 0.0), (483750.0, 646.0, 429.0),
+                                       (108750.0, 208.0, 429.0)]:
+        h = damped_euler_bound(omega2, explicit - implicit)
+        assert spectral_radius(0.999 * h, omega2, explicit, implicit) <= 1.0 + 1e-12
+        assert spectral_radius(1.001 * h, omega2, explicit, implicit) > 1.0
+    assert damped_euler_bound(4.0, 0.0) == pytest.approx(1.0)  # 2 / omega without damping
+
+
+@pytest.mark.parametrize("restitution, substeps", [(0.3, 10), (0.05, 13), (1.0, 8)])
+def test_a_bodys_penalty_damper_sets_the_substeps(restitution, substeps):
+    """Sand at 2 cm: 0.9 of the damped bound of a column under a body (docs/MODEL.md,
+    *Stepping*); a lower restitution's stiffer damper takes more substeps, none takes fewer than
+    the soil and the body's own limit allow."""
+    sim = TerrainSimulator(GridGeometry(64, 64, 0.02), material_preset("sand"))
+    sim.add_body(RigidBody("ball", 0.3, 45.0, position=(0.6, 0.6, 0.3), restitution=restitution))
+    assert math.ceil(sim.dt / sim._substep_length(True)) == substeps
