@@ -40,7 +40,7 @@ def test_a_wheel_in_mujoco_settles_where_the_terrain_settles_its_own(mass):
     own = wheel_at_rest(load=mass * GRAVITY, seconds=4.0)[0]
     assert np.ptp(depth[-100:]) < 0.02 * own  # at rest
     assert depth.max() - settled <= 0.2 * settled  # no overshoot to speak of
-    # Measured +6.5 % (25 kg) and +3.9 % (100 kg): MuJoCo's 2 ms steps follow the fall more
+    # Measured +2.0 % (25 kg) and +4.1 % (100 kg): MuJoCo's 2 ms steps follow the fall more
     # closely than a 60 Hz client, and the law has no rate term for the soil's rate effect, so the
     # wheel presses in faster than the terrain's own (docs/MODEL.md).
     assert settled == pytest.approx(own, rel=0.1)
@@ -61,7 +61,7 @@ def test_a_driven_wheel_in_mujoco_pulls_as_the_rig_does():
     pull, measured_slip = np.mean(pulls, axis=0)
     assert measured_slip == pytest.approx(slip, abs=0.03)
     # Against the rig at the slip MuJoCo's drive holds (0.189: its velocity servo gives a little
-    # under the soil's torque): measured 56.1 N against 58.4 N.
+    # under the soil's torque): measured 53.5 N against 55.0 N.
     assert pull == pytest.approx(driven_wheel(float(measured_slip)).drawbar_pull, rel=0.1)
 
 
