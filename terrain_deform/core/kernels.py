@@ -41,6 +41,7 @@ from .state import (
     PATCH_MY,
     PATCH_MZ,
     PATCH_WIDTH,
+    ContactSamples,
     StepLoads,
 )
 
@@ -112,12 +113,18 @@ def column_yield(model, mass, bekker_k, z_virgin, z):
     return mass * model.gravity + model.area * bekker_k * sinkage ** model.bekker_n
 
 
-def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_force, out_damping, out_flowing):
+def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_force, out_damping, out_flowing,
+                     pairwise):
     """All particle forces at (pos, vel) except body contact and global damping, into out_force
     (N); the global damping coefficient gamma of eq. 3 (N s/m) into out_damping, for the
     integrator to apply (implicitly in Euler steps). Pinned particles get zero. bearing holds
     each column's column_yield at pos (the substeps keep it, bearing_at), or is empty: then it
     is computed here (the RK4 stages' states).
+
+    With pairwise (serial only: it writes the other particle's force) a bond between two free
+    particles is evaluated once, from the lower index, and added to both with opposite signs
+    (the bond lists are symmetric); otherwise each side evaluates it. The same forces to the
+    last bits of their sums.
 
     Bonds are the grid stencil's (neighbors.py), whatever the distance. The soil column holds
     each particle over its home node elastically (stiffness support_k in x and y); horizontal
@@ -154,6 +161,8 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_forc
     blast_reach = blast.reach
     n_charges = charge.shape[0]
     kept_bearing = bearing.shape[0] > 0
+    if pairwise:
+        out_force[:, :] = 0.0
     for i in prange(pos.shape[0]):
         fx = 0.0
         fy = 0.0
@@ -189,6 +198,9 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_forc
                 j = neighbour[i, k]
                 if j < 0:
                     continue
+                pair = pairwise and free[j]
+                if pair and j < i:
+                    continue  # j's loop added this bond to both
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
                 dz = pos[i, 2] - pos[j, 2]
@@ -209,13 +221,17 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_forc
                     f = lj_coefficient * x2 * (x_m * _ipow(x2, half_n - half_m) - x_m)
                 else:
                     f = _bond_force_over_r(math.sqrt(r2), math.sqrt(r0_2), e0_scale, lj_m, lj_n, bond_model)
-                fx += f * dx
-                fy += f * dy
-                fz += f * dz
                 # Eq. 2: viscous damping towards the neighbour's velocity.
-                fx += bond_damping * (vel[j, 0] - vel[i, 0])
-                fy += bond_damping * (vel[j, 1] - vel[i, 1])
-                fz += bond_damping * (vel[j, 2] - vel[i, 2])
+                gx = f * dx + bond_damping * (vel[j, 0] - vel[i, 0])
+                gy = f * dy + bond_damping * (vel[j, 1] - vel[i, 1])
+                gz = f * dz + bond_damping * (vel[j, 2] - vel[i, 2])
+                fx += gx
+                fy += gy
+                fz += gz
+                if pair:
+                    out_force[j, 0] -= gx
+                    out_force[j, 1] -= gy
+                    out_force[j, 2] -= gz
             g = gamma
             if n_charges:
                 # Every active charge loads the ground; fields that overlap in time superpose.
@@ -249,9 +265,14 @@ def _particle_forces(model, particles, pos, vel, bonds, blast, bearing, out_forc
         else:
             out_damping[i] = 0.0
             out_flowing[i] = False
-        out_force[i, 0] = fx
-        out_force[i, 1] = fy
-        out_force[i, 2] = fz
+        if pairwise:
+            out_force[i, 0] += fx
+            out_force[i, 1] += fy
+            out_force[i, 2] += fz
+        else:
+            out_force[i, 0] = fx
+            out_force[i, 1] = fy
+            out_force[i, 2] = fz
 
 
 # The same kernel twice: threads pay off for blasts (10^4 particles and more); for four wheels'
@@ -267,11 +288,11 @@ PARALLEL_MIN_SAMPLES = 4000
 
 @njit(cache=True)
 def _forces(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing):
-    """Threaded for large sets, serial for small ones."""
+    """Threaded for large sets, serial (each bond once) for small ones."""
     if pos.shape[0] >= PARALLEL_MIN_PARTICLES:
-        particle_forces(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing)
+        particle_forces(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing, False)
     else:
-        particle_forces_serial(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing)
+        particle_forces_serial(model, particles, pos, vel, bonds, blast, bearing, force, damping, flowing, True)
 
 
 @njit(cache=True)
@@ -354,6 +375,15 @@ def contact_groups(samples, n_particles, n_bodies):
         end[:] = 0
         end[0] = n_samples
     return order, starts, first, end
+
+
+@njit(cache=True)
+def _groups_for(samples, n_particles, n_bodies, threaded):
+    """contact_groups where the contact loop takes threads; one group (the serial loop) else."""
+    if threaded:
+        return contact_groups(samples, n_particles, n_bodies)
+    nothing = np.zeros(n_bodies, dtype=np.int64)
+    return np.arange(n_bodies), np.array([0, n_bodies]), nothing, nothing
 
 
 @njit(cache=True)
@@ -843,6 +873,55 @@ def _advance_bodies(model, bodies, loads, h, frame_time):
         q[b, 3] = nz / norm
 
 
+# Ground a body may reach within a step beyond what its velocity at the start carries it: the
+# fall under gravity, and this share of a cell for what its contacts accelerate it by.
+REACH_MARGIN_CELLS = 0.25
+
+
+@njit(cache=True)
+def samples_in_reach(model, particles, samples, bodies, duration):
+    """The samples a body may touch within duration (s): those whose ground point lies within
+    the body's bounding sphere grown by how far its points and the ground's travel in that time
+    (their speeds now, the fall under gravity, REACH_MARGIN_CELLS), as the broad phase bounds a
+    body's travel. The others return before they write anything (_sample_contact) until then:
+    the substeps that compute no contact law skip them, with the same result."""
+    n_bodies = bodies.pos.shape[0]
+    body_reach = np.empty(n_bodies)
+    fall = 0.5 * model.gravity * duration * duration + REACH_MARGIN_CELLS * model.resolution
+    for ib in range(n_bodies):
+        v = bodies.vel[ib]
+        u = bodies.path_velocity[ib]
+        w = bodies.omega[ib]
+        speed = math.sqrt(max(v[0] * v[0] + v[1] * v[1] + v[2] * v[2], u[0] * u[0] + u[1] * u[1] + u[2] * u[2]))
+        speed += math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * bodies.bound[ib]
+        body_reach[ib] = bodies.bound[ib] + speed * duration + fall
+    n = samples.body.shape[0]
+    keep = np.empty(n, dtype=np.int64)
+    count = 0
+    pos = particles.pos
+    vel = particles.vel
+    for t in range(n):
+        ib = samples.body[t]
+        z = 0.0
+        ground_v2 = 0.0
+        for k in range(4):
+            j = samples.particle[t, k]
+            w = samples.weight[t, k]
+            if w > 0.0:
+                z += w * pos[j, 2]
+                ground_v2 = max(ground_v2, vel[j, 0] * vel[j, 0] + vel[j, 1] * vel[j, 1] + vel[j, 2] * vel[j, 2])
+        reach = body_reach[ib] + math.sqrt(ground_v2) * duration
+        dx = samples.xy[t, 0] - bodies.pos[ib, 0]
+        dy = samples.xy[t, 1] - bodies.pos[ib, 1]
+        dz = z - bodies.pos[ib, 2]
+        if dx * dx + dy * dy + dz * dz <= reach * reach:
+            keep[count] = t
+            count += 1
+    kept = keep[:count]
+    return ContactSamples(samples.xy[kept], samples.particle[kept], samples.weight[kept], samples.stiffness[kept],
+                          samples.share[kept], samples.area[kept], samples.body[kept])
+
+
 @njit(cache=True)
 def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, totals):
     """Advance n_sub substeps of length h: the particles and the soil's plastic flow
@@ -858,8 +937,12 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
     bearing_at(model, particles, work.bearing)
     loads = StepLoads(np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)), np.zeros((n_bodies, PATCH_WIDTH)),
                       totals.touched, totals.push, totals.law)
-    groups = contact_groups(samples, n, n_bodies)
     threaded_contacts = samples.body.shape[0] >= PARALLEL_MIN_SAMPLES
+    groups = _groups_for(samples, n, n_bodies, threaded_contacts)
+    # The substeps before the last (the one that computes the laws) need only the samples in reach.
+    near = samples_in_reach(model, particles, samples, bodies, n_sub * h)
+    threaded_near = near.body.shape[0] >= PARALLEL_MIN_SAMPLES
+    near_groups = _groups_for(near, n, n_bodies, threaded_near)
     for s in range(n_sub):
         work.contact[:, :] = 0.0
         loads.force[:, :] = 0.0
@@ -867,8 +950,12 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
         loads.patch[:, :] = 0.0
         loads.law[:, :] = 0.0
         loads.law[:, LAW_GAP] = np.inf
-        grouped_body_contacts(model, particles, samples, bodies, work.contact, work.bearing, loads, h,
-                              n_sub * h if s == n_sub - 1 else 0.0, groups, threaded_contacts)
+        if s == n_sub - 1:
+            grouped_body_contacts(model, particles, samples, bodies, work.contact, work.bearing, loads, h,
+                                  n_sub * h, groups, threaded_contacts)
+        else:
+            grouped_body_contacts(model, particles, near, bodies, work.contact, work.bearing, loads, h, 0.0,
+                                  near_groups, threaded_near)
         for b in range(n_bodies):  # the law's force and torque are this substep's
             for d in range(3):
                 loads.law[b, LAW_FORCE + d] = loads.force[b, d]

@@ -63,16 +63,17 @@ def _particles(pos, vel, mass, free, home_xy, z_rest) -> Particles:
                      z_rest.copy(), np.zeros(n), np.zeros(n))
 
 
-def _forces(model, particles, start, idx, force, damping):
+def _forces(model, particles, start, idx, force, damping, pairwise=True):
     """The force kernel on bonds given as CSR lists (start, idx), up to eight a particle; serial,
     as the simulator runs it below PARALLEL_MIN_PARTICLES (a threaded call for two particles
-    waits for both cores, thousands of times a test where another process holds one)."""
+    waits for both cores, thousands of times a test where another process holds one), each bond
+    once (pairwise) or from both sides as the threaded kernel evaluates them."""
     slots = np.full((len(start) - 1, 8), -1, dtype=np.int64)
     for i in range(len(start) - 1):
         bonded = idx[start[i]:start[i + 1]]
         slots[i, :len(bonded)] = bonded
     kernels.particle_forces_serial(model, particles, particles.pos, particles.vel, Bonds(slots), NO_BLAST,
-                                   np.zeros(0), force, damping, np.zeros(len(force), dtype=np.bool_))
+                                   np.zeros(0), force, damping, np.zeros(len(force), dtype=np.bool_), pairwise)
 
 
 def _pair_state(stretch):
@@ -111,10 +112,12 @@ def test_undamped_pair_oscillates_at_predicted_frequency(model):
     assert np.abs(xs[-3000:]).max() == pytest.approx(0.002, rel=0.05)
 
 
+@pytest.mark.parametrize("pairwise", [True, False])
 @pytest.mark.parametrize("m, n", [(2, 4), (3, 5), (6, 12)])
-def test_kernel_matches_naive_numpy_twin(m, n):
+def test_kernel_matches_naive_numpy_twin(m, n, pairwise):
     """particle_forces against a direct NumPy evaluation of the same force law (even exponents
-    take the kernel's square-root-free path, odd ones the general one)."""
+    take the kernel's square-root-free path, odd ones the general one), each bond evaluated once
+    for both its particles or from each side."""
     rng = np.random.default_rng(3)
     count = 12
     home_xy = np.stack(np.meshgrid(np.arange(4.0), np.arange(3.0)), axis=-1).reshape(-1, 2)
@@ -133,7 +136,7 @@ def test_kernel_matches_naive_numpy_twin(m, n):
     damping = np.zeros(count)
     model = _model(gravity=g, support_k=ks, yield_force=fy, gamma=gamma, bond_damping=kd, e0_scale=e0s,
                    lj_m=m, lj_n=n)
-    _forces(model, _particles(pos, vel, mass, free, home_xy, z_rest), start, idx, out, damping)
+    _forces(model, _particles(pos, vel, mass, free, home_xy, z_rest), start, idx, out, damping, pairwise)
     anchors = np.column_stack([home_xy, z_rest])
     expected = np.zeros((count, 3))
     for i in range(count):

@@ -183,3 +183,65 @@ def test_bodies_that_share_no_soil_run_their_contacts_apart_and_give_the_serial_
     for threaded, serial in zip(run(groups), run(one_group)):
         assert np.array_equal(threaded, serial)
     assert np.count_nonzero(run(groups)[0][:, 2]) > 100  # the bodies press on the soil
+
+
+def test_samples_out_of_reach_of_a_step_touch_nothing_in_it():
+    """The substeps before a step's last (the one that computes the contact laws) take only the
+    samples in reach of their body over the step (kernels.samples_in_reach). Along the step's
+    substeps, each with every sample, the samples left out write nothing: not for a sphere
+    falling fast, rolling rig wheels, a foot pressed down at speed, a tumbling box, a sphere that
+    settles. Some are left out, or the test would hold for any rule."""
+    from terrain_deform.core.kernels import (
+        _groups_for,
+        bearing_at,
+        grouped_body_contacts,
+        run_substeps,
+        samples_in_reach,
+    )
+    from terrain_deform.core.state import NO_BLAST, ContactSamples, step_loads
+
+    sim = TerrainSimulator(GridGeometry(256, 256, 0.02), material_preset("sand"))
+    sim.add_body(RigidBody("ball", 0.2, 30.0, position=(1.0, 1.0, 0.35), velocity=(0.0, 0.0, -3.0)))
+    sim.add_body(RigidBody("stone", 0.3, 45.0, position=(2.2, 2.2, 0.29)))  # settles
+    for k, (x, y) in enumerate([(1.0, 2.5), (1.0, 3.5)]):
+        sim.add_body(RigidBody(f"wheel{k}", 0.3, 50.0, mode="rig", shape="cylinder", width=0.2, position=(x, y, 0.29)))
+        sim.place_body(f"wheel{k}", (x, y, 0.29), (2.0, 0.0, 0.0), angular_velocity=(0.0, 2.0 / 0.3, 0.0))
+    sim.add_body(RigidBody("foot", 0.1, 20.0, mode="kinematic", shape="box", size=(0.25, 0.15, 0.05),
+                           position=(3.5, 1.0, 0.05)))
+    sim.add_body(RigidBody("crate", 0.1, 20.0, shape="box", size=(0.3, 0.2, 0.15), position=(3.5, 3.5, 0.25),
+                           velocity=(1.0, 0.5, -1.0)))
+    sim.place_body("crate", (3.5, 3.5, 0.25), (1.0, 0.5, -1.0), angular_velocity=(4.0, -3.0, 2.0))
+    left_out = total = 0
+    for step in range(36):
+        sim.set_body_pose("foot", (3.5 + 0.01 * step, 1.0, 0.05 - 0.003 * step))
+        if step % 3 == 2:
+            # The broad phase of the step to come; its substeps on copies of the state.
+            sim._plan_paths()
+            sampling, _ = sim._broad_phase()
+            sim.soil.bond_new_particles()
+            samples = sim._contact_samples_of(sampling)
+            particles, bodies = (state._replace(**{f: getattr(state, f).copy() for f in state._fields})
+                                 for state in (sim.soil.particles, sim.body_arrays))
+            n, n_bodies = len(particles.pos), len(bodies.pos)
+            n_sub = int(math.ceil(sim.dt / sim._substep_length(True)))
+            h = sim.dt / n_sub
+            near = samples_in_reach(sim.model, particles, samples, bodies, sim.dt)
+            kept = set(map(tuple, np.column_stack([near.body, near.particle])))
+            out = np.array([(b, *p) not in kept for b, p in zip(samples.body, samples.particle)])
+            far = ContactSamples(*(a[out] for a in samples))
+            left_out += int(out.sum())
+            total += len(out)
+            for _ in range(n_sub):
+                loads = step_loads(n_bodies, n)
+                contact = np.zeros((n, 3))
+                bearing = np.zeros(n)
+                bearing_at(sim.model, particles, bearing)
+                probe = particles._replace(bekker_k=particles.bekker_k.copy(), shear=particles.shear.copy())
+                grouped_body_contacts(sim.model, probe, far, bodies, contact, bearing, loads, h, 0.0,
+                                      _groups_for(far, n, n_bodies, False), False)
+                assert not contact.any() and not loads.force.any() and not loads.touched.any()
+                assert np.array_equal(probe.shear, particles.shear)
+                run_substeps(1, h, sim.model, particles, sim.soil.neighbours.bonds, NO_BLAST, samples, bodies,
+                             step_loads(n_bodies, n))
+        sim.step()
+    assert left_out > 0.05 * total  # 7.5 % when written, most of them the settled sphere's
