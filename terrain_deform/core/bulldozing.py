@@ -278,20 +278,39 @@ class BermMemory:
 
 
 @njit(cache=True)
-def nearest_body(home_xy, columns, body_xy):
-    """The body nearest in plan to each of these columns (the first of equals)."""
-    out = np.zeros(columns.shape[0], dtype=np.int64)
-    for t in range(columns.shape[0]):
-        i = columns[t]
+def body_directions(home_xy, pressed, body_pos, body_vel):
+    """For each pressed column, of the body nearest to it in plan (the first of equals): the
+    unit plan heading of that body (zero where it moves slower than 1 mm/s) and the unit plan
+    vector from its centre to the column (zero at the centre); (heading, outward, the largest
+    distance of a pressed column from its body in m)."""
+    n = pressed.shape[0]
+    heading = np.zeros((n, 2))
+    outward = np.zeros((n, 2))
+    farthest = 0.0
+    for i in range(n):
+        if not pressed[i]:
+            continue
         best = np.inf
-        for b in range(body_xy.shape[0]):
-            dx = home_xy[i, 0] - body_xy[b, 0]
-            dy = home_xy[i, 1] - body_xy[b, 1]
+        nearest = 0
+        for b in range(body_pos.shape[0]):
+            dx = home_xy[i, 0] - body_pos[b, 0]
+            dy = home_xy[i, 1] - body_pos[b, 1]
             d2 = dx * dx + dy * dy
             if d2 < best:
                 best = d2
-                out[t] = b
-    return out
+                nearest = b
+        vx = body_vel[nearest, 0]
+        vy = body_vel[nearest, 1]
+        speed = math.sqrt(vx * vx + vy * vy)
+        if speed > 1e-3:
+            heading[i, 0] = vx / speed
+            heading[i, 1] = vy / speed
+        distance = math.sqrt(best)
+        if distance > 1e-9:
+            outward[i, 0] = (home_xy[i, 0] - body_pos[nearest, 0]) / distance
+            outward[i, 1] = (home_xy[i, 1] - body_pos[nearest, 1]) / distance
+        farthest = max(farthest, distance)
+    return heading, outward, farthest
 
 
 def update_berms(memory: BermMemory, particles, bonds, body_pos: np.ndarray, body_vel: np.ndarray,
@@ -300,28 +319,18 @@ def update_berms(memory: BermMemory, particles, bonds, body_pos: np.ndarray, bod
     beside the body nearest to each column (push_aside) and relaxed towards the angle of repose
     (slump); a new period starts."""
     z_rest_before, pressed = memory.mark, memory.pressed
-    memory.start(particles.z_rest)
     share = 1.0 - compaction_fraction
-    if share <= 0.0 or not np.any(pressed):
+    if share <= 0.0 or not pressed.any():
+        memory.start(particles.z_rest)
         return
-    under = np.nonzero(pressed)[0]
-    nearest = nearest_body(particles.home_xy, under, np.ascontiguousarray(body_pos[:, :2]))
-    velocity = body_vel[nearest, :2]
-    speed = np.linalg.norm(velocity, axis=1)
-    heading = np.zeros((len(particles.pos), 2))
-    moving = speed > 1e-3
-    heading[under[moving]] = velocity[moving] / speed[moving, None]
-    offset = particles.home_xy[under] - body_pos[nearest, :2]
-    distance = np.linalg.norm(offset, axis=1)
-    outward = np.zeros((len(particles.pos), 2))
-    off_centre = distance > 1e-9
-    outward[under[off_centre]] = offset[off_centre] / distance[off_centre, None]
+    memory.pressed = np.zeros(len(pressed), dtype=np.bool_)
+    heading, outward, farthest = body_directions(particles.home_xy, pressed, body_pos, body_vel)
     step = math.tan(math.radians(angle_of_repose_deg)) * resolution
     # Displaced soil travels out of the contact patch and a little beyond, not across the map.
-    sweeps = int(min(MAX_BERM_SWEEPS, float(distance.max()) / resolution + BERM_MARGIN_CELLS))
+    sweeps = int(min(MAX_BERM_SWEEPS, farthest / resolution + BERM_MARGIN_CELLS))
     push_aside(particles, bonds, z_rest_before, pressed, heading, outward, share, step, sweeps)
     slump(particles, bonds, pressed, step, SLUMP_SWEEPS)
-    memory.mark[:] = particles.z_rest
+    memory.mark = np.array(particles.z_rest, dtype=np.float64)
 
 
 NO_LAYER = np.zeros((0, 0))  # relax_slopes' `loose` where every node may give all it has

@@ -33,6 +33,9 @@ import numpy as np
 
 from .types import BodyShape
 
+CYLINDER = int(BodyShape.CYLINDER)
+SPHERE = int(BodyShape.SPHERE)
+
 # Columns of a body's row of StepLoads.law (core.state), written by kernels.body_contacts.
 LAW_STIFFNESS = 0  # 9: dF/dx, N/m, row-major
 LAW_DAMPING = 9  # 9: dF/dv, N s/m, row-major
@@ -240,36 +243,23 @@ def loading_exponent(shape: int, bekker_n: float) -> float:
     fixed area (p = n), a wheel on its rim over a contact as long as sqrt(D z) (p = n + 1/2:
     Bekker's rigid wheel, materials.rigid_wheel_sinkage_closed_form), a ball over a disc of area
     pi D z (p = n + 1)."""
-    if shape == BodyShape.CYLINDER:
+    kind = int(shape)  # an int compare: a step asks once for every body
+    if kind == CYLINDER:
         return bekker_n + 0.5
-    if shape == BodyShape.SPHERE:
+    if kind == SPHERE:
         return bekker_n + 1.0
     return bekker_n
 
 
-def contact_law_from_columns(law_row: np.ndarray, position, velocity, contact_point,
-                             exponent: float = 1.0) -> ContactLaw:
-    """A ContactLaw from one body's row of StepLoads.law (the LAW_* columns of core.state), the
-    body's state at the step's end and its loading curve's exponent (loading_exponent)."""
-    force = law_row[LAW_FORCE:LAW_FORCE + 3].copy()
-    direction = law_row[LAW_NORMAL:LAW_NORMAL + 3]
-    size = float(np.linalg.norm(direction))
-    k_l = float(law_row[LAW_LOADING_STIFFNESS])
-    # Unloading is never softer than loading (the elastic line counts only what touches, or
-    # will within a step; the loading line also the ground a deeper body reaches).
-    k_n = max(float(law_row[LAW_NORMAL_STIFFNESS]), k_l)
-    if size > 0.0:
-        normal = direction / size
-        penetration = float(force @ normal) / k_n if k_n > 0.0 else 0.0
-        penetration = max(penetration, 0.0)
-    else:
-        normal = np.array([0.0, 0.0, 1.0])
-        gap = float(law_row[LAW_GAP])
-        penetration = -gap if np.isfinite(gap) else -np.inf
-    return ContactLaw(np.array(position, dtype=np.float64), np.array(velocity, dtype=np.float64), force,
-                      law_row[LAW_TORQUE:LAW_TORQUE + 3].copy(), normal, penetration, k_n,
-                      float(law_row[LAW_NORMAL_DAMPING]),
-                      law_row[LAW_STIFFNESS:LAW_STIFFNESS + 9].reshape(3, 3).copy(),
-                      law_row[LAW_DAMPING:LAW_DAMPING + 9].reshape(3, 3).copy(),
-                      np.array(contact_point, dtype=np.float64), k_l, float(law_row[LAW_YIELD_MARGIN]),
-                      float(exponent))
+def contact_law_from_columns(law_row: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+                             contact_point: np.ndarray, normal: np.ndarray, penetration: float,
+                             normal_stiffness: float, exponent: float = 1.0) -> ContactLaw:
+    """A ContactLaw from one body's row of StepLoads.law (the LAW_* columns of core.state, its
+    arrays views of the row), the body's state at the step's end, the normal, penetration and
+    unloading stiffness the row gives (kernels.body_report_values) and its loading curve's
+    exponent (loading_exponent)."""
+    return ContactLaw(position, velocity, law_row[LAW_FORCE:LAW_FORCE + 3], law_row[LAW_TORQUE:LAW_TORQUE + 3],
+                      normal, penetration, normal_stiffness, float(law_row[LAW_NORMAL_DAMPING]),
+                      law_row[LAW_STIFFNESS:LAW_STIFFNESS + 9].reshape(3, 3),
+                      law_row[LAW_DAMPING:LAW_DAMPING + 9].reshape(3, 3), contact_point,
+                      float(law_row[LAW_LOADING_STIFFNESS]), float(law_row[LAW_YIELD_MARGIN]), exponent)

@@ -31,7 +31,7 @@ from .contact_law import (
     LAW_YIELD_MARGIN,
 )
 from .model import BOND_MASS_SPRING
-from .shapes import rotation, vertical_ray
+from .shapes import lowest_points_over, rotation, vertical_ray
 from .state import (
     MODE_DYNAMIC,
     MODE_KINEMATIC,
@@ -871,6 +871,66 @@ def _advance_bodies(model, bodies, loads, h, frame_time):
         q[b, 1] = nx / norm
         q[b, 2] = ny / norm
         q[b, 3] = nz / norm
+
+
+@njit(cache=True)
+def body_report_values(shape, dims, quat, pos, heights, origin_x, origin_y, resolution, loads, dt):
+    """The numbers of each body's report from a step's loads (their time integrals over dt):
+    (force, torque, contact point, contact area, sinkage, in contact, and the contact law's
+    normal, penetration and unloading stiffness). The contact point is the force-weighted centroid
+    of the patch, or the lowest point where the body does not touch; the sinkage its lowest point
+    below the heights grid under its origin. In loads.law a body no sample was under gets its
+    clearance to the ground as its gap. The law's terms (core.contact_law): the normal is the
+    direction of the summed f_n n (+z without contact); the unloading stiffness is never softer
+    than the loading one (the elastic line counts only what touches, or will within a step; the
+    loading line also the ground a deeper body reaches); the penetration is the force along the
+    normal over it in contact, else minus the gap."""
+    n = pos.shape[0]
+    lowest, ground = lowest_points_over(shape, dims, quat, pos, heights, origin_x, origin_y, resolution)
+    force = loads.force / dt
+    torque = loads.torque / dt
+    point = np.empty((n, 3))
+    area = loads.patch[:, PATCH_AREA] / dt
+    sinkage = np.zeros(n)
+    touching = np.zeros(n, dtype=np.bool_)
+    normal = np.zeros((n, 3))
+    penetration = np.empty(n)
+    k_unloading = np.empty(n)
+    law = loads.law
+    for b in range(n):
+        weight = loads.patch[b, PATCH_LOAD]
+        touching[b] = weight > 0.0
+        if touching[b]:
+            point[b, 0] = loads.patch[b, PATCH_MX] / weight
+            point[b, 1] = loads.patch[b, PATCH_MY] / weight
+            point[b, 2] = loads.patch[b, PATCH_MZ] / weight
+        else:
+            point[b, 0] = pos[b, 0]
+            point[b, 1] = pos[b, 1]
+            point[b, 2] = lowest[b]
+        grounded = math.isfinite(ground[b])
+        if grounded and touching[b]:
+            sinkage[b] = max(ground[b] - lowest[b], 0.0)
+        if not math.isfinite(law[b, LAW_GAP]):  # no sample under it: its clearance to the ground
+            law[b, LAW_GAP] = max(lowest[b] - ground[b], 0.0) if grounded else 0.0
+        k_n = max(law[b, LAW_NORMAL_STIFFNESS], law[b, LAW_LOADING_STIFFNESS])
+        k_unloading[b] = k_n
+        dx = law[b, LAW_NORMAL]
+        dy = law[b, LAW_NORMAL + 1]
+        dz = law[b, LAW_NORMAL + 2]
+        size = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if size > 0.0:
+            normal[b, 0] = dx / size
+            normal[b, 1] = dy / size
+            normal[b, 2] = dz / size
+            along = (law[b, LAW_FORCE] * normal[b, 0] + law[b, LAW_FORCE + 1] * normal[b, 1]
+                     + law[b, LAW_FORCE + 2] * normal[b, 2])
+            penetration[b] = max(along / k_n, 0.0) if k_n > 0.0 else 0.0
+        else:
+            normal[b, 2] = 1.0
+            gap = law[b, LAW_GAP]
+            penetration[b] = -gap if math.isfinite(gap) else -np.inf
+    return force, torque, point, area, sinkage, touching, normal, penetration, k_unloading
 
 
 # Ground a body may reach within a step beyond what its velocity at the start carries it: the

@@ -43,22 +43,20 @@ from .broad_phase import (
     swept_boxes,
 )
 from .bulldozing import BermMemory, update_berms
-from .contact_law import LAW_GAP, contact_law_from_columns, loading_exponent
+from .contact_law import contact_law_from_columns, loading_exponent
 from .craters import PATCH_HALF_SIZE, BlastPatch, add_sampled
 from .cutting import FLOOR_CLEARANCE_M, MIN_TRAVEL_M, POUR_SECONDS, blade_geometry, cut, mouth_crossing, pour
 from .edits import EditError, EditResult, TerrainEdit, check_edit, edited_heights, footprint
 from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, union_box
+from .kernels import body_report_values
 from .materials import Material
 from .math3d import unit_quaternion
 from .model import GRAVITY
-from .shapes import lowest_points_over, rotation
+from .shapes import rotation
 from .state import (
     MODE_KINEMATIC,
     NO_BLAST,
-    PATCH_AREA,
-    PATCH_LOAD,
-    PATCH_MOMENT,
     Bodies,
     ContactSamples,
     Particles,
@@ -750,19 +748,14 @@ class TerrainSimulator:
 
     def _body_reports(self, totals: StepLoads, impulses, cuts: list[tuple[np.ndarray, CutTerms] | None]
                       ) -> list[BodyReport]:
-        """Each body's report; a cutting body's force includes its draught. The arithmetic over
-        every body at once (a report per step and body: numpy's per-call cost is most of it)."""
+        """Each body's report; a cutting body's force includes its draught. The numbers for every
+        body in one compiled call (kernels.body_report_values: a report per step and body, where
+        numpy's per-call cost would be most of it)."""
         b = self.body_arrays
         g = self.geometry
-        lowest, grounds = lowest_points_over(b.shape, b.dims, b.quat, b.pos, self.soil.heights, g.origin_x,
-                                             g.origin_y, g.resolution)
-        forces = totals.force / self.dt
-        torques = totals.torque / self.dt
-        weights = totals.patch[:, PATCH_LOAD]
-        in_contact = weights > 0.0
-        centroids = totals.patch[:, PATCH_MOMENT] / np.where(in_contact, weights, 1.0)[:, None]
-        points = np.where(in_contact[:, None], centroids, np.column_stack([b.pos[:, 0], b.pos[:, 1], lowest]))
-        areas = totals.patch[:, PATCH_AREA] / self.dt
+        forces, torques, points, areas, sinkages, in_contact, normals, penetrations, k_unloading = \
+            body_report_values(b.shape, b.dims, b.quat, b.pos, self.soil.heights, g.origin_x, g.origin_y,
+                               g.resolution, totals, self.dt)
         pos, vel, quat, omega = b.pos.copy(), b.vel.copy(), b.quat.copy(), b.omega.copy()
         impulses = impulses.copy()
         bekker_n = self.material.bekker_n
@@ -770,21 +763,14 @@ class TerrainSimulator:
         for i, body in enumerate(self.bodies):
             cut_result = cuts[i]
             force = forces[i] + cut_result[0] if cut_result is not None else forces[i]
-            ground = float(grounds[i])
-            touching = bool(in_contact[i])
-            finite_ground = math.isfinite(ground)
-            sinkage = max(ground - float(lowest[i]), 0.0) if finite_ground and touching else 0.0
-            wheel = wheel_terms(quat[i], vel[i], omega[i], force, torques[i], body.radius) \
-                if body.shape == BodyShape.CYLINDER else None
-            law_row = totals.law[i]
-            if not math.isfinite(law_row[LAW_GAP]):  # no sample under it: clearance to the ground
-                law_row[LAW_GAP] = max(float(lowest[i]) - ground, 0.0) if finite_ground else 0.0
-            law = contact_law_from_columns(law_row, pos[i], vel[i], points[i],
-                                           loading_exponent(int(b.shape[i]), bekker_n))
+            cylinder = body.shape is BodyShape.CYLINDER
+            wheel = wheel_terms(quat[i], vel[i], omega[i], force, torques[i], body.radius) if cylinder else None
+            law = contact_law_from_columns(totals.law[i], pos[i], vel[i], points[i], normals[i], float(penetrations[i]),
+                                           float(k_unloading[i]), loading_exponent(int(b.shape[i]), bekker_n))
             reports.append(BodyReport(body.name, pos[i], vel[i], quat[i], omega[i], force, torques[i], points[i],
-                                      sinkage, touching, contact_area=float(areas[i]), blast_impulse=impulses[i],
-                                      normal_load=float(max(force[2], 0.0)), wheel=wheel, law=law,
-                                      cut=cut_result[1] if cut_result is not None else None))
+                                      float(sinkages[i]), bool(in_contact[i]), contact_area=float(areas[i]),
+                                      blast_impulse=impulses[i], normal_load=float(max(force[2], 0.0)), wheel=wheel,
+                                      law=law, cut=cut_result[1] if cut_result is not None else None))
         return reports
 
     # ------------------------------------------------------------ broad phase
