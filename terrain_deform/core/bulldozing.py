@@ -116,6 +116,7 @@ def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displ
     nxt_away = np.zeros((n, 2))
     nxt_base = np.zeros(n)
     queued = np.empty(n, dtype=np.int64)
+    ways = np.empty(STENCIL.shape[0], dtype=np.int64)  # of the column at hand's neighbours
     stuck = 0.0
     for _ in range(sweeps):
         if n_active == 0:
@@ -136,6 +137,7 @@ def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displ
             for k in range(STENCIL.shape[0]):
                 j = neighbour[i, k]
                 way = _way(free, pos, z_virgin, j, home_xy, direction, away, touched, yielded, i)
+                ways[k] = way
                 if way == RECEIVES:
                     receivers += 1
                 elif way == PASSES:
@@ -149,7 +151,7 @@ def push_aside(particles, bonds, z_rest_before, touched, heading, outward, displ
             share = c / receivers if receivers else c
             for k in range(STENCIL.shape[0]):
                 j = neighbour[i, k]
-                way = _way(free, pos, z_virgin, j, home_xy, direction, away, touched, yielded, i)
+                way = ways[k]  # nothing the first loop reads has changed since
                 receiving = way == RECEIVES
                 if way == BLOCKED or (receivers and not receiving) or (not receivers and k != best):
                     continue
