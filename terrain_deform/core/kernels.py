@@ -1000,9 +1000,10 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
     threaded_contacts = samples.body.shape[0] >= PARALLEL_MIN_SAMPLES
     groups = _groups_for(samples, n, n_bodies, threaded_contacts)
     # The substeps before the last (the one that computes the laws) need only the samples in reach.
+    # Their loop takes threads as the whole set's does: the samples out of reach cost next to
+    # nothing there, so the work is the same (and a set just over the threshold stays threaded).
     near = samples_in_reach(model, particles, samples, bodies, n_sub * h)
-    threaded_near = near.body.shape[0] >= PARALLEL_MIN_SAMPLES
-    near_groups = _groups_for(near, n, n_bodies, threaded_near)
+    near_groups = _groups_for(near, n, n_bodies, threaded_contacts)
     for s in range(n_sub):
         work.contact[:, :] = 0.0
         loads.force[:, :] = 0.0
@@ -1015,7 +1016,7 @@ def run_substeps(n_sub, h, model, particles, bonds, blast, samples, bodies, tota
                                   n_sub * h, groups, threaded_contacts)
         else:
             grouped_body_contacts(model, particles, near, bodies, work.contact, work.bearing, loads, h, 0.0,
-                                  near_groups, threaded_near)
+                                  near_groups, threaded_contacts)
         for b in range(n_bodies):  # the law's force and torque are this substep's
             for d in range(3):
                 loads.law[b, LAW_FORCE + d] = loads.force[b, d]
