@@ -322,17 +322,14 @@ def update_berms(memory: BermMemory, particles, bonds, body_pos: np.ndarray, bod
     (slump); a new period starts."""
     z_rest_before, pressed = memory.mark, memory.pressed
     share = 1.0 - compaction_fraction
-    if share <= 0.0 or not pressed.any():
-        memory.start(particles.z_rest)
-        return
-    memory.pressed = np.zeros(len(pressed), dtype=np.bool_)
-    heading, outward, farthest = body_directions(particles.home_xy, pressed, body_pos, body_vel)
-    step = math.tan(math.radians(angle_of_repose_deg)) * resolution
-    # Displaced soil travels out of the contact patch and a little beyond, not across the map.
-    sweeps = int(min(MAX_BERM_SWEEPS, farthest / resolution + BERM_MARGIN_CELLS))
-    push_aside(particles, bonds, z_rest_before, pressed, heading, outward, share, step, sweeps)
-    slump(particles, bonds, pressed, step, SLUMP_SWEEPS)
-    memory.mark = np.array(particles.z_rest, dtype=np.float64)
+    if share > 0.0 and pressed.any():
+        heading, outward, farthest = body_directions(particles.home_xy, pressed, body_pos, body_vel)
+        step = math.tan(math.radians(angle_of_repose_deg)) * resolution
+        # Displaced soil travels out of the contact patch and a little beyond, not across the map.
+        sweeps = int(min(MAX_BERM_SWEEPS, farthest / resolution + BERM_MARGIN_CELLS))
+        push_aside(particles, bonds, z_rest_before, pressed, heading, outward, share, step, sweeps)
+        slump(particles, bonds, pressed, step, SLUMP_SWEEPS)
+    memory.start(particles.z_rest)  # from the heights the update left
 
 
 NO_LAYER = np.zeros((0, 0))  # relax_slopes' `loose` where every node may give all it has
