@@ -4,8 +4,8 @@
     PYTHONPATH=/path/to/other/tree .venv/bin/python tools/scale_sweep.py
 
 A 500 N rig cylinder wheel (r 0.3 m, b 0.2 m) driven at 0.5 m/s and slip 0.2 over 1.4 m on every
-material at 1, 2, 5 and 10 cm: its mean sinkage over the second half, the rut's depth, the last
-step's drawbar pull and the step time; then sand craters of 0.2 to 100 kg at 2 to 10 cm.
+material at 1, 2, 5 and 10 cm: its mean sinkage and drawbar pull over the second half (and the
+pull's step-to-step spread), the rut's depth and the step time; then sand craters of 0.2 to 100 kg at 2 to 10 cm.
 """
 import time
 
@@ -25,15 +25,16 @@ def wheel_row(material: str, res: float) -> str:
     sim.add_body(RigidBody("w", 0.3, 500 / 9.81, mode="rig", shape="cylinder", width=0.2, position=start))
     sim.place_body("w", start, (0.5, 0.0, 0.0), angular_velocity=(0.0, 0.5 / (0.3 * 0.8), 0.0))
     t0 = time.perf_counter()
-    sinkage = []
+    sinkage, pull = [], []
     for k in range(STEPS):
         report = sim.step().bodies[0]
         if k > STEPS // 2:
             sinkage.append(report.sinkage)
+            pull.append(report.wheel.drawbar_pull)
     step_ms = (time.perf_counter() - t0) / STEPS * 1e3
     rut = float(np.min(sim.heights[:, :int(1.0 / res)]))
     return (f"{material:12s} {res * 100:4.0f} cm  sinkage {np.mean(sinkage) * 100:6.2f} cm  rut {rut * 100:6.2f} cm  "
-            f"pull {report.wheel.drawbar_pull:7.1f} N  {step_ms:5.2f} ms/step")
+            f"pull {np.mean(pull):7.1f} N (sd {np.std(pull):5.1f})  {step_ms:5.2f} ms/step")
 
 
 def crater_row(res: float, tnt_kg: float) -> str:
