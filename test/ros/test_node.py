@@ -332,6 +332,36 @@ def test_console_script_runs_with_params_file_and_stops_on_sigint(tmp_path):
     assert "Traceback" not in out
 
 
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM])
+def test_console_script_stops_cleanly_on_a_signal_at_once_after_its_start(stop_signal):
+    """The stop right after the start, where rclpy's own handlers (a thread that shuts the
+    context down beside the node's cleanup) crashed or let a KeyboardInterrupt out about once in
+    ten: exit 0 every time (six stops of each signal catch such a race three times in four)."""
+    exe = os.path.join(os.path.dirname(sys.executable), "terrain_node")
+    if not os.path.exists(exe):
+        pytest.skip("terrain_node is not installed in this environment (run make setup)")
+    for attempt in range(6):
+        proc = subprocess.Popen([exe, "--ros-args", "-p", "grid.size_x:=32", "-p", "grid.size_y:=32"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            deadline = time.monotonic() + 240  # a fresh install compiles the kernels first
+            lines = []
+            while time.monotonic() < deadline:
+                line = proc.stdout.readline()
+                lines.append(line)
+                if "terrain 32 x 32" in line or proc.poll() is not None:
+                    break
+            assert any("terrain 32 x 32" in line for line in lines), "".join(lines)
+            time.sleep(0.02 * attempt)  # at once, and a little into the spin
+            proc.send_signal(stop_signal)
+            out, _ = proc.communicate(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 0, out
+        assert "Traceback" not in out
+
+
 def test_console_script_refuses_out_of_range_parameters_with_a_clear_message():
     exe = os.path.join(os.path.dirname(sys.executable), "terrain_node")
     if not os.path.exists(exe):
