@@ -376,7 +376,8 @@ def _run_node_blast(name, queue):
         pub = h.probe.create_publisher(Explosion, "explosions", 10)
         h.spin_for(0.5)
         overruns0 = node.stats()["overruns"]
-        accepted0 = node.explosions_accepted
+        requests = node.requests
+        accepted0 = requests.explosions_accepted
         node.reset_stats()
         sim_t0, wall_t0 = node.sim.time, time.monotonic()
         for x, y, kg, at in charges:
@@ -386,14 +387,14 @@ def _run_node_blast(name, queue):
             msg.position.x, msg.position.y, msg.position.z = x, y, 0.0
             msg.tnt_mass_kg = kg
             pub.publish(msg)
-        h.spin_until(lambda: node.explosions_accepted - accepted0 >= len(charges) and bool(node.sim.blasts), 5.0)
+        h.spin_until(lambda: requests.explosions_accepted - accepted0 >= len(charges) and bool(node.sim.blasts), 5.0)
         h.spin_until(lambda: not node.sim.blasts, 60.0)
         wall = time.monotonic() - wall_t0
         stats = node.stats()
         core = stats["core_ms"]
         queue.put({
             "case": name, "optimised": True, "steps": int(len(core)), "charges": len(charges),
-            "accepted": node.explosions_accepted - accepted0,
+            "accepted": requests.explosions_accepted - accepted0,
             "real_time_factor": float((node.sim.time - sim_t0) / wall), "overruns": stats["overruns"] - overruns0,
             "core_ms_mean": float(core.mean()), "core_ms_max": float(core.max()),
         })

@@ -9,6 +9,7 @@ import array
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, TransformStamped, WrenchStamped
 from nav_msgs.msg import MapMetaData, Odometry
 from std_msgs.msg import ColorRGBA, Header
@@ -20,11 +21,21 @@ from ..core.bodies import BodyReport
 from ..core.contact_law import ContactLaw
 from ..core.grid import GridGeometry
 from ..core.math3d import rotation
+from ..shell.stats import ERROR, OK, WARN, Diagnosis
 from .cdr import triangle_list_markers
 
 
 def header(frame_id: str, stamp: Time) -> Header:
     return Header(frame_id=frame_id, stamp=stamp)
+
+
+def diagnostic_array(name: str, diagnosis: Diagnosis, stamp: Time) -> DiagnosticArray:
+    """One status, by diagnostic_updater's conventions: named "<node name>: <task>", and
+    hardware_id "none" for what is no device."""
+    level = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}[diagnosis.level]
+    status = DiagnosticStatus(name=name, hardware_id="none", level=level, message=diagnosis.message,
+                              values=[KeyValue(key=k, value=v) for k, v in diagnosis.values.items()])
+    return DiagnosticArray(header=header("", stamp), status=[status])
 
 
 def float32_sequence(values: np.ndarray) -> array.array:

@@ -24,7 +24,8 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from .bond import HEARTBEAT_PERIOD_S, Bond
-from .node import TerrainShell, run
+from .node import TerrainShell
+from .spin import run
 
 
 class TerrainLifecycleNode(TerrainShell, LifecycleNode):

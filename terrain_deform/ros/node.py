@@ -2,55 +2,49 @@
 
 Subscribes to body poses and explosions, steps the core on a timer (the node clock, so
 use_sim_time works), publishes heightmaps, mesh tiles, wrenches, odometry and diagnostics.
-Everything that arrives is validated by InputGuard before it can touch the simulation.
+Everything that arrives is validated by InputGuard before it can touch the simulation. The node
+wires its parts together: MapOutputs (the maps), BodyOutputs (each body's topics),
+TerrainRequests (explosions, edits, queries, maps saved and loaded), BodyInputs and the tf input
+(poses), StepClock (when to step) and StepStats (diagnostics).
 """
 from __future__ import annotations
 
-import ctypes
 import functools
 import logging
-import math
-import signal
 import sys
 import time
 import traceback
 from collections import Counter
 from typing import Any
 
-import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped, WrenchStamped
-from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
 from rclpy.node import Node
 from rclpy.service import Service
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
-from std_srvs.srv import Trigger
-from terrain_deform_msgs.msg import BodyContact, Explosion, TerrainEdit
-from terrain_deform_msgs.srv import Explode, GetHeights, LoadMap, ModifyTerrain, SaveMap
-from tf2_msgs.msg import TFMessage
 
 from ..core import StepReport, TerrainSimulator
-from ..core.edits import EditError, EditOperation, EditResult, EditShape
-from ..core.elevation import is_raster
-from ..core.persistence import MapError, PathError, load_initial_surface
 from ..core.types import BodyMode
 from ..core.warmup import uncompiled, warm_up
-from ..core.world import ElevationBase, FlatBase, TiledWorld, WorldExtent
+from ..core.world import TiledWorld
 from ..shell.body_inputs import BodyInputs
+from ..shell.heap import trim_heap
 from ..shell.input_guard import InputGuard
 from ..shell.map_store import MapStore
-from ..shell.stats import ERROR, OK, WARN, StepStats, diagnose
+from ..shell.stats import StepStats, diagnose
 from ..shell.step_clock import StepClock
 from ..shell.tf_tree import StaleTransform, TransformGap
 from . import convert
+from .body_outputs import BodyOutputs
+from .log_bridge import LogBridge
 from .map_outputs import MapOutputs
 from .params import declare_all, read_limits, read_traversability
 from .qos import STREAM
-from .tf_input import TF_QOS, make_tf_input
+from .spin import run
+from .terrain_build import build_terrain
+from .terrain_requests import TerrainRequests
+from .tf_input import make_tf_input
 
 STEP_HISTORY = 600  # steps kept for the step-time statistics
 RTF_WINDOW_STEPS = 300  # the real-time factor is measured over the last this many steps
@@ -60,66 +54,8 @@ HEAP_TRIM_PERIOD_S = 30.0
 TF_SPIN_WINDOW_S = 0.05  # a tf body's angular velocity: its turn over this long before the step
 
 
-def _load_libc():
-    try:
-        return ctypes.CDLL("libc.so.6")
-    except OSError:  # not glibc: nothing to trim
-        return None
-
-
-_LIBC = _load_libc()
-
-
-def trim_heap() -> None:
-    """Hand freed heap pages back to the OS. glibc keeps what numpy frees below its mmap threshold
-    (blast patches, mesh and map buffers come and go), so without this a node's RSS only
-    ratchets up over hours. Well under a millisecond."""
-    if _LIBC is not None:
-        _LIBC.malloc_trim(0)
-
-
-def build_world(cfg, options: dict) -> TiledWorld:
-    """The world grid.world_size_x x grid.world_size_y nodes, its corner at grid.origin, that the
-    grid (size_x nodes square) is a window over, centred on the bodies' starts; its base 'flat' or
-    an elevation model. ValueError for what cannot be one."""
-    grid = cfg.grid
-    if grid.size_x != grid.size_y:
-        raise ValueError("a world's window is square: grid.size_x and grid.size_y must be equal")
-    spec = grid.initial_surface
-    base: FlatBase | ElevationBase
-    if spec == "flat":
-        base = FlatBase(0.0)
-    elif is_raster(spec):
-        base = ElevationBase(spec, (grid.crs_offset_x, grid.crs_offset_y), grid.height_scale,
-                             [tuple(b.position[:2]) for b in cfg.bodies])
-    else:
-        raise ValueError(f"a world's grid.initial_surface is 'flat' or an elevation model, not {spec!r}")
-    extent = WorldExtent(grid.world_size_x, grid.world_size_y, grid.resolution, grid.origin_x, grid.origin_y)
-    starts = np.array([b.position[:2] for b in cfg.bodies]).reshape(-1, 2)
-    centre = 0.5 * (starts.min(axis=0) + starts.max(axis=0)) if len(starts) else None
-    return TiledWorld(extent, cfg.material, base, window_nodes=grid.size_x, tile_nodes=grid.world_tile_nodes,
-                      centre=centre, **options)
-
-
-class _LogBridge(logging.Handler):
-    """Routes the core's standard-library logging into the node's ROS logger."""
-
-    def __init__(self, ros_logger):
-        super().__init__()
-        self._ros = ros_logger
-
-    def emit(self, record):
-        text = self.format(record)
-        if record.levelno >= logging.ERROR:
-            self._ros.error(text)
-        elif record.levelno >= logging.WARNING:
-            self._ros.warning(text)
-        else:
-            self._ros.info(text)
-
-
 class TerrainShell(Node):
-    """Everything terrain_node does, over an rclpy node (a mixin of Node or LifecycleNode).
+    """terrain_node over an rclpy node (a mixin of Node or LifecycleNode): its parts wired together.
 
     Its life has four stages, which the plain node runs back to back and the managed node maps
     onto lifecycle transitions: _declare (parameters, at construction), _build (terrain, kernels,
@@ -134,7 +70,7 @@ class TerrainShell(Node):
 
     def _declare(self) -> None:
         self.config = declare_all(self)
-        self._bridge = _LogBridge(self.get_logger())
+        self._bridge = LogBridge(self.get_logger())
         logging.getLogger("terrain_deform").addHandler(self._bridge)
         logging.getLogger("terrain_deform").setLevel(logging.INFO)
         self._terrain_timers: dict[str, Timer] = {}
@@ -149,7 +85,6 @@ class TerrainShell(Node):
 
     def _build(self) -> None:
         cfg = self.config
-        grid = cfg.grid
         t0 = time.perf_counter()
         warm_up(self.get_logger().info)
         compiled = uncompiled()
@@ -158,17 +93,7 @@ class TerrainShell(Node):
                                   if compiled else " (from numba's cache)"))
         options: dict[str, Any] = dict(dt=1.0 / cfg.node.step_rate_hz, particle_mass=cfg.particle_mass,
                                        optimise=cfg.node.optimise, max_body_speed=read_limits(self).max_body_speed_mps)
-        self.world = build_world(cfg, options) if grid.world_size_x or grid.world_size_y else None
-        if self.world is not None:
-            sim = self.world.sim
-            heights = np.asarray(sim.initial_heights)
-        else:
-            heights = load_initial_surface(cfg.geometry, grid.initial_surface, grid.height_scale,
-                                           grid.hills_amplitude, (grid.crs_offset_x, grid.crs_offset_y),
-                                           [tuple(b.position[:2]) for b in cfg.bodies], self.get_logger().info)
-            sim = TerrainSimulator(cfg.geometry, cfg.material, heights, **options)
-        for body in cfg.bodies:
-            sim.add_body(body)
+        sim, self.world, heights = build_terrain(cfg, options, self.get_logger().info)
         self.maps = MapStore(cfg.persistence.directory, cfg.geometry, cfg.frame_id, cfg.material.name,
                              sim.surface, cfg.persistence.autosave_name)
         self.sim = sim
@@ -180,28 +105,15 @@ class TerrainShell(Node):
         self.step_stats = StepStats(STEP_HISTORY)
         self.outputs = MapOutputs(self, sim, heights, self.step_stats)
         self.diag_pub = self._publisher(DiagnosticArray, "/diagnostics", STREAM)
-        self.wrench_pubs, self.odom_pubs, self.contact_pubs = {}, {}, {}
+        self.body_outputs = BodyOutputs(self, cfg.bodies, cfg.dynamic_frames, cfg.frame_id)
         self.body_frames = dict(cfg.body_frames)
         self.inputs = BodyInputs(self.guard, [b.name for b in cfg.bodies if b.mode == BodyMode.KINEMATIC],
                                  self.body_frames)
-        # Dynamic bodies' poses on /tf under their odometry's child frame, as a simulator's
-        # ground truth (tf2_ros's TransformBroadcaster QoS).
-        self._body_transforms = {name: TransformStamped() for name in cfg.dynamic_frames}
-        self.tf_pub = self._publisher(TFMessage, "/tf", TF_QOS) if cfg.dynamic_frames else None
-        self.explosions_accepted = 0
-        self.edits_accepted = 0
         self.received: Counter = Counter()  # messages per subscribed topic kind, good or bad
-        entities: list[Subscription | Service] = [
-            self.create_subscription(Explosion, "explosions", self._on_explosion, STREAM),
-            self.create_subscription(TerrainEdit, "terrain_edits", self._on_terrain_edit, STREAM)]
-        # One message per body and topic, filled anew each step.
-        self._body_msgs = {b.name: (WrenchStamped(), BodyContact(), Odometry()) for b in cfg.bodies}
+        self.requests = TerrainRequests(self)
+        entities: list[Subscription | Service] = list(self.requests.entities)
         for body in cfg.bodies:
             n = body.name
-            self.wrench_pubs[n] = self._publisher(WrenchStamped, f"bodies/{n}/wrench", STREAM)
-            self.contact_pubs[n] = self._publisher(BodyContact, f"bodies/{n}/contact", STREAM)
-            if body.mode == BodyMode.DYNAMIC:
-                self.odom_pubs[n] = self._publisher(Odometry, f"bodies/{n}/odom", STREAM)
             entities.append(self.create_subscription(PoseStamped, f"bodies/{n}/pose",
                                                      functools.partial(self._on_pose, n), STREAM))
             if body.mode == BodyMode.KINEMATIC:
@@ -213,15 +125,7 @@ class TerrainShell(Node):
             self.tf_input = make_tf_input(self, on_bad=lambda detail: self.guard.reject("bad_tf", detail))
         tf_path = self.tf_input.path if self.tf_input else "none (no body names a frame)"
         self.config_body_names = {b.name for b in cfg.bodies}
-        entities += [
-            self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM),
-            self.create_service(Trigger, "~/reset", self._on_reset),
-            self.create_service(Explode, "~/explode", self._on_explode),
-            self.create_service(ModifyTerrain, "~/modify", self._on_modify),
-            self.create_service(GetHeights, "~/get_heights", self._on_get_heights),
-            self.create_service(SaveMap, "~/save", self._on_save),
-            self.create_service(LoadMap, "~/load", self._on_load),
-        ]
+        entities.append(self.create_subscription(TransformStamped, "bodies/transforms", self._on_transform, STREAM))
         self._terrain_entities = entities
 
         self.step_clock = StepClock(sim.dt, MAX_CATCH_UP, RTF_WINDOW_STEPS)
@@ -264,10 +168,7 @@ class TerrainShell(Node):
         if self.tf_input is not None:
             self.tf_input.close()
             self.tf_input = None
-        if self.tf_pub is not None:
-            self._destroy_publisher(self.tf_pub)
-        for pub in [*self.outputs.publishers, self.diag_pub,
-                    *self.wrench_pubs.values(), *self.contact_pubs.values(), *self.odom_pubs.values()]:
+        for pub in [*self.outputs.publishers, self.diag_pub, *self.body_outputs.publishers]:
             self._destroy_publisher(pub)
         self.sim = None  # type: ignore[assignment]
 
@@ -299,18 +200,6 @@ class TerrainShell(Node):
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _ground_at(self, x: float, y: float) -> float:
-        """Ground height under (x, y), at the nearest edge of the grid when outside it (a charge
-        off the grid is still judged against the ground it would act on; anywhere in a world)."""
-        if self.world is not None:
-            z, valid = self.world.heights_at(np.array([x]), np.array([y]))
-            return float(z[0]) if valid[0] else math.nan
-        g = self.config.geometry
-        x = min(max(x, g.origin_x), g.origin_x + g.extent_x)
-        y = min(max(y, g.origin_y), g.origin_y + g.extent_y)
-        z, valid = self.sim.heights_at(np.array([x]), np.array([y]))
-        return float(z[0]) if valid[0] else math.nan
-
     # ---------------------------------------------------------------- callbacks
     def _on_parameters_set(self, params) -> None:
         """Runs after a successful change (ranges are checked by the descriptors first)."""
@@ -335,17 +224,7 @@ class TerrainShell(Node):
             self._schedule_autosave()
 
     def _schedule_autosave(self) -> None:
-        self._set_timer("autosave", float(self._param("persistence.autosave_period_s")), self._on_autosave)
-
-    def _on_autosave(self) -> None:
-        try:
-            if self.world is not None:  # only what changed since the last autosave, in this thread
-                self.maps.autosave_world(self.world, self.sim.time)
-            else:
-                self.maps.autosave(self.sim.surface, self.sim.time)
-        except (MapError, OSError) as error:  # e.g. the directory cannot be created; the next period retries
-            self.maps.autosave_failures += 1
-            self.get_logger().error(f"autosave failed: {error}", throttle_duration_sec=10.0)
+        self._set_timer("autosave", float(self._param("persistence.autosave_period_s")), self.requests.autosave)
 
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
         self.received["pose"] += 1
@@ -400,121 +279,6 @@ class TerrainShell(Node):
         self.inputs.accept_pose(name, header.frame_id, stamp, position, orientation,
                                 self.sim.body_positions[self.sim.body_index(name)], self._now_s())
 
-    def _accept_explosion(self, header, position, tnt_mass_kg: float) -> tuple[bool, str, float]:
-        if not self.active:
-            return False, self.guard.reject("inactive", "explosion while the node is inactive (not stepping)"), 0.0
-        pos = (position.x, position.y, position.z)
-        ground = self._ground_at(pos[0], pos[1]) if all(map(math.isfinite, pos)) else math.nan
-        stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
-        reason = self.guard.check_stamp(stamp, self._now_s(), None, "explosion") or \
-            self.guard.check_explosion(header.frame_id, pos, tnt_mass_kg, ground)
-        if reason:
-            return False, reason, 0.0
-        try:
-            width, _ = (self.world or self.sim).explode(pos, tnt_mass_kg)
-        except ValueError as error:  # a world's charge that would straddle the window's edge, or one too many
-            return False, self.guard.reject("world_charge", str(error)), 0.0
-        self.explosions_accepted += 1
-        self.get_logger().info(f"explosion of {tnt_mass_kg:g} kg TNT at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}); "
-                               f"predicted crater width {width:.2f} m")
-        return True, "", float(width)
-
-    def _on_explosion(self, msg: Explosion) -> None:
-        self.received["explosion"] += 1
-        self._accept_explosion(msg.header, msg.position, msg.tnt_mass_kg)
-
-    def _on_explode(self, request: Explode.Request, response: Explode.Response):
-        accepted, reason, width = self._accept_explosion(request.header, request.position, request.tnt_mass_kg)
-        response.accepted, response.reason, response.predicted_crater_width_m = accepted, reason, width
-        return response
-
-    def _accept_edit(self, msg: TerrainEdit) -> tuple[str, EditResult | None]:
-        """Apply an edit now, between two steps; (reason it was refused or "", its result)."""
-        if not self.active:
-            return self.guard.reject("inactive", "terrain edit while the node is inactive (not stepping)"), None
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        reason = self.guard.check_frame(msg.header.frame_id, "terrain edit") or \
-            self.guard.check_stamp(stamp, self._now_s(), None, "terrain edit") or self.guard.check_edit_rate()
-        if reason:
-            return reason, None
-        try:
-            result = (self.world or self.sim).modify(convert.terrain_edit_from_msg(msg))
-        except EditError as error:
-            return self.guard.reject(f"edit_{error.reason}", str(error)) + f": {error}", None
-        self.edits_accepted += 1
-        if result.box is not None:
-            self._note_terrain_change(result.box)
-        self.get_logger().info(f"terrain edit {EditOperation(msg.operation).name.lower()} over a "
-                               f"{EditShape(msg.shape).name.lower()}: {result.nodes} nodes, "
-                               f"{result.removed_m3:.3f} m^3 removed, {result.added_m3:.3f} m^3 added",
-                               throttle_duration_sec=1.0)
-        return "", result
-
-    def _on_terrain_edit(self, msg: TerrainEdit) -> None:
-        self.received["terrain_edit"] += 1
-        self._accept_edit(msg)
-
-    def _on_modify(self, request: ModifyTerrain.Request, response: ModifyTerrain.Response):
-        reason, result = self._accept_edit(request.edit)
-        response.accepted, response.reason = result is not None, reason
-        if result is not None:
-            response.removed_m3, response.added_m3, response.nodes = result.removed_m3, result.added_m3, result.nodes
-        return response
-
-    def _on_get_heights(self, request: GetHeights.Request, response: GetHeights.Response):
-        reason = self.guard.check_height_query(request.x, request.y)
-        if reason:
-            response.reason = reason
-            return response
-        x = np.asarray(request.x, dtype=np.float64)
-        y = np.asarray(request.y, dtype=np.float64)
-        z, valid = (self.world or self.sim).heights_at(x, y)
-        response.z = convert.float64_sequence(z)
-        response.valid = valid.tolist()
-        return response
-
-    def _on_reset(self, request, response):
-        (self.world or self.sim).reset()
-        self._terrain_replaced()
-        response.success, response.message = True, "terrain and bodies back to their initial state"
-        return response
-
-    def _on_save(self, request: SaveMap.Request, response: SaveMap.Response):
-        try:
-            if self.world is not None:
-                written = self.maps.save_world(request.name, self.world, self.sim.time)
-            else:
-                written = self.maps.save(request.name, self.sim.surface, self.sim.time)
-        except PathError as error:
-            response.success, response.message = False, self.guard.reject("path", str(error)) + f": {error}"
-            return response
-        except (MapError, OSError) as error:  # the disk, or heights that may not be saved
-            response.success, response.message = False, f"write failed: {error}"
-            self.get_logger().error(f"saving map {request.name[:80]!r} failed: {error}", throttle_duration_sec=2.0)
-            return response
-        self.get_logger().info(f"terrain saved to {written}")
-        response.success, response.message, response.path = True, "", str(written)
-        return response
-
-    def _on_load(self, request: LoadMap.Request, response: LoadMap.Response):
-        try:
-            if self.world is not None:
-                saved = self.maps.load_world(request.name, self.world)
-                self.world.replace_ground(saved.tiles)
-                sim_time_s = saved.sim_time_s
-            else:
-                terrain = self.maps.load(request.name)
-                self.sim.replace_terrain(terrain.heights)
-                sim_time_s = terrain.sim_time_s
-        except MapError as error:  # a path refused, or a map unreadable, damaged or not fitting
-            reason = "path" if isinstance(error, PathError) else "bad_map"
-            response.success, response.message = False, self.guard.reject(reason, str(error)) + f": {error}"
-            return response
-        self._terrain_replaced()
-        self.get_logger().info(f"terrain loaded from map {request.name!r} (saved at sim time {sim_time_s:.2f} s)")
-        response.success = True
-        return response
-
     def _terrain_replaced(self) -> None:
         """After a reset or a load: nothing pending, the clock restarted, everything republished."""
         self.inputs.terrain_replaced()
@@ -568,19 +332,7 @@ class TerrainShell(Node):
                 self.get_logger().info(f"body {name} teleported ({self.teleported[name]} so far): its pose "
                                        f"implied more than limits.max_body_speed_mps; no swept contact")
         self._note_terrain_change(report.changed_box, report.loaded_box)
-        stamp = self._stamp()
-        frame = self.config.frame_id
-        transforms: list[TransformStamped] = []
-        for body in report.bodies:
-            wrench, contact, odometry = self._body_msgs[body.name]
-            self.wrench_pubs[body.name].publish(convert.wrench_msg(body, frame, stamp, wrench))
-            self.contact_pubs[body.name].publish(convert.contact_msg(body, frame, stamp, contact))
-            if body.name in self.odom_pubs:
-                child = self.config.dynamic_frames[body.name]
-                self.odom_pubs[body.name].publish(convert.odometry_msg(body, frame, child, stamp, odometry))
-                transforms.append(convert.body_transform(body, frame, child, stamp, self._body_transforms[body.name]))
-        if transforms and self.tf_pub is not None:
-            self.tf_pub.publish(TFMessage(transforms=transforms))
+        self.body_outputs.publish(report.bodies, self._stamp())
         self.outputs.after_step()
         self.step_stats.add_step(core_ms, (time.perf_counter() - t0) * 1e3)
 
@@ -631,19 +383,15 @@ class TerrainShell(Node):
             {"free_particles": report.free_particles if report else 0,
              "total_particles": report.total_particles if report else 0,
              "substeps_per_step": report.substeps if report else 0, "step_errors": self.step_errors,
-             "explosions_accepted": self.explosions_accepted, "edits_accepted": self.edits_accepted,
+             "explosions_accepted": self.requests.explosions_accepted,
+             "edits_accepted": self.requests.edits_accepted,
              "rejected_total": sum(self.guard.rejected.values()), "autosaves": maps.autosaves,
              "autosave_failures": maps.autosave_failures, "autosaves_skipped": maps.autosaves_skipped},
             {"sim_time_s": f"{self.sim.time:.3f}", "autosave_snapshot_max_ms": f"{maps.max_snapshot_ms:.3f}",
              "tf_input": self.tf_input.path if self.tf_input else "none", **self._world_values()},
             {"rejected": self.guard.rejected, "received": self.received, "teleported": self.teleported},
             len(self.sim.bodies))
-        # diagnostic_updater's conventions: "<node name>: <task>", and "none" for what is no device.
-        level = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}[diagnosis.level]
-        status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id="none", level=level,
-                                  message=diagnosis.message,
-                                  values=[KeyValue(key=k, value=v) for k, v in diagnosis.values.items()])
-        self.diag_pub.publish(DiagnosticArray(header=convert.header("", self._stamp()), status=[status]))
+        self.diag_pub.publish(convert.diagnostic_array(f"{self.get_name()}: simulation", diagnosis, self._stamp()))
 
 
 class TerrainNode(TerrainShell):
@@ -660,60 +408,6 @@ class TerrainNode(TerrainShell):
         self._teardown()
         logging.getLogger("terrain_deform").removeHandler(self._bridge)
         return super().destroy_node()
-
-
-# How long the spin waits for work before it looks whether a stop was asked for (s).
-STOP_POLL_S = 0.1
-
-
-def run(node_class, program: str, args=None) -> int:
-    """Spin one node of node_class until SIGINT, SIGTERM or shutdown; 2 when its parameters are
-    refused.
-
-    The signals are handled here, not by rclpy's handlers: those shut the context down from a
-    thread of their own, which raced this thread's cleanup (a crash, or a KeyboardInterrupt out
-    of the cleanup, in about one stop in ten right after the start). A signal while the node is
-    being built interrupts the build; once it spins, a signal ends the spin between callbacks,
-    and the cleanup runs on this thread alone."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop_requested: list[int] = []
-    spinning = False
-
-    def request_stop(signum, frame):
-        if not spinning:
-            raise KeyboardInterrupt
-        stop_requested.append(signum)
-
-    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    executor = SingleThreadedExecutor()
-    code = 0
-    try:
-        node = node_class()
-        executor.add_node(node)
-        spinning = True
-        while not stop_requested and rclpy.ok():
-            executor.spin_once(timeout_sec=STOP_POLL_S)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, rclpy.exceptions.ParameterException) as error:
-        print(f"{program}: refusing to start: {error}", file=sys.stderr)
-        code = 2
-    except Exception:
-        # A context shut down from elsewhere under a callback that is still publishing (RCLError
-        # "context is invalid") is a normal stop. Anything else is a defect.
-        if rclpy.ok():
-            raise
-    finally:
-        spinning = False  # a second signal from here on interrupts the cleanup
-        # The executor goes first: its signal guard must not outlive the context.
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return code
 
 
 def main(args=None) -> int:

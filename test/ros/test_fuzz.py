@@ -142,7 +142,7 @@ class Watch:
         self.quiet = _quiet(node)
         self.surface = node.sim.surface.copy()
         self.bodies = node.sim.body_positions.copy()
-        self.explosions = node.explosions_accepted
+        self.explosions = node.requests.explosions_accepted
 
     def after(self, certainly_bad: int, sent: int) -> None:
         node = self.h.node
@@ -151,7 +151,7 @@ class Watch:
         if certainly_bad == sent and self.quiet:
             assert np.array_equal(node.sim.surface, self.surface), "a rejected input changed the terrain"
             assert np.array_equal(node.sim.body_positions, self.bodies), "a rejected input moved a body"
-            assert node.explosions_accepted == self.explosions
+            assert node.requests.explosions_accepted == self.explosions
         assert np.all(np.isfinite(node.sim.surface)) and np.all(np.isfinite(node.sim.body_positions))
         assert node.step_errors == 0, "a step failed (see the log for the first one)"
         _check_outputs(self.h)
@@ -345,7 +345,7 @@ def test_fuzzed_terrain_edits_are_refused_or_applied_and_nothing_breaks(harness)
     reset = harness.clients[Trigger]
     assert _call_all(harness, reset, [Trigger.Request()])[0].success  # no blast left settling: edits apply
     _fuzz_edits(harness)
-    assert harness.node.guard.rejected["edit_bad_value"] > 0 and harness.node.edits_accepted > 0
+    assert harness.node.guard.rejected["edit_bad_value"] > 0 and harness.node.requests.edits_accepted > 0
     assert _call_all(harness, reset, [Trigger.Request()])[0].success  # and flat again for what follows
 
 

@@ -247,7 +247,7 @@ def test_bad_input_is_rejected_counted_and_the_node_keeps_answering(harness):
         assert node.guard.rejected[reason] >= 1, reason
     # A flood: 1000 charges in about a second. The token bucket lets its burst and its rate
     # through; the rest are rejected (or dropped by the bounded subscription queue).
-    accepted_before = node.explosions_accepted
+    accepted_before = node.requests.explosions_accepted
     t0 = time.monotonic()
     for _ in range(1000):
         pub.publish(explosion(2.0, 2.0, 0.0, 0.01))
@@ -255,7 +255,7 @@ def test_bad_input_is_rejected_counted_and_the_node_keeps_answering(harness):
     harness.spin_for(0.2)
     elapsed = time.monotonic() - t0
     rate = node.guard.limits.max_explosions_per_s
-    assert node.explosions_accepted - accepted_before <= rate + rate * elapsed + 1
+    assert node.requests.explosions_accepted - accepted_before <= rate + rate * elapsed + 1
     assert node.guard.rejected["explosion_rate"] > 100
     # Oversized and malformed height queries are refused, normal ones still answered.
     huge = GetHeights.Request(x=[0.0] * 10, y=[0.0] * 9)

@@ -77,7 +77,7 @@ def test_fire_and_forget_edits_and_the_saved_map_keep_them(harness):
                      raster_cols=10, raster_resolution=SPACING, raster=pile.ravel().tolist()))
     pub.publish(edit(TerrainEdit.FLATTEN, TerrainEdit.POLYGON, -0.1, polygon_x=[5.0, 7.0, 6.0],
                      polygon_y=[4.0, 4.0, 5.5]))
-    assert harness.spin_until(lambda: harness.node.edits_accepted == 2, 5.0)
+    assert harness.spin_until(lambda: harness.node.requests.edits_accepted == 2, 5.0)
     heights = harness.node.sim.surface.copy()
     assert heights[node_of(1.05, 1.05)] == pytest.approx(0.2) and heights[node_of(2.05, 1.05)] == 0.0
     assert heights[node_of(6.0, 4.5)] == pytest.approx(-0.1)
@@ -123,8 +123,8 @@ def test_a_flood_of_edits_is_rate_limited(harness):
     received = harness.node.received["terrain_edit"]
     limit = read_limits(harness.node).max_edits_per_s
     assert received > 3 * limit
-    assert harness.node.edits_accepted <= 2 * limit + 2
-    assert harness.node.edits_accepted + harness.node.guard.rejected["edit_rate"] == received
+    assert harness.node.requests.edits_accepted <= 2 * limit + 2
+    assert harness.node.requests.edits_accepted + harness.node.guard.rejected["edit_rate"] == received
 
 
 def test_a_blade_configured_to_cut_cuts_through_the_node_and_its_wrench_carries_the_draught(tmp_path):

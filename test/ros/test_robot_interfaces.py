@@ -233,7 +233,7 @@ def test_traversability_marks_a_fresh_crater_within_one_period():
         msg.header.frame_id = "map"
         msg.position.x, msg.position.y, msg.position.z = 1.6, 1.6, 0.0
         pub.publish(msg)
-        h.spin_until(lambda: h.node.sim.settled and h.node.explosions_accepted == 1, 20.0)
+        h.spin_until(lambda: h.node.sim.settled and h.node.requests.explosions_accepted == 1, 20.0)
         settled_at = h.node.get_clock().now()
         assert h.spin_until(lambda: any(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                                         > settled_at.nanoseconds * 1e-9 for m in received), 2.0)

@@ -9,13 +9,14 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 PACKAGE = REPO / "terrain_deform"
 
 # What a settings check, a parameter table or a schedule test may import without compiling a
-# kernel or starting ROS.
-LIGHT = ["terrain_deform.shell.settings", "terrain_deform.shell", "terrain_deform.shell.schedule",
+# kernel or starting ROS: every module of shell/ and core's light ones.
+SHELL = sorted(f"terrain_deform.shell.{p.stem}" for p in (PACKAGE / "shell").glob("*.py") if p.stem != "__init__")
+LIGHT = ["terrain_deform.shell", *SHELL,
          "terrain_deform.core", "terrain_deform.core.types", "terrain_deform.core.math3d", "terrain_deform.core.grid",
          "terrain_deform.core.materials", "terrain_deform.core.model", "terrain_deform.core.explosion",
          "terrain_deform.core.contact_law", "terrain_deform.core.bodies", "terrain_deform.core.elevation",
          "terrain_deform.core.earthmoving",
-         "terrain_deform.core.persistence", "terrain_deform.shell.tf_tree"]
+         "terrain_deform.core.persistence"]
 
 
 def _module_name(path: pathlib.Path, root: pathlib.Path) -> str:
