@@ -31,18 +31,33 @@ def unit_quaternion(q) -> np.ndarray:
     """q (w, x, y, z) scaled to unit length; ValueError when it is not finite or about zero.
 
     The norm is taken of q / max|q_i|, so components near 1e308 do not overflow it to inf (which
-    would normalise to the zero quaternion) and denormals do not underflow it to 0."""
-    q = np.asarray(q, dtype=np.float64)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
+    would normalise to the zero quaternion) and denormals do not underflow it to 0. In floats,
+    not numpy: a pose a body and a step costs a microsecond, not ten."""
+    try:
+        w, x, y, z = (float(c) for c in q)
+    except (TypeError, ValueError):
+        raise ValueError("orientation must be four finite numbers (w, x, y, z)") from None
+    if not (math.isfinite(w) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError("orientation must be four finite numbers (w, x, y, z)")
-    scale = float(np.max(np.abs(q)))
+    scale = max(abs(w), abs(x), abs(y), abs(z))
     if scale == 0.0:
         raise ValueError("orientation is the zero quaternion")
-    unit = q / scale
-    length = float(np.linalg.norm(unit))  # in [1, 2]
+    w, x, y, z = w / scale, x / scale, y / scale, z / scale
+    length = math.sqrt(w * w + x * x + y * y + z * z)  # in [1, 2]
     if scale * length < MIN_QUATERNION_NORM:  # the product may be inf: that is long enough
         raise ValueError(f"orientation quaternion has length {scale * length:.3g}, about zero")
-    return unit / length
+    return np.array((w / length, x / length, y / length, z / length))
+
+
+def finite_vector3(values, what: str) -> tuple[float, float, float]:
+    """values as three floats; ValueError naming `what` when they are not three finite numbers."""
+    try:
+        a, b, c = (float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be three finite numbers") from None
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        raise ValueError(f"{what} must be three finite numbers")
+    return a, b, c
 
 
 def quaternion_product(a, b) -> tuple:

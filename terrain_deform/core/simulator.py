@@ -51,7 +51,7 @@ from .explosion import MIN_TNT_MASS_KG, Blast, Charge
 from .grid import GridGeometry, union_box
 from .kernels import body_report_values
 from .materials import Material
-from .math3d import unit_quaternion
+from .math3d import finite_vector3, unit_quaternion
 from .model import GRAVITY
 from .shapes import rotation
 from .state import (
@@ -336,14 +336,8 @@ class TerrainSimulator:
         i = self.body_index(name)
         if self.bodies[i].mode != BodyMode.KINEMATIC:
             raise ValueError(f"body {name!r} is {self.bodies[i].mode}; its pose is integrated, not set")
-        p = np.asarray(position, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError("position must be three finite numbers")
-        w = None
-        if angular_velocity is not None:
-            w = np.asarray(angular_velocity, dtype=np.float64)
-            if w.shape != (3,) or not np.all(np.isfinite(w)):
-                raise ValueError("angular velocity must be three finite numbers")
+        p = finite_vector3(position, "position")
+        w = finite_vector3(angular_velocity, "angular velocity") if angular_velocity is not None else None
         quat = unit_quaternion(orientation) if orientation is not None else None
         self._kin_target[i] = p
         if quat is not None:
