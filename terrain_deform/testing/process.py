@@ -23,6 +23,22 @@ def spin_until(executor, condition: Callable[[], bool], timeout_s: float, step_s
     return True
 
 
+def read_until(proc: subprocess.Popen, text: str, timeout_s: float = 240.0) -> list[str]:
+    """Lines of a text-piped process's output up to the first that holds `text`, the end of its
+    output or timeout_s (240 s: a fresh install compiles the kernels before its first line)."""
+    deadline = time.monotonic() + timeout_s
+    lines: list[str] = []
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+        lines.append(line)
+        if text in line:
+            break
+    return lines
+
+
 def console_script(name: str = "terrain_node") -> pathlib.Path:
     """The installed console script beside this interpreter (make setup installs them)."""
     return pathlib.Path(sys.executable).with_name(name)
@@ -56,6 +72,10 @@ class NodeProcess:
 
     def alive(self) -> bool:
         return self.proc.poll() is None
+
+    def read_until(self, text: str, timeout_s: float = 240.0) -> list[str]:
+        """Its output ("pipe") up to the first line that holds `text` (module read_until)."""
+        return read_until(self.proc, text, timeout_s)
 
     def stop(self, timeout_s: float = 20.0, sig: int = signal.SIGINT) -> tuple[int, str]:
         """Signal the node (SIGINT: a clean stop) and wait; its exit code and what it printed

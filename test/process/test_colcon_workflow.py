@@ -5,9 +5,10 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
+
+from terrain_deform.testing.process import read_until
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 VENV_BIN = os.path.dirname(sys.executable)
@@ -55,16 +56,8 @@ exec {tmp_path}/install/terrain_deform/lib/terrain_deform/terrain_node --ros-arg
 """
     proc = subprocess.Popen(["bash", "-c", script], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    lines = []
     try:
-        deadline = time.monotonic() + 240  # a fresh install compiles the kernels first (cached after)
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line and proc.poll() is not None:
-                break
-            lines.append(line)
-            if "terrain 32 x 32" in line:
-                break
+        lines = read_until(proc, "terrain 32 x 32")
         output = "".join(lines)
         assert "terrain 32 x 32" in output, output
         assert f"{tmp_path}/install/terrain_deform_msgs" in lines[0], output

@@ -22,6 +22,7 @@ from terrain_deform.core.explosion import crater_width
 from terrain_deform.core.measure import apparent_crater
 from terrain_deform.ros.convert import heightmap_array
 from terrain_deform.testing import LATCHED, TerrainHarness
+from terrain_deform.testing.process import NodeProcess, console_script
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SMALL = [Parameter("grid.size_x", value=64), Parameter("grid.size_y", value=64),
@@ -305,30 +306,18 @@ def test_out_of_range_parameters_are_refused(harness):
 
 
 def test_console_script_runs_with_params_file_and_stops_on_sigint(tmp_path):
-    exe = os.path.join(os.path.dirname(sys.executable), "terrain_node")
-    if not os.path.exists(exe):
+    if not console_script().exists():
         pytest.skip("terrain_node is not installed in this environment (run make setup)")
-    proc = subprocess.Popen([exe, "--ros-args", "--params-file", os.path.join(REPO, "config", "terrain.yaml")],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
-    try:
-        deadline = time.monotonic() + 240  # a fresh install compiles the kernels first (cached after)
-        lines = []
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            lines.append(line)
-            if "terrain 256 x 256" in line or proc.poll() is not None:
-                break
+    with NodeProcess(["--params-file", os.path.join(REPO, "config", "terrain.yaml")], output="pipe",
+                     cwd=tmp_path) as node:
+        lines = node.read_until("terrain 256 x 256")
         assert any("terrain 256 x 256" in line for line in lines), "".join(lines)
         time.sleep(0.5)
         t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=10)
+        code, out = node.stop(timeout_s=10)
         elapsed = time.monotonic() - t0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert elapsed < 2.0
-    assert proc.returncode == 0
+    assert code == 0
     assert "Traceback" not in out
 
 
@@ -337,28 +326,15 @@ def test_console_script_stops_cleanly_on_a_signal_at_once_after_its_start(stop_s
     """The stop right after the start, where rclpy's own handlers (a thread that shuts the
     context down beside the node's cleanup) crashed or let a KeyboardInterrupt out about once in
     ten: exit 0 every time (six stops of each signal catch such a race three times in four)."""
-    exe = os.path.join(os.path.dirname(sys.executable), "terrain_node")
-    if not os.path.exists(exe):
+    if not console_script().exists():
         pytest.skip("terrain_node is not installed in this environment (run make setup)")
     for attempt in range(6):
-        proc = subprocess.Popen([exe, "--ros-args", "-p", "grid.size_x:=32", "-p", "grid.size_y:=32"],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
-            deadline = time.monotonic() + 240  # a fresh install compiles the kernels first
-            lines = []
-            while time.monotonic() < deadline:
-                line = proc.stdout.readline()
-                lines.append(line)
-                if "terrain 32 x 32" in line or proc.poll() is not None:
-                    break
+        with NodeProcess(["-p", "grid.size_x:=32", "-p", "grid.size_y:=32"], output="pipe") as node:
+            lines = node.read_until("terrain 32 x 32")
             assert any("terrain 32 x 32" in line for line in lines), "".join(lines)
             time.sleep(0.02 * attempt)  # at once, and a little into the spin
-            proc.send_signal(stop_signal)
-            out, _ = proc.communicate(timeout=10)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-        assert proc.returncode == 0, out
+            code, out = node.stop(timeout_s=10, sig=stop_signal)
+        assert code == 0, out
         assert "Traceback" not in out
 
 
