@@ -348,15 +348,10 @@ class TerrainSimulator:
     def place_body(self, name: str, position, velocity=(0.0, 0.0, 0.0), angular_velocity=None) -> None:
         """Teleport a body (either mode) and set its velocity (and angular velocity, rad/s)."""
         i = self.body_index(name)
-        p = np.asarray(position, dtype=np.float64)
-        v = np.asarray(velocity, dtype=np.float64)
-        if p.shape != (3,) or v.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
-            raise ValueError("position and velocity must be three finite numbers each")
+        p = finite_vector3(position, "position")
+        v = finite_vector3(velocity, "velocity")
         if angular_velocity is not None:
-            w = np.asarray(angular_velocity, dtype=np.float64)
-            if w.shape != (3,) or not np.all(np.isfinite(w)):
-                raise ValueError("angular velocity must be three finite numbers")
-            self.body_arrays.omega[i] = w
+            self.body_arrays.omega[i] = finite_vector3(angular_velocity, "angular velocity")
         self.body_arrays.pos[i] = p
         self.body_arrays.vel[i] = v
         self._kin_target[i] = p
@@ -375,10 +370,8 @@ class TerrainSimulator:
 
     def explode(self, position, tnt_mass_kg: float) -> tuple[float, float]:
         """Queue a charge to detonate at the start of the next step; returns predicted (W, D)."""
-        p = np.asarray(position, dtype=np.float64)
+        p = np.array(finite_vector3(position, "charge position"))
         m = float(tnt_mass_kg)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError("charge position must be three finite numbers")
         if not (np.isfinite(m) and m >= MIN_TNT_MASS_KG):
             raise ValueError(f"tnt_mass_kg must be finite and at least {MIN_TNT_MASS_KG:g} kg")
         if len(self.queued) >= MAX_QUEUED_BLASTS:
