@@ -5,7 +5,8 @@
 
 A 500 N rig cylinder wheel (r 0.3 m, b 0.2 m) driven at 0.5 m/s and slip 0.2 over 1.4 m on every
 material at 1, 2, 5 and 10 cm: its mean sinkage and drawbar pull over the second half (and the
-pull's step-to-step spread), the rut's depth and the step time; then sand craters of 0.2 to 100 kg at 2 to 10 cm.
+pull's step-to-step spread), the rut's depth and the step time; then sand craters of 0.2 kg to 1 t
+at 1 to 10 cm, 20 to 400 cells across.
 """
 import time
 
@@ -15,7 +16,9 @@ from terrain_deform.core import GridGeometry, RigidBody, TerrainSimulator, mater
 from terrain_deform.core.materials import PRESETS
 
 SPACINGS = (0.01, 0.02, 0.05, 0.10)
-CHARGES = ((0.02, 0.2), (0.02, 5.0), (0.05, 20.0), (0.10, 100.0))  # (spacing m, TNT kg)
+# (spacing m, TNT kg, grid nodes a side): craters of 20 to 400 cells across
+CHARGES = ((0.02, 0.2, 256), (0.02, 5.0, 256), (0.05, 20.0, 256), (0.10, 100.0, 256), (0.02, 1000.0, 1024),
+           (0.01, 100.0, 1024))
 STEPS = 180
 
 
@@ -37,8 +40,7 @@ def wheel_row(material: str, res: float) -> str:
             f"pull {np.mean(pull):7.1f} N (sd {np.std(pull):5.1f})  {step_ms:5.2f} ms/step")
 
 
-def crater_row(res: float, tnt_kg: float) -> str:
-    n = 256
+def crater_row(res: float, tnt_kg: float, n: int) -> str:
     sim = TerrainSimulator(GridGeometry(n, n, res), material_preset("sand"))
     sim.explode((0.5 * n * res, 0.5 * n * res, 0.0), tnt_kg)
     for _ in range(900):
@@ -57,8 +59,8 @@ def main() -> None:
         if material != "paper":
             for res in SPACINGS:
                 print(wheel_row(material, res), flush=True)
-    for res, tnt_kg in CHARGES:
-        print(crater_row(res, tnt_kg), flush=True)
+    for res, tnt_kg, n in CHARGES:
+        print(crater_row(res, tnt_kg, n), flush=True)
 
 
 if __name__ == "__main__":
